@@ -1,0 +1,119 @@
+"""Observation layouts: named, scaled fields of a flat ``float32`` vector.
+
+A layout lists its fields once (name, size, scale, bound, unit, meaning). :meth:`encode` turns
+SI values into the scaled vector the agent sees (value / scale, clipped to +-bound);
+:meth:`decode` turns a vector back into SI values by name. The reference pipeline uses
+:meth:`decode`, so it reads the same documented layout an agent does and never an index.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import NDArray
+
+
+@dataclass(frozen=True)
+class ObsField:
+    name: str
+    size: int
+    scale: float
+    """The vector holds ``value / scale``."""
+    bound: float
+    """The scaled value is clipped to ``[-bound, bound]`` (``[0, bound]`` if ``nonneg``)."""
+    unit: str
+    doc: str
+    nonneg: bool = False
+
+
+class ObsLayout:
+    """A flat observation vector made of named fields."""
+
+    def __init__(self, fields: list[ObsField]) -> None:
+        self.fields = list(fields)
+        self.slices: dict[str, slice] = {}
+        start = 0
+        for f in self.fields:
+            self.slices[f.name] = slice(start, start + f.size)
+            start += f.size
+        self.size = start
+        lo, hi, scale = [], [], []
+        for f in self.fields:
+            lo += [0.0 if f.nonneg else -f.bound] * f.size
+            hi += [f.bound] * f.size
+            scale += [f.scale] * f.size
+        self.low = np.asarray(lo, dtype=np.float32)
+        self.high = np.asarray(hi, dtype=np.float32)
+        self._inv_scale = 1.0 / np.asarray(scale, dtype=np.float64)
+        self._scale = np.asarray(scale, dtype=np.float64)
+        self._low64 = self.low.astype(np.float64)
+        self._high64 = self.high.astype(np.float64)
+
+    @property
+    def names(self) -> list[str]:
+        return [f.name for f in self.fields]
+
+    def space(self) -> spaces.Box:
+        return spaces.Box(self.low, self.high, dtype=np.float32)
+
+    def encode(self, values: dict[str, NDArray | float]) -> NDArray[np.float32]:
+        """Scaled, clipped ``float32`` vector from SI values keyed by field name."""
+        raw = np.empty(self.size, dtype=np.float64)
+        for f in self.fields:
+            raw[self.slices[f.name]] = values[f.name]
+        np.multiply(raw, self._inv_scale, out=raw)
+        np.clip(raw, self._low64, self._high64, out=raw)
+        return raw.astype(np.float32)
+
+    def decode(self, obs: NDArray) -> dict[str, NDArray[np.float64]]:
+        """SI values by field name from one observation vector (or a batch, last axis)."""
+        x = np.asarray(obs, dtype=np.float64)
+        if x.shape[-1] != self.size:
+            raise ValueError(f"observation has {x.shape[-1]} entries, this layout has "
+                             f"{self.size}")
+        return {f.name: x[..., self.slices[f.name]] * f.scale for f in self.fields}
+
+    def table(self) -> str:
+        """Markdown table of the fields, for the README and docstrings."""
+        rows = ["| field | size | unit | scale | bound | meaning |",
+                "| --- | --- | --- | --- | --- | --- |"]
+        for f in self.fields:
+            b = f"[0, {f.bound:g}]" if f.nonneg else f"+-{f.bound:g}"
+            rows.append(f"| `{f.name}` | {f.size} | {f.unit} | 1/{f.scale:g} | {b} | {f.doc} |")
+        return "\n".join(rows)
+
+
+NO_MESSAGE_AGE = 10.0
+"""Age (s) reported before any radio message (or tag detection) has arrived."""
+
+STATE_FIELDS = [
+    ObsField("position", 3, 100.0, 10.0, "m", "own navigation position p_W (GPS/IMU fusion)"),
+    ObsField("velocity", 3, 10.0, 10.0, "m/s", "own navigation velocity v_W"),
+    ObsField("rotation", 9, 1.0, 1.0, "", "own attitude R_WB, row-major"),
+    ObsField("body_rate", 3, 10.0, 10.0, "rad/s", "own gyro omega_B"),
+    ObsField("mother_relative_position", 3, 10.0, 100.0, "m",
+             "last radio message's mother CoG position minus own position, W"),
+    ObsField("mother_velocity", 3, 10.0, 10.0, "m/s", "last radio message's mother velocity, W"),
+    ObsField("radio_age", 1, 1.0, NO_MESSAGE_AGE, "s",
+             "age of that message (10 before the first one)", nonneg=True),
+    ObsField("last_action", 4, 1.0, 1.0, "", "the previous action, as clipped"),
+]
+"""What the onboard computer has: no ground truth."""
+
+PRIVILEGED_FIELDS = [
+    ObsField("platform_relative_position", 3, 10.0, 100.0, "m",
+             "true platform centre minus true child CoG, W"),
+    ObsField("platform_relative_velocity", 3, 10.0, 10.0, "m/s",
+             "true platform-centre velocity minus child velocity, W"),
+    ObsField("rotation", 9, 1.0, 1.0, "", "true R_WB, row-major"),
+    ObsField("body_rate", 3, 10.0, 10.0, "rad/s", "true omega_B"),
+    ObsField("platform_normal", 3, 1.0, 1.0, "", "true platform z axis in W"),
+    ObsField("rotor_speed", 4, 1000.0, 2.0, "rad/s", "true rotor speeds", nonneg=True),
+    ObsField("last_action", 4, 1.0, 1.0, "", "the previous action, as clipped"),
+]
+"""Ground truth, for debugging and teacher policies only: not available on a real vehicle."""
+
+STATE_LAYOUT = ObsLayout(STATE_FIELDS)
+PRIVILEGED_LAYOUT = ObsLayout(PRIVILEGED_FIELDS)

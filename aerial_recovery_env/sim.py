@@ -1,0 +1,240 @@
+"""The PyBullet world: the one module that owns a PyBullet client.
+
+Bodies: the ground plane, the child quadrotor (one rigid box, the rotor-disc envelope, with
+the Table 3 mass and inertia) and the mother (airframe as the base; the platform with its rim
+as link 0; the tag as a visual-only link 1). Every call passes ``physicsClientId``, so many
+simulations live side by side in one process.
+
+Modelling choices, and why:
+
+* World gravity is zero and the child's weight is applied as part of its force each physics
+  step. The mother then floats at the velocity we set, with no gravity to cancel.
+* The mother flies a prescribed trajectory and is not pushed by the child (SPEC section 4):
+  her pose and velocity are reset every control step and she coasts at that velocity in
+  between (over 10 ms the coast differs from the true turn by about 0.1 mm). Her contact mass
+  is 1000 kg rather than Table 3's 5 kg so a touchdown impulse does not move her within a
+  control step; Table 3's mass plays no role in a prescribed motion.
+* Contact between the child and the ground, platform or airframe is PyBullet's own.
+  Capture (the electromagnet) is a fixed constraint created by :meth:`BulletWorld.capture`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as pb
+
+from .config import QuadrotorParams, Scenario
+
+MOTHER_CONTACT_MASS = 1000.0
+"""Mass (kg) the contact solver sees for the mother; see the module docstring."""
+
+FUSELAGE_HALF = (0.8, 0.13, 0.13)
+WING_HALF = (0.25, 1.072, 0.02)  # span 2.144 m, Table 3
+PLATE_THICKNESS = 0.04
+RIM_THICKNESS = 0.04
+TAG_LINK = 1
+PLATFORM_LINK = 0
+
+
+@dataclass(frozen=True)
+class Contact:
+    """One contact of the child with something else."""
+
+    other: str
+    """``ground``, ``platform`` or ``airframe``."""
+    position: tuple[float, float, float]
+    """Contact point on the child (m, W)."""
+
+
+class BulletWorld:
+    """One PyBullet DIRECT client with the ground, the child and the mother."""
+
+    def __init__(self, scenario: Scenario, child: QuadrotorParams) -> None:
+        self.cid = pb.connect(pb.DIRECT)
+        if self.cid < 0:
+            raise RuntimeError("could not start a PyBullet DIRECT client")
+        self.closed = False
+        self.dt = 1.0 / scenario.physics_hz
+        cid = self.cid
+        pb.resetSimulation(physicsClientId=cid)
+        pb.setGravity(0.0, 0.0, 0.0, physicsClientId=cid)
+        pb.setPhysicsEngineParameter(fixedTimeStep=self.dt, numSubSteps=0,
+                                     deterministicOverlappingPairs=1, physicsClientId=cid)
+        self.ground = self._make_ground()
+        self.child = self._make_child(child)
+        self.mother = self._make_mother(scenario)
+        self._constraint: int | None = None
+
+    # --- construction --------------------------------------------------------------------
+    def _make_ground(self) -> int:
+        cid = self.cid
+        col = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=cid)
+        vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[300.0, 300.0, 0.001],
+                                   rgbaColor=[0.42, 0.55, 0.35, 1.0], physicsClientId=cid)
+        body = pb.createMultiBody(0.0, col, vis, basePosition=[0, 0, 0], physicsClientId=cid)
+        pb.changeDynamics(body, -1, lateralFriction=0.9, restitution=0.0, physicsClientId=cid)
+        return body
+
+    def _make_child(self, params: QuadrotorParams) -> int:
+        cid = self.cid
+        hx, hy, hz = params.half_extents
+        col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[hx, hy, hz], physicsClientId=cid)
+        a = params.arm_length / math.sqrt(2.0)
+        shapes = [pb.GEOM_BOX] + [pb.GEOM_CYLINDER] * 4 + [pb.GEOM_BOX]
+        half = [[0.07, 0.07, 0.03]] + [[0, 0, 0]] * 4 + [[0.03, 0.012, 0.012]]
+        radii = [0.0] + [0.11] * 4 + [0.0]
+        lengths = [0.0] + [0.01] * 4 + [0.0]
+        pos = [[0, 0, 0], [a, a, 0.03], [a, -a, 0.03], [-a, -a, 0.03], [-a, a, 0.03],
+               [0.09, 0, 0]]
+        colors = [[0.15, 0.15, 0.18, 1]] + [[0.85, 0.2, 0.15, 1]] * 2 + \
+                 [[0.2, 0.2, 0.8, 1]] * 2 + [[1.0, 0.8, 0.0, 1]]
+        vis = pb.createVisualShapeArray(shapeTypes=shapes, halfExtents=half, radii=radii,
+                                        lengths=lengths, visualFramePositions=pos,
+                                        rgbaColors=colors, physicsClientId=cid)
+        body = pb.createMultiBody(params.mass, col, vis, basePosition=[0, 0, hz],
+                                  physicsClientId=cid)
+        pb.changeDynamics(body, -1, localInertiaDiagonal=list(params.inertia),
+                          linearDamping=0.0, angularDamping=0.0, lateralFriction=0.8,
+                          restitution=0.0, physicsClientId=cid)
+        return body
+
+    def _make_mother(self, sc: Scenario) -> int:
+        cid = self.cid
+        base_col = pb.createCollisionShapeArray(
+            shapeTypes=[pb.GEOM_BOX, pb.GEOM_BOX], halfExtents=[FUSELAGE_HALF, WING_HALF],
+            collisionFramePositions=[[0, 0, 0], [0.05, 0, 0.0]], physicsClientId=cid)
+        base_vis = pb.createVisualShapeArray(
+            shapeTypes=[pb.GEOM_BOX, pb.GEOM_BOX], halfExtents=[FUSELAGE_HALF, WING_HALF],
+            visualFramePositions=[[0, 0, 0], [0.05, 0, 0.0]],
+            rgbaColors=[[0.85, 0.85, 0.88, 1], [0.7, 0.72, 0.78, 1]], physicsClientId=cid)
+        half = sc.platform_size / 2.0
+        plate_z = -PLATE_THICKNESS / 2.0  # link frame = platform frame P: top of plate at z=0
+        rim_z = sc.platform_rim / 2.0
+        rim_h = max(sc.platform_rim / 2.0, 1e-3)
+        t = RIM_THICKNESS / 2.0
+        boxes = [[half, half, PLATE_THICKNESS / 2.0],
+                 [half + 2 * t, t, rim_h], [half + 2 * t, t, rim_h],
+                 [t, half, rim_h], [t, half, rim_h]]
+        frames = [[0, 0, plate_z], [0, half + t, rim_z], [0, -half - t, rim_z],
+                  [half + t, 0, rim_z], [-half - t, 0, rim_z]]
+        plat_col = pb.createCollisionShapeArray(
+            shapeTypes=[pb.GEOM_BOX] * 5, halfExtents=boxes, collisionFramePositions=frames,
+            physicsClientId=cid)
+        plat_vis = pb.createVisualShapeArray(
+            shapeTypes=[pb.GEOM_BOX] * 5, halfExtents=boxes, visualFramePositions=frames,
+            rgbaColors=[[0.55, 0.55, 0.58, 1]] + [[0.9, 0.45, 0.1, 1]] * 4, physicsClientId=cid)
+        # a visual-only quad a hair above the plate that carries the tag texture
+        tag_vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[half * 0.95, half * 0.95, 1e-3],
+                                       visualFramePosition=[0, 0, 1e-3],
+                                       rgbaColor=[1, 1, 1, 1], physicsClientId=cid)
+        body = pb.createMultiBody(
+            MOTHER_CONTACT_MASS, base_col, base_vis, basePosition=[0, 0, 50],
+            linkMasses=[1.0, 0.01], linkCollisionShapeIndices=[plat_col, -1],
+            linkVisualShapeIndices=[plat_vis, tag_vis],
+            linkPositions=[[0, 0, sc.platform_height], [0, 0, 0]],
+            linkOrientations=[[0, 0, 0, 1]] * 2, linkInertialFramePositions=[[0, 0, 0]] * 2,
+            linkInertialFrameOrientations=[[0, 0, 0, 1]] * 2, linkParentIndices=[0, 1],
+            linkJointTypes=[pb.JOINT_FIXED] * 2, linkJointAxis=[[0, 0, 1]] * 2,
+            physicsClientId=cid)
+        for link in (-1, PLATFORM_LINK, TAG_LINK):
+            pb.changeDynamics(body, link, linearDamping=0.0, angularDamping=0.0,
+                              lateralFriction=0.8, restitution=0.0, physicsClientId=cid)
+        return body
+
+    # --- state -----------------------------------------------------------------------------
+    def set_child_state(self, position: np.ndarray, quaternion: np.ndarray,
+                        velocity: np.ndarray, angular_velocity_w: np.ndarray) -> None:
+        cid = self.cid
+        pb.resetBasePositionAndOrientation(self.child, list(position), list(quaternion),
+                                           physicsClientId=cid)
+        pb.resetBaseVelocity(self.child, list(velocity), list(angular_velocity_w),
+                             physicsClientId=cid)
+
+    def set_mother_state(self, position: np.ndarray, quaternion: np.ndarray,
+                         velocity: np.ndarray, angular_velocity_w: np.ndarray) -> None:
+        cid = self.cid
+        pb.resetBasePositionAndOrientation(self.mother, list(position), list(quaternion),
+                                           physicsClientId=cid)
+        pb.resetBaseVelocity(self.mother, list(velocity), list(angular_velocity_w),
+                             physicsClientId=cid)
+
+    def child_state(self) -> tuple[tuple[float, ...], tuple[float, ...],
+                                   tuple[float, ...], tuple[float, ...]]:
+        """Position (m), quaternion (x, y, z, w), velocity (m/s), angular velocity (rad/s, W)."""
+        cid = self.cid
+        pos, quat = pb.getBasePositionAndOrientation(self.child, physicsClientId=cid)
+        vel, ang = pb.getBaseVelocity(self.child, physicsClientId=cid)
+        return pos, quat, vel, ang
+
+    def apply_child_wrench(self, force_w: tuple[float, float, float],
+                           torque_w: tuple[float, float, float],
+                           at: tuple[float, float, float]) -> None:
+        """Force (N) at the CoG ``at`` and torque (N m), both in W, for the next step only."""
+        cid = self.cid
+        pb.applyExternalForce(self.child, -1, force_w, at, pb.WORLD_FRAME, physicsClientId=cid)
+        pb.applyExternalTorque(self.child, -1, torque_w, pb.WORLD_FRAME, physicsClientId=cid)
+
+    def step(self) -> None:
+        pb.stepSimulation(physicsClientId=self.cid)
+
+    def child_contacts(self, with_ground: bool, with_mother: bool) -> list[Contact]:
+        """Contacts of the child after the last step (asked only where one is possible)."""
+        out: list[Contact] = []
+        cid = self.cid
+        if with_mother:
+            for c in pb.getContactPoints(self.child, self.mother, physicsClientId=cid):
+                kind = "platform" if c[4] == PLATFORM_LINK else "airframe"
+                out.append(Contact(kind, c[5]))
+        if with_ground:
+            for c in pb.getContactPoints(self.child, self.ground, physicsClientId=cid):
+                out.append(Contact("ground", c[5]))
+        return out
+
+    # --- capture ---------------------------------------------------------------------------
+    def capture(self) -> None:
+        """Fix the child to the platform where it is now (the electromagnet)."""
+        if self._constraint is not None:
+            return
+        cid = self.cid
+        state = pb.getLinkState(self.mother, PLATFORM_LINK, computeForwardKinematics=True,
+                                physicsClientId=cid)
+        p_link, q_link = state[4], state[5]
+        p_child, q_child = pb.getBasePositionAndOrientation(self.child, physicsClientId=cid)
+        inv_p, inv_q = pb.invertTransform(p_link, q_link)
+        rel_p, rel_q = pb.multiplyTransforms(inv_p, inv_q, p_child, q_child)
+        self._constraint = pb.createConstraint(
+            self.mother, PLATFORM_LINK, self.child, -1, pb.JOINT_FIXED, [0, 0, 0],
+            parentFramePosition=rel_p, childFramePosition=[0, 0, 0],
+            parentFrameOrientation=rel_q, physicsClientId=cid)
+
+    def release(self) -> None:
+        if self._constraint is not None:
+            pb.removeConstraint(self._constraint, physicsClientId=self.cid)
+            self._constraint = None
+
+    @property
+    def captured(self) -> bool:
+        return self._constraint is not None
+
+    # --- rendering -------------------------------------------------------------------------
+    def render(self, width: int, height: int, view: list[float], projection: list[float],
+               renderer: int | None = None) -> np.ndarray:
+        """RGB image (height, width, 3) uint8 through ``getCameraImage``."""
+        img = pb.getCameraImage(width, height, viewMatrix=view, projectionMatrix=projection,
+                                renderer=pb.ER_TINY_RENDERER if renderer is None else renderer,
+                                flags=pb.ER_NO_SEGMENTATION_MASK, physicsClientId=self.cid)
+        rgba = np.asarray(img[2], dtype=np.uint8).reshape(height, width, 4)
+        return rgba[:, :, :3].copy()
+
+    def num_bodies(self) -> int:
+        return pb.getNumBodies(physicsClientId=self.cid)
+
+    def close(self) -> None:
+        if not self.closed:
+            try:
+                pb.disconnect(physicsClientId=self.cid)
+            finally:
+                self.closed = True

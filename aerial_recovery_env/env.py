@@ -14,7 +14,7 @@ from numpy.typing import NDArray
 from .config import GRAVITY, QuadrotorParams, Scenario, make_scenario, validate
 from .mother import MotherState, MotherTrajectory
 from .observation import NO_MESSAGE_AGE, PRIVILEGED_LAYOUT, STATE_LAYOUT, ObsLayout
-from .quadrotor import Quadrotor, drag_acceleration
+from .quadrotor import Quadrotor, steady_flight_attitude
 from .rotations import quat_to_rot, quat_to_rot_rows, rot_to_quat
 from .sensors import NavigationSensor, NavSolution, RadioLink
 from .sim import BulletWorld
@@ -25,8 +25,12 @@ OUTCOMES = ("captured", "crashed_ground", "crashed_platform", "crashed_mother", 
             "out_of_bounds", "timeout")
 AIRBORNE_HEIGHT = 0.3
 """CoG height (m) over its resting height above which the child counts as airborne."""
-MAX_CAPTURE_TILT = math.radians(30.0)
-"""Largest tilt (rad) of the child relative to the platform at which the magnet holds it."""
+MAX_CAPTURE_TILT = math.radians(45.0)
+"""Largest tilt (rad) of the child relative to the platform at which the magnet holds it.
+At 11.5 m/s airspeed the child flies about 30 deg nose-down relative to the platform to hold
+off the rotor drag, and touches down so; the 0.1 m height window is the binding limit (it
+admits about 33 deg for the 0.4 m x 0.1 m airframe). This bound only rules out a child on
+its side or upside down."""
 PLATFORM_CONTACT_TIMEOUT = 2.0
 """Seconds in contact with the platform without meeting the capture conditions before the
 touchdown counts as a failed (off-zone) landing."""
@@ -145,7 +149,7 @@ class AerialRecoveryEnv(gym.Env):
         self.steps = 0
         self.mother = MotherTrajectory(sc, rng_mother)
         self.ms = self.mother.state(0.0)
-        self.world.release()
+        self.world.new_child()
         self._set_mother(self.ms)
         self._place_child(rng_start)
         self.nav = NavigationSensor(sc, rng_nav)
@@ -188,23 +192,36 @@ class AerialRecoveryEnv(gym.Env):
             p = (ms.platform_position + np.array([0.0, 0.0, sc.safe_height + self._rest_height])
                  + np.asarray(sc.child_start, dtype=float) + jitter)
             v = ms.velocity + vjit
-            # attitude of steady flight alongside the mother: thrust balances gravity, the
-            # mother's acceleration and the rotor drag (iterated, since drag depends on R)
+            # steady flight alongside the mother: thrust balances gravity, her acceleration
+            # and the rotor drag
             heading = math.atan2(ms.rotation[1, 0], ms.rotation[0, 0])
-            r = np.eye(3)
-            a_need = ms.acceleration + np.array([0.0, 0.0, GRAVITY])
-            for _ in range(5):
-                a_des = a_need - drag_acceleration(r, v - np.asarray(self._wind), cp.rotor_drag)
-                z = a_des / np.linalg.norm(a_des)
-                x_c = np.array([math.cos(heading), math.sin(heading), 0.0])
-                y = np.cross(z, x_c)
-                y /= np.linalg.norm(y)
-                r = np.column_stack([np.cross(y, z), y, z])
-            thrust = cp.mass * float(np.linalg.norm(a_des))
+            r, thrust = steady_flight_attitude(cp, v, ms.acceleration, heading, self._wind)
             w = ms.angular_velocity.copy()
             self.quad.reset(math.sqrt(thrust / (4.0 * cp.thrust_coefficient)))
             self.airborne = True
         self.world.set_child_state(p, rot_to_quat(r), v, w)
+
+    def set_child_state(self, position: Any, velocity: Any = (0.0, 0.0, 0.0),
+                        rotation: Any = None, angular_velocity: Any = (0.0, 0.0, 0.0),
+                        rotor_speed: float | None = None) -> None:
+        """Put the child at a true state (W frame, SI), for tests and scripted starts.
+
+        ``rotation`` is R_WB (identity if None); ``angular_velocity`` in W (rad/s);
+        ``rotor_speed`` (rad/s) for all four rotors, hover speed if None. Call after
+        ``reset()``; the next observation reflects it.
+        """
+        if not self._started:
+            raise RuntimeError("call reset() before set_child_state()")
+        r = np.eye(3) if rotation is None else np.asarray(rotation, dtype=float)
+        p = np.asarray(position, dtype=float)
+        self.world.set_child_state(p, rot_to_quat(r), np.asarray(velocity, dtype=float),
+                                   np.asarray(angular_velocity, dtype=float))
+        self.quad.reset(self.child_params.hover_rotor_speed if rotor_speed is None
+                        else float(rotor_speed))
+        self.airborne = p[2] > self._rest_height + AIRBORNE_HEIGHT
+        self._read_truth()
+        self._phi = self._potential()
+        self.nav_solution = self._measure()
 
     # ------------------------------------------------------------------------------------
     def step(self, action: Any) -> tuple[NDArray[np.float32], float, bool, bool, dict]:
@@ -328,18 +345,17 @@ class AerialRecoveryEnv(gym.Env):
             return
         if "platform" not in kinds or self.outcome == "captured":
             return
-        sc, ms = self.scenario, self.ms
+        sc = self.scenario
         pos, quat, _, _ = self.world.child_state()
         p = np.asarray(pos)
+        p_wp, r_wp, v_wp, w_wp = self.world.platform_pose()
         if math.isnan(self.touchdown_speed):
-            v_rel = np.asarray(vel_before) - ms.point_velocity(p)
+            v_rel = np.asarray(vel_before) - (v_wp + np.cross(w_wp, p - p_wp))
             self.touchdown_speed = float(np.linalg.norm(v_rel))
             if self.touchdown_speed > sc.touchdown_speed_limit:
                 self.outcome = "hard_landing"
                 return
-        # CoG in the platform frame (the mother moves little within one control step)
-        r_wp = ms.rotation
-        rel = r_wp.T @ (p - ms.platform_position)
+        rel = r_wp.T @ (p - p_wp)  # CoG in the platform frame
         if abs(rel[0]) > sc.capture_radius or abs(rel[1]) > sc.capture_radius:
             self.outcome = "crashed_platform"
             return

@@ -223,3 +223,26 @@ def state_derivative(params: QuadrotorParams, p: ArrayLike, v: ArrayLike, r: Arr
     r_dot = r @ hat(w)
     w_dot = (np.asarray(torque_b, dtype=float) - np.cross(w, j * w)) / j
     return v.copy(), v_dot, r_dot, w_dot
+
+
+def steady_flight_attitude(params: QuadrotorParams, velocity: ArrayLike, acceleration: ArrayLike,
+                           heading: float, wind: ArrayLike = (0.0, 0.0, 0.0)
+                           ) -> tuple[FloatArray, float]:
+    """Attitude ``R_WB`` and collective thrust (N) that hold ``acceleration`` (m/s^2, W) at
+    ``velocity`` (m/s, W) against gravity and rotor drag, nose towards ``heading`` (rad).
+
+    The drag depends on the attitude, so the thrust direction is found by fixed-point
+    iteration (it converges in a few steps for drag coefficients below about 1/s).
+    """
+    v_rel = np.asarray(velocity, dtype=float) - np.asarray(wind, dtype=float)
+    a_need = np.asarray(acceleration, dtype=float) + np.array([0.0, 0.0, GRAVITY])
+    x_c = np.array([math.cos(heading), math.sin(heading), 0.0])
+    r = np.eye(3)
+    a_des = a_need
+    for _ in range(8):
+        a_des = a_need - drag_acceleration(r, v_rel, params.rotor_drag)
+        z = a_des / np.linalg.norm(a_des)
+        y = np.cross(z, x_c)
+        y /= np.linalg.norm(y)
+        r = np.column_stack([np.cross(y, z), y, z])
+    return r, params.mass * float(np.linalg.norm(a_des))

@@ -64,7 +64,9 @@ class BulletWorld:
         pb.setPhysicsEngineParameter(fixedTimeStep=self.dt, numSubSteps=0,
                                      deterministicOverlappingPairs=1, physicsClientId=cid)
         self.ground = self._make_ground()
-        self.child = self._make_child(child)
+        self._child_params = child
+        self._child_shapes = self._make_child_shapes(child)
+        self.child = self._make_child()
         self.mother = self._make_mother(scenario)
         self._constraint: int | None = None
 
@@ -78,7 +80,7 @@ class BulletWorld:
         pb.changeDynamics(body, -1, lateralFriction=0.9, restitution=0.0, physicsClientId=cid)
         return body
 
-    def _make_child(self, params: QuadrotorParams) -> int:
+    def _make_child_shapes(self, params: QuadrotorParams) -> tuple[int, int]:
         cid = self.cid
         hx, hy, hz = params.half_extents
         col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[hx, hy, hz], physicsClientId=cid)
@@ -94,7 +96,13 @@ class BulletWorld:
         vis = pb.createVisualShapeArray(shapeTypes=shapes, halfExtents=half, radii=radii,
                                         lengths=lengths, visualFramePositions=pos,
                                         rgbaColors=colors, physicsClientId=cid)
-        body = pb.createMultiBody(params.mass, col, vis, basePosition=[0, 0, hz],
+        return col, vis
+
+    def _make_child(self) -> int:
+        cid, params = self.cid, self._child_params
+        col, vis = self._child_shapes
+        body = pb.createMultiBody(params.mass, col, vis,
+                                  basePosition=[0, 0, params.half_extents[2]],
                                   physicsClientId=cid)
         pb.changeDynamics(body, -1, localInertiaDiagonal=list(params.inertia),
                           linearDamping=0.0, angularDamping=0.0, lateralFriction=0.8,
@@ -145,6 +153,17 @@ class BulletWorld:
         return body
 
     # --- state -----------------------------------------------------------------------------
+    def new_child(self) -> None:
+        """Replace the child body by a fresh one (same shapes, no new memory).
+
+        Bullet keeps contact manifolds and solver warm-start impulses per body pair, and
+        ``restoreState`` does not clear all of them; a fresh body does, so an episode never
+        depends on the ones before it (same seed, same episode, bit for bit).
+        """
+        self.release()
+        pb.removeBody(self.child, physicsClientId=self.cid)
+        self.child = self._make_child()
+
     def set_child_state(self, position: np.ndarray, quaternion: np.ndarray,
                         velocity: np.ndarray, angular_velocity_w: np.ndarray) -> None:
         cid = self.cid
@@ -192,6 +211,15 @@ class BulletWorld:
             for c in pb.getContactPoints(self.child, self.ground, physicsClientId=cid):
                 out.append(Contact("ground", c[5]))
         return out
+
+    def platform_pose(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Platform frame now, from the simulator: origin (m, W), R_WP, velocity of the
+        origin (m/s, W) and angular velocity (rad/s, W). Exact within a control step, where
+        the environment's mother state is from the step's start."""
+        st = pb.getLinkState(self.mother, PLATFORM_LINK, computeLinkVelocity=True,
+                             computeForwardKinematics=True, physicsClientId=self.cid)
+        r = np.array(pb.getMatrixFromQuaternion(st[5], physicsClientId=self.cid)).reshape(3, 3)
+        return np.asarray(st[4]), r, np.asarray(st[6]), np.asarray(st[7])
 
     # --- capture ---------------------------------------------------------------------------
     def capture(self) -> None:

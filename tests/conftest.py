@@ -1,0 +1,30 @@
+"""Shared fixtures. Environments are closed after each test so no PyBullet client leaks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from aerial_recovery_env import AerialRecoveryEnv
+
+
+@pytest.fixture
+def make_env():
+    made: list[AerialRecoveryEnv] = []
+
+    def _make(**kwargs) -> AerialRecoveryEnv:
+        env = AerialRecoveryEnv(**kwargs)
+        made.append(env)
+        return env
+
+    yield _make
+    for env in made:
+        env.close()
+
+
+def hover_thrust_action(env: AerialRecoveryEnv, fraction: float = 1.0) -> np.ndarray:
+    """ctbr action with collective ``fraction`` x weight and zero rates."""
+    cp = env.child_params
+    a = np.zeros(4, dtype=np.float32)
+    a[0] = 2.0 * fraction * cp.mass * 9.81 / cp.max_thrust - 1.0
+    return a

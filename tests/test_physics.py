@@ -1,0 +1,133 @@
+"""Physics of the simulated child and mother, measured in the PyBullet world."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from conftest import hover_thrust_action
+
+from aerial_recovery_env.config import GRAVITY, make_scenario
+from aerial_recovery_env.mother import MotherTrajectory
+
+QUIET = dict(nav_position_noise=0.0, nav_position_bias=0.0, nav_velocity_noise=0.0,
+             nav_attitude_noise=0.0, nav_rate_noise=0.0)
+
+
+def test_hover_thrust_holds_height_within_1cm_for_5s(make_env):
+    env = make_env(scenario="hover", child_start=(0.0, 0.0, 5.0))
+    env.reset(seed=0)
+    env.set_child_state([0.0, 0.0, 5.0])
+    a = hover_thrust_action(env)
+    z = []
+    for _ in range(500):
+        env.step(a)
+        z.append(env.true_p[2])
+    assert np.max(np.abs(np.asarray(z) - 5.0)) < 0.01
+    assert np.max(np.abs(env.true_p[:2])) < 0.01
+
+
+def test_free_fall_matches_g(make_env):
+    env = make_env(scenario="hover", action="motors", child_start=(0.0, 0.0, 40.0))
+    env.reset(seed=0)
+    env.set_child_state([0.0, 0.0, 40.0], rotor_speed=0.0)
+    off = -np.ones(4, dtype=np.float32)
+    for _ in range(100):
+        env.step(off)
+    t = env.t
+    assert abs(t - 1.0) < 1e-9
+    assert env.true_v[2] == pytest.approx(-GRAVITY * t, rel=1e-6)
+    # PyBullet integrates semi-implicitly (velocity first), so after n steps of dt the drop
+    # is g dt^2 n (n + 1) / 2: the continuous g t^2 / 2 plus g t dt / 2 (1 cm here)
+    n, dt = 500, env.physics_dt
+    assert env.true_p[2] == pytest.approx(40.0 - GRAVITY * dt * dt * n * (n + 1) / 2, abs=1e-6)
+
+
+@pytest.mark.parametrize("axis", [0, 1])
+def test_level_flight_drag_matches_Dv(make_env, axis):
+    env = make_env(scenario="hover", child_start=(0.0, 0.0, 20.0))
+    env.reset(seed=0)
+    v0 = np.zeros(3)
+    v0[axis] = 10.0
+    env.set_child_state([0.0, 0.0, 20.0], v0)
+    a = hover_thrust_action(env)
+    env.step(a)
+    v1 = env.true_v.copy()
+    env.step(a)
+    decel = -(env.true_v[axis] - v1[axis]) / env.control_dt
+    d = env.child_params.rotor_drag[axis]
+    expected = d * 0.5 * (v1[axis] + env.true_v[axis])
+    assert decel == pytest.approx(expected, rel=0.02)
+    assert expected == pytest.approx(d * 10.0, rel=0.02)
+
+
+def test_body_rate_step_settles_within_0_15_s(make_env):
+    """A 1 rad/s roll-rate step at hover settles to 5% within 0.15 s (measured: 0.13 s)."""
+    env = make_env(scenario="hover", child_start=(0.0, 0.0, 10.0))
+    env.reset(seed=0)
+    env.set_child_state([0.0, 0.0, 10.0])
+    a = hover_thrust_action(env)
+    a[1] = 1.0 / env.child_params.max_body_rate[0]
+    rates = []
+    for _ in range(40):
+        env.step(a)
+        rates.append(env.true_omega_b[0])
+    rates = np.asarray(rates)
+    settled = np.abs(rates - 1.0) <= 0.05
+    first = int(np.argmax(settled))
+    assert settled[first:].all()
+    assert (first + 1) * env.control_dt <= 0.15
+    assert np.max(rates) < 1.1  # overshoot under 10%
+
+
+def test_circling_mother_speed_radius_and_bank():
+    sc = make_scenario("circling", mother_wander_position=0.0, mother_wander_attitude=0.0)
+    traj = MotherTrajectory(sc, np.random.default_rng(3))
+    bank_expected = math.atan(11.5**2 / (GRAVITY * 78.0))
+    assert math.degrees(bank_expected) == pytest.approx(9.8, abs=0.1)
+    for t in np.linspace(0.0, 60.0, 13):
+        ms = traj.state(float(t))
+        assert np.linalg.norm(ms.velocity) == pytest.approx(11.5, rel=1e-9)
+        assert np.linalg.norm(ms.position[:2]) == pytest.approx(78.0, rel=1e-9)
+        assert ms.position[2] == pytest.approx(8.0)
+        # bank: angle between the mother's z axis and the vertical, tilted into the turn
+        z_m = ms.rotation[:, 2]
+        assert math.acos(z_m[2]) == pytest.approx(bank_expected, abs=1e-9)
+        assert z_m[:2] @ (-ms.position[:2]) > 0.0
+        # nose along the velocity; the centripetal acceleration v^2/r points to the centre
+        assert ms.rotation[:, 0] @ ms.velocity == pytest.approx(11.5, rel=1e-9)
+        assert np.linalg.norm(ms.acceleration) == pytest.approx(11.5**2 / 78.0, rel=1e-9)
+
+
+def test_mother_angular_velocity_matches_attitude_rate():
+    for mode in ("hover", "circling"):
+        sc = make_scenario(mode, mother_wander_attitude=0.1)
+        traj = MotherTrajectory(sc, np.random.default_rng(5))
+        for t in (0.3, 7.0, 21.5):
+            h = 1e-5
+            r0, r1 = traj.state(t - h).rotation, traj.state(t + h).rotation
+            w_skew = (r1 - r0) / (2 * h) @ traj.state(t).rotation.T
+            w_fd = np.array([w_skew[2, 1], w_skew[0, 2], w_skew[1, 0]])
+            np.testing.assert_allclose(traj.state(t).angular_velocity, w_fd, atol=1e-6)
+
+
+def test_hover_mother_wanders_slowly_near_its_point():
+    sc = make_scenario("hover")
+    traj = MotherTrajectory(sc, np.random.default_rng(0))
+    ps = np.array([traj.state(t).position for t in np.linspace(0, 60, 601)])
+    dev = np.abs(ps - np.array(sc.mother_position))
+    assert dev.max() < 2 * sc.mother_wander_position and dev.max() > 0.02
+    speeds = [np.linalg.norm(traj.state(t).velocity) for t in np.linspace(0, 60, 61)]
+    assert max(speeds) < 0.5
+
+
+def test_mother_motion_in_simulator_follows_trajectory(make_env):
+    env = make_env(scenario="circling", **QUIET)
+    env.reset(seed=2)
+    import pybullet as pb
+
+    for _ in range(50):
+        env.step(env.hover_action)
+    pos, _ = pb.getBasePositionAndOrientation(env.world.mother, physicsClientId=env.world.cid)
+    np.testing.assert_allclose(pos, env.ms.position, atol=1e-9)

@@ -79,6 +79,7 @@ class QuadrotorParams:
 
 MOTHER_MODES = ("hover", "circling")
 START_MODES = ("ground", "above_platform")
+CAMERA_RENDERERS = ("planar", "tiny", "egl")
 
 
 @dataclass(frozen=True)
@@ -151,6 +152,21 @@ class Scenario:
     mother_gps_noise: float = _f(0.05, "m", 0.0, 5.0, "std of the mother's fast position error")
     mother_gps_bias: float = _f(0.15, "m", 0.0, 10.0, "std of the mother's slow GPS drift")
     mother_velocity_noise: float = _f(0.05, "m/s", 0.0, 2.0, "std of the mother's velocity error")
+    # --- downward camera and tag detector (SPEC section 5) ---
+    camera: bool = _f(True, "", choices=(True, False),
+                      doc="render the downward camera and run the tag detector")
+    camera_rate_hz: float = _f(30.0, "Hz", 1.0, 200.0, "frame rate")
+    camera_resolution: int = _f(256, "px", 64, 1024,
+                                "side of the square full-resolution image the detector reads")
+    camera_fov: float = _f(1.5708, "rad", 0.3, 2.6, "horizontal field of view (90 deg)")
+    camera_renderer: str = _f("planar", "", choices=CAMERA_RENDERERS,
+                              doc="planar (fast CPU renderer of the same scene), tiny "
+                                  "(PyBullet TinyRenderer) or egl (PyBullet OpenGL, needs a GPU)")
+    camera_noise: float = _f(2.0, "grey levels", 0.0, 50.0, "std of Gaussian pixel noise")
+    camera_exposure_time: float = _f(0.004, "s", 0.0, 0.05,
+                                     "exposure; motion blur = image motion during it")
+    camera_dropout: float = _f(0.0, "", 0.0, 1.0, "probability that a frame is lost")
+    image_size: int = _f(96, "px", 16, 512, "side of the grayscale image in the vision observation")
 
     @property
     def substeps(self) -> int:
@@ -179,7 +195,7 @@ def validate(obj: Any) -> None:
         choices = meta.get("choices")
         unit = f" {meta['unit']}" if meta.get("unit") else ""
         if choices is not None:
-            if value not in choices:
+            if value not in choices or isinstance(value, bool) != isinstance(choices[0], bool):
                 raise ValueError(f"{cls}.{f.name}={value!r} is not allowed; choose one of "
                                  f"{', '.join(repr(c) for c in choices)}")
             continue

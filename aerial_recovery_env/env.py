@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import cv2
 import gymnasium as gym
 import numpy as np
 import pybullet as pb
@@ -12,14 +13,28 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from .config import GRAVITY, QuadrotorParams, Scenario, make_scenario, validate
+from .geometry import airframe_boxes, platform_boxes
 from .mother import MotherState, MotherTrajectory
 from .observation import NO_MESSAGE_AGE, PRIVILEGED_LAYOUT, STATE_LAYOUT, ObsLayout
 from .quadrotor import Quadrotor, steady_flight_attitude
+from .render import PlanarRenderer
 from .rotations import quat_to_rot, quat_to_rot_rows, rot_to_quat
 from .sensors import NavigationSensor, NavSolution, RadioLink
 from .sim import BulletWorld
+from .vision import (
+    CAMERA_OFFSET_B,
+    R_BC,
+    CameraModel,
+    TagDetection,
+    TagDetector,
+    TagFix,
+    TagLayout,
+    degrade,
+    motion_blur,
+    nested_tag_image,
+)
 
-OBSERVATION_MODES = ("state", "privileged")
+OBSERVATION_MODES = ("state", "vision", "privileged")
 ACTION_MODES = ("ctbr", "motors")
 OUTCOMES = ("captured", "crashed_ground", "crashed_platform", "crashed_mother", "hard_landing",
             "out_of_bounds", "timeout")
@@ -118,14 +133,37 @@ class AerialRecoveryEnv(gym.Env):
         self.observation_mode = observation
         self.action_mode = action
         self.render_mode = render_mode
-        self.layout: ObsLayout = STATE_LAYOUT if observation == "state" else PRIVILEGED_LAYOUT
-        self.observation_space = self.layout.space()
+        sc = self.scenario
+        if observation == "vision" and not sc.camera:
+            raise ValueError("observation='vision' needs the camera; do not set camera=False")
+        self.layout: ObsLayout = PRIVILEGED_LAYOUT if observation == "privileged" else STATE_LAYOUT
+        if observation == "vision":
+            n = sc.image_size
+            self.observation_space = spaces.Dict({
+                "state": self.layout.space(),
+                "image": spaces.Box(0, 255, shape=(n, n, 1), dtype=np.uint8)})
+        else:
+            self.observation_space = self.layout.space()
         self.action_space = spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
 
-        sc = self.scenario
         self.control_dt = 1.0 / sc.control_hz
         self.physics_dt = 1.0 / sc.physics_hz
-        self.world = BulletWorld(sc, self.child_params)
+        self.world = BulletWorld(sc, self.child_params,
+                                 renderer="egl" if sc.camera_renderer == "egl" else "tiny")
+        self.camera_model = CameraModel(sc.camera_resolution, sc.camera_resolution,
+                                        sc.camera_fov)
+        self.tag_layout = TagLayout(sc.platform_size)
+        if sc.camera:
+            # built once: the detector and the renderer are reused across steps and resets
+            self.detector = TagDetector(self.tag_layout, self.camera_model)
+            self._planar = (PlanarRenderer(self.camera_model.matrix, sc.camera_resolution,
+                                           sc.camera_resolution, airframe_boxes(),
+                                           platform_boxes(sc), sc.platform_size,
+                                           nested_tag_image())
+                            if sc.camera_renderer == "planar" else None)
+            self._projection = self.camera_model.projection_matrix()
+        else:
+            self._planar = None
         self.quad = Quadrotor(self.child_params)
         self._rest_height = self.child_params.half_extents[2]
         self.hover_action = np.array([2.0 * self.child_params.mass * GRAVITY
@@ -140,11 +178,12 @@ class AerialRecoveryEnv(gym.Env):
         return self.scenario.max_episode_steps
 
     def reset(self, *, seed: int | None = None,
-              options: dict[str, Any] | None = None) -> tuple[NDArray[np.float32], dict]:
+              options: dict[str, Any] | None = None) -> tuple[Any, dict]:
         super().reset(seed=seed)
         sc = self.scenario
-        seeds = self.np_random.integers(0, 2**63 - 1, size=4)
-        rng_mother, rng_nav, rng_radio, rng_start = (np.random.default_rng(int(s)) for s in seeds)
+        seeds = self.np_random.integers(0, 2**63 - 1, size=5)
+        rng_mother, rng_nav, rng_radio, rng_start, self._rng_camera = (
+            np.random.default_rng(int(s)) for s in seeds)
         self.t = 0.0
         self.steps = 0
         self.mother = MotherTrajectory(sc, rng_mother)
@@ -166,6 +205,13 @@ class AerialRecoveryEnv(gym.Env):
         self._read_truth()
         self._phi = self._potential()
         self.nav_solution = self._measure()
+        self.tag_fix: TagFix | None = None
+        self.tag_seen_last_frame = False
+        self.frames = 0
+        self.last_gray: NDArray[np.uint8] | None = None
+        self._image = np.zeros((sc.image_size, sc.image_size, 1), dtype=np.uint8)
+        self._next_frame = 0.0
+        self._camera_update()
         return self._observation(), {"time_s": 0.0}
 
     def _set_mother(self, ms: MotherState) -> None:
@@ -224,7 +270,7 @@ class AerialRecoveryEnv(gym.Env):
         self.nav_solution = self._measure()
 
     # ------------------------------------------------------------------------------------
-    def step(self, action: Any) -> tuple[NDArray[np.float32], float, bool, bool, dict]:
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
         if not self._started:
             raise RuntimeError("call reset() before step()")
         al = np.asarray(action, dtype=np.float64).reshape(-1).tolist()
@@ -252,6 +298,7 @@ class AerialRecoveryEnv(gym.Env):
         if self.outcome is None:
             self._check_bounds()
         self.nav_solution = self._measure()
+        self._camera_update()
 
         terms = self._reward_terms(a)
         reward = float(sum(terms.values()))
@@ -390,7 +437,67 @@ class AerialRecoveryEnv(gym.Env):
         return self.nav.measure(self.control_dt, self.true_p, self.true_v, self.true_r,
                                 self.true_omega_b)
 
-    def _observation(self) -> NDArray[np.float32]:
+    # ------------------------------------------------------------------------------------
+    def render_camera(self) -> NDArray[np.uint8]:
+        """The downward camera's full-resolution grayscale image of the true scene now,
+        before noise and blur (H, W) uint8."""
+        p_wc = self.true_p + self.true_r @ CAMERA_OFFSET_B
+        r_wc = self.true_r @ R_BC
+        if self._planar is not None:
+            p_wp, r_wp, _, _ = self.world.platform_pose()
+            # the mother's CoG pose follows from the platform link's (fixed offset along z)
+            return self._planar.render(p_wc, r_wc, p_wp - self.scenario.platform_height
+                                       * r_wp[:, 2], r_wp, p_wp, r_wp)
+        n = self.scenario.camera_resolution
+        view = self.camera_model.view_matrix(self.true_p, self.true_r)
+        rgb = self.world.render(n, n, view, self._projection)
+        return cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+
+    def grab_frame(self, rng: np.random.Generator | None = None
+                   ) -> tuple[NDArray[np.uint8], list[TagDetection]]:
+        """One camera frame of the true scene now, with the configured noise and motion
+        blur, and the detector's tags in it. Changes no environment state (``rng`` defaults
+        to a fixed-seed generator); the environment calls it at the camera rate."""
+        if not self.scenario.camera:
+            raise RuntimeError("the camera is off (camera=False)")
+        sc = self.scenario
+        rng = np.random.default_rng(0) if rng is None else rng
+        blur, angle = motion_blur(self.camera_model.fx, sc.camera_exposure_time,
+                                  self.true_omega_b)
+        gray = degrade(self.render_camera(), rng, sc.camera_noise, blur, angle)
+        return gray, self.detector.detect(gray)
+
+    def _camera_update(self) -> None:
+        """Take a frame if one is due: render, degrade, detect, and hold the newest fix."""
+        sc = self.scenario
+        if not sc.camera or self.t + 1e-9 < self._next_frame:
+            return
+        self._next_frame += 1.0 / sc.camera_rate_hz
+        rng = self._rng_camera
+        if sc.camera_dropout > 0.0 and rng.random() < sc.camera_dropout:
+            self.tag_seen_last_frame = False
+            return
+        gray, detections = self.grab_frame(rng)
+        self.last_gray = gray
+        self.frames += 1
+        best = TagDetector.best(detections)
+        self.tag_seen_last_frame = best is not None
+        if best is not None:
+            self.tag_fix = TagFix(self.t, best.level, best.position_b)
+        if self.observation_mode == "vision":
+            n = sc.image_size
+            small = cv2.resize(gray, (n, n), interpolation=cv2.INTER_AREA)
+            self._image = small.reshape(n, n, 1)
+
+    def _tag_values(self) -> dict[str, Any]:
+        fix = self.tag_fix
+        if fix is None:
+            return {"tag_detected": 0.0, "tag_position": np.zeros(3),
+                    "tag_age": NO_MESSAGE_AGE, "tag_level": 0.0}
+        return {"tag_detected": float(self.tag_seen_last_frame), "tag_position": fix.position_b,
+                "tag_age": self.t - fix.stamp, "tag_level": float(fix.level)}
+
+    def _observation(self) -> Any:
         if self.observation_mode == "privileged":
             ms = self.ms
             return self.layout.encode({
@@ -407,12 +514,15 @@ class AerialRecoveryEnv(gym.Env):
             rel, vel, age = np.zeros(3), np.zeros(3), NO_MESSAGE_AGE
         else:
             rel, vel, age = msg.position - nav.position, msg.velocity, self.t - msg.stamp
-        return self.layout.encode({
+        state = self.layout.encode({
             "position": nav.position, "velocity": nav.velocity,
             "rotation": nav.rotation.reshape(-1), "body_rate": nav.body_rate,
             "mother_relative_position": rel, "mother_velocity": vel, "radio_age": age,
-            "last_action": self.prev_action,
+            "last_action": self.prev_action, **self._tag_values(),
         })
+        if self.observation_mode == "vision":
+            return {"state": state, "image": self._image.copy()}
+        return state
 
     # ------------------------------------------------------------------------------------
     def _funnel_distance(self) -> float:

@@ -99,6 +99,14 @@ STATE_FIELDS = [
     ObsField("radio_age", 1, 1.0, NO_MESSAGE_AGE, "s",
              "age of that message (10 before the first one)", nonneg=True),
     ObsField("last_action", 4, 1.0, 1.0, "", "the previous action, as clipped"),
+    ObsField("tag_detected", 1, 1.0, 1.0, "", "1 if the latest camera frame decoded a tag",
+             nonneg=True),
+    ObsField("tag_position", 3, 10.0, 10.0, "m",
+             "platform centre relative to the CoG from the last detection, body frame"),
+    ObsField("tag_age", 1, 1.0, NO_MESSAGE_AGE, "s",
+             "age of that detection (10 before the first one)", nonneg=True),
+    ObsField("tag_level", 1, 1.0, 2.0, "", "tag used: 0 none yet, 1 outer, 2 inner",
+             nonneg=True),
 ]
 """What the onboard computer has: no ground truth."""
 

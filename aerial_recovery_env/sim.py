@@ -27,14 +27,12 @@ import numpy as np
 import pybullet as pb
 
 from .config import QuadrotorParams, Scenario
+from .geometry import GROUND_RGB, Box, airframe_boxes, platform_boxes
+from .vision import tag_assets
 
 MOTHER_CONTACT_MASS = 1000.0
 """Mass (kg) the contact solver sees for the mother; see the module docstring."""
 
-FUSELAGE_HALF = (0.8, 0.13, 0.13)
-WING_HALF = (0.25, 1.072, 0.02)  # span 2.144 m, Table 3
-PLATE_THICKNESS = 0.04
-RIM_THICKNESS = 0.04
 TAG_LINK = 1
 PLATFORM_LINK = 0
 
@@ -52,11 +50,15 @@ class Contact:
 class BulletWorld:
     """One PyBullet DIRECT client with the ground, the child and the mother."""
 
-    def __init__(self, scenario: Scenario, child: QuadrotorParams) -> None:
+    def __init__(self, scenario: Scenario, child: QuadrotorParams,
+                 renderer: str = "tiny") -> None:
         self.cid = pb.connect(pb.DIRECT)
         if self.cid < 0:
             raise RuntimeError("could not start a PyBullet DIRECT client")
         self.closed = False
+        self.renderer = pb.ER_TINY_RENDERER
+        if renderer == "egl":
+            self._load_egl()
         self.dt = 1.0 / scenario.physics_hz
         cid = self.cid
         pb.resetSimulation(physicsClientId=cid)
@@ -70,12 +72,28 @@ class BulletWorld:
         self.mother = self._make_mother(scenario)
         self._constraint: int | None = None
 
+    def _load_egl(self) -> None:
+        """Hardware rendering through PyBullet's EGL plugin (same images in distribution)."""
+        import pkgutil
+
+        loader = pkgutil.get_loader("eglRenderer")
+        plugin = -1
+        if loader is not None:
+            plugin = pb.loadPlugin(loader.get_filename(), "_eglRendererPlugin",
+                                   physicsClientId=self.cid)
+        if plugin < 0:
+            pb.disconnect(physicsClientId=self.cid)
+            self.closed = True
+            raise RuntimeError("renderer='egl' needs PyBullet's eglRenderer plugin and an EGL "
+                               "driver; none was found here. Use renderer='tiny' (CPU).")
+        self.renderer = pb.ER_BULLET_HARDWARE_OPENGL
+
     # --- construction --------------------------------------------------------------------
     def _make_ground(self) -> int:
         cid = self.cid
         col = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=cid)
         vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[300.0, 300.0, 0.001],
-                                   rgbaColor=[0.42, 0.55, 0.35, 1.0], physicsClientId=cid)
+                                   rgbaColor=[*GROUND_RGB, 1.0], physicsClientId=cid)
         body = pb.createMultiBody(0.0, col, vis, basePosition=[0, 0, 0], physicsClientId=cid)
         pb.changeDynamics(body, -1, lateralFriction=0.9, restitution=0.0, physicsClientId=cid)
         return body
@@ -111,31 +129,22 @@ class BulletWorld:
 
     def _make_mother(self, sc: Scenario) -> int:
         cid = self.cid
-        base_col = pb.createCollisionShapeArray(
-            shapeTypes=[pb.GEOM_BOX, pb.GEOM_BOX], halfExtents=[FUSELAGE_HALF, WING_HALF],
-            collisionFramePositions=[[0, 0, 0], [0.05, 0, 0.0]], physicsClientId=cid)
-        base_vis = pb.createVisualShapeArray(
-            shapeTypes=[pb.GEOM_BOX, pb.GEOM_BOX], halfExtents=[FUSELAGE_HALF, WING_HALF],
-            visualFramePositions=[[0, 0, 0], [0.05, 0, 0.0]],
-            rgbaColors=[[0.85, 0.85, 0.88, 1], [0.7, 0.72, 0.78, 1]], physicsClientId=cid)
-        half = sc.platform_size / 2.0
-        plate_z = -PLATE_THICKNESS / 2.0  # link frame = platform frame P: top of plate at z=0
-        rim_z = sc.platform_rim / 2.0
-        rim_h = max(sc.platform_rim / 2.0, 1e-3)
-        t = RIM_THICKNESS / 2.0
-        boxes = [[half, half, PLATE_THICKNESS / 2.0],
-                 [half + 2 * t, t, rim_h], [half + 2 * t, t, rim_h],
-                 [t, half, rim_h], [t, half, rim_h]]
-        frames = [[0, 0, plate_z], [0, half + t, rim_z], [0, -half - t, rim_z],
-                  [half + t, 0, rim_z], [-half - t, 0, rim_z]]
-        plat_col = pb.createCollisionShapeArray(
-            shapeTypes=[pb.GEOM_BOX] * 5, halfExtents=boxes, collisionFramePositions=frames,
-            physicsClientId=cid)
-        plat_vis = pb.createVisualShapeArray(
-            shapeTypes=[pb.GEOM_BOX] * 5, halfExtents=boxes, visualFramePositions=frames,
-            rgbaColors=[[0.55, 0.55, 0.58, 1]] + [[0.9, 0.45, 0.1, 1]] * 4, physicsClientId=cid)
-        # a visual-only quad a hair above the plate that carries the tag texture
-        tag_vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[half * 0.95, half * 0.95, 1e-3],
+
+        def shapes(boxes: list[Box]) -> tuple[int, int]:
+            kw = dict(shapeTypes=[pb.GEOM_BOX] * len(boxes),
+                      halfExtents=[list(b.half) for b in boxes], physicsClientId=cid)
+            col = pb.createCollisionShapeArray(
+                collisionFramePositions=[list(b.center) for b in boxes], **kw)
+            vis = pb.createVisualShapeArray(
+                visualFramePositions=[list(b.center) for b in boxes],
+                rgbaColors=[[*b.rgb, 1.0] for b in boxes], **kw)
+            return col, vis
+
+        base_col, base_vis = shapes(airframe_boxes())
+        plat_col, plat_vis = shapes(platform_boxes(sc))
+        # a visual-only quad a hair above the plate that carries the nested-tag texture
+        texture_path, mesh_path = tag_assets(sc.platform_size)
+        tag_vis = pb.createVisualShape(pb.GEOM_MESH, fileName=mesh_path, meshScale=[1, 1, 1],
                                        visualFramePosition=[0, 0, 1e-3],
                                        rgbaColor=[1, 1, 1, 1], physicsClientId=cid)
         body = pb.createMultiBody(
@@ -150,6 +159,10 @@ class BulletWorld:
         for link in (-1, PLATFORM_LINK, TAG_LINK):
             pb.changeDynamics(body, link, linearDamping=0.0, angularDamping=0.0,
                               lateralFriction=0.8, restitution=0.0, physicsClientId=cid)
+        # loaded once per client, never per episode
+        self.tag_texture = pb.loadTexture(texture_path, physicsClientId=cid)
+        pb.changeVisualShape(body, TAG_LINK, textureUniqueId=self.tag_texture,
+                             physicsClientId=cid)
         return body
 
     # --- state -----------------------------------------------------------------------------
@@ -248,11 +261,11 @@ class BulletWorld:
         return self._constraint is not None
 
     # --- rendering -------------------------------------------------------------------------
-    def render(self, width: int, height: int, view: list[float], projection: list[float],
-               renderer: int | None = None) -> np.ndarray:
+    def render(self, width: int, height: int, view: list[float],
+               projection: list[float]) -> np.ndarray:
         """RGB image (height, width, 3) uint8 through ``getCameraImage``."""
         img = pb.getCameraImage(width, height, viewMatrix=view, projectionMatrix=projection,
-                                renderer=pb.ER_TINY_RENDERER if renderer is None else renderer,
+                                renderer=self.renderer, shadow=0,
                                 flags=pb.ER_NO_SEGMENTATION_MASK, physicsClientId=self.cid)
         rgba = np.asarray(img[2], dtype=np.uint8).reshape(height, width, 4)
         return rgba[:, :, :3].copy()

@@ -1,0 +1,148 @@
+"""A fast renderer of what the downward camera sees. NumPy and OpenCV, no PyBullet.
+
+Why it exists: PyBullet's CPU TinyRenderer takes 20-50 ms for one 256 x 256 frame of this
+scene (measured by ``benchmarks/vision.py``), so a 30 Hz camera alone would hold the
+environment below real time. The downward camera's scene is a handful of planar faces: the
+ground, the platform floor with its tag texture, the rim walls and the mother's airframe
+boxes. This renderer draws exactly those faces, from the same geometry the PyBullet bodies are
+built from (:mod:`aerial_recovery_env.geometry`) and the simulator's poses, by perspective
+warping of the tag texture (one homography) and filling of the projected, near-plane-clipped
+solid faces back to front, with Lambert shading fitted to TinyRenderer's. A test checks that
+its images match TinyRenderer's and that the detector finds the same tags in both; choose
+``camera_renderer="tiny"`` (or ``"egl"`` with a GPU) to render through PyBullet instead.
+
+Not drawn: the child itself (it is behind the camera) and shadows (TinyRenderer draws none
+either with ``shadow=0``).
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from .geometry import GROUND_RGB, Box
+
+SKY_GREY = 178
+"""Background grey where a ray meets no surface (TinyRenderer's clear colour, grey)."""
+LIGHT_DIR = np.array([0.0, 0.0, 1.0])
+AMBIENT, DIFFUSE = 0.55, 0.385
+"""Shade = albedo * (AMBIENT + DIFFUSE * max(0, n . l)); fitted so an up-facing white surface
+renders 239 and the ground 116, as TinyRenderer does."""
+NEAR = 0.01
+
+
+def grey(rgb: tuple[float, float, float]) -> float:
+    return 0.299 * rgb[0] + 0.587 * rgb[1] + 0.114 * rgb[2]
+
+
+_FACES = [  # (axis, sign) of each box face's outward normal
+    (0, 1.0), (0, -1.0), (1, 1.0), (1, -1.0), (2, 1.0), (2, -1.0)]
+
+
+def _face_corners(box: Box, axis: int, sign: float) -> NDArray[np.float64]:
+    c, h = np.asarray(box.center), np.asarray(box.half)
+    u, v = [a for a in range(3) if a != axis]
+    out = []
+    for su, sv in ((1, 1), (-1, 1), (-1, -1), (1, -1)):
+        p = c.copy()
+        p[axis] += sign * h[axis]
+        p[u] += su * h[u]
+        p[v] += sv * h[v]
+        out.append(p)
+    return np.array(out)
+
+
+def _clip_near(poly_c: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Sutherland-Hodgman clip of a camera-frame polygon to z >= NEAR."""
+    out = []
+    n = len(poly_c)
+    for i in range(n):
+        a, b = poly_c[i], poly_c[(i + 1) % n]
+        ina, inb = a[2] >= NEAR, b[2] >= NEAR
+        if ina:
+            out.append(a)
+        if ina != inb:
+            t = (NEAR - a[2]) / (b[2] - a[2])
+            out.append(a + t * (b - a))
+    return np.array(out) if out else np.zeros((0, 3))
+
+
+class PlanarRenderer:
+    """Renders the downward camera's grayscale image of the ground, platform and airframe."""
+
+    def __init__(self, k: NDArray[np.float64], width: int, height: int,
+                 airframe: list[Box], platform: list[Box], platform_size: float,
+                 texture: NDArray[np.uint8]) -> None:
+        self.k = np.asarray(k, dtype=np.float64)
+        self.width, self.height = width, height
+        kinv = np.linalg.inv(self.k)
+        u, v = np.meshgrid(np.arange(width, dtype=np.float64),
+                           np.arange(height, dtype=np.float64))
+        self._rays_c = np.stack([u, v, np.ones_like(u)], axis=-1) @ kinv.T  # (H, W, 3)
+        self.airframe, self.platform = airframe, platform
+        self._ground = int(round(255 * grey(GROUND_RGB) * (AMBIENT + DIFFUSE)))
+        # texture pixel (col, row) -> platform plane (x_P, y_P): row 0 at +x (the nose),
+        # column 0 at +y, as the tag mesh's UVs lay it
+        n = texture.shape[0]
+        s, hs = platform_size / n, platform_size / 2.0
+        self._tex_to_plane = np.array([[0.0, -s, hs - 0.5 * s], [-s, 0.0, hs - 0.5 * s],
+                                       [0.0, 0.0, 1.0]])
+        self._texture = np.clip(texture.astype(np.float32) * (AMBIENT + DIFFUSE),
+                                0, 255).astype(np.uint8)
+        self._tex_mask = np.full(texture.shape, 255, dtype=np.uint8)
+
+    def render(self, p_wc: NDArray, r_wc: NDArray, p_wm: NDArray, r_wm: NDArray,
+               p_wp: NDArray, r_wp: NDArray) -> NDArray[np.uint8]:
+        """Image (H, W) uint8 from the camera at ``p_wc``, ``r_wc`` (R_WC, OpenCV axes), the
+        mother at ``p_wm``, ``r_wm`` and the platform frame at ``p_wp``, ``r_wp``."""
+        r_cw = r_wc.T
+        # background: the ground below the horizon, the sky above
+        dz = self._rays_c @ r_wc[2]
+        img = np.where((dz < 0.0) & (p_wc[2] > 0.0), self._ground, SKY_GREY).astype(np.uint8)
+        faces = []
+        for boxes, p_wf, r_wf in ((self.airframe, p_wm, r_wm), (self.platform, p_wp, r_wp)):
+            for box in boxes:
+                for axis, sign in _FACES:
+                    corners_w = _face_corners(box, axis, sign) @ r_wf.T + p_wf
+                    normal_w = r_wf[:, axis] * sign
+                    centre = corners_w.mean(axis=0)
+                    if normal_w @ (p_wc - centre) <= 0.0:
+                        continue  # back face
+                    textured = box.textured_top and axis == 2 and sign > 0
+                    shade = 255.0 * grey(box.rgb) * (
+                        AMBIENT + DIFFUSE * max(0.0, float(normal_w @ LIGHT_DIR)))
+                    faces.append((float(np.linalg.norm(centre - p_wc)), corners_w, shade,
+                                  textured))
+        faces.sort(key=lambda f: -f[0])  # painter's algorithm: far to near
+        for _, corners_w, shade, textured in faces:
+            poly_c = _clip_near((corners_w - p_wc) @ r_cw.T)
+            if len(poly_c) < 3:
+                continue
+            uv = poly_c @ self.k.T
+            uv = uv[:, :2] / uv[:, 2:3]
+            if textured:
+                self._draw_texture(img, r_cw, p_wc, p_wp, r_wp, uv, len(poly_c) != 4
+                                   or not np.all(((corners_w - p_wc) @ r_cw.T)[:, 2] >= NEAR))
+            else:
+                pts = np.round(uv * 16.0).astype(np.int32)
+                cv2.fillConvexPoly(img, pts, int(round(shade)), lineType=cv2.LINE_AA, shift=4)
+        return img
+
+    def _draw_texture(self, img: NDArray[np.uint8], r_cw: NDArray, p_wc: NDArray,
+                      p_wp: NDArray, r_wp: NDArray, uv: NDArray, clipped: bool) -> None:
+        # homography texture -> image: K [r1 r2 t] A, with [r1 r2 t] the platform plane in C
+        r_cp = r_cw @ r_wp
+        t_cp = r_cw @ (p_wp - p_wc)
+        h = self.k @ np.column_stack([r_cp[:, 0], r_cp[:, 1], t_cp]) @ self._tex_to_plane
+        size = (self.width, self.height)
+        if not clipped:
+            # every point of the floor is in front of the camera: pixels whose ray misses
+            # the texture keep what is under them
+            cv2.warpPerspective(self._texture, h, size, dst=img, flags=cv2.INTER_LINEAR,
+                                borderMode=cv2.BORDER_TRANSPARENT)
+            return
+        warped = cv2.warpPerspective(self._texture, h, size, flags=cv2.INTER_LINEAR)
+        mask = np.zeros_like(img)
+        cv2.fillConvexPoly(mask, np.round(uv * 16.0).astype(np.int32), 255, shift=4)
+        np.copyto(img, warped, where=mask > 0)

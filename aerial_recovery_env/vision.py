@@ -19,8 +19,8 @@ first use and cached on disk (nothing is downloaded).
 **Detection**: ``pupil-apriltags`` (the AprilTag 3 library) finds the tags in the
 full-resolution image; the pose of each comes from its four corners through OpenCV's
 ``solvePnP`` with the planar-square IPPE solver, each of its two solutions refined by
-Levenberg-Marquardt, keeping the lower reprojection error, so the error is the image's: pixel quantisation, range, viewing angle and the
-planar pose ambiguity.
+Levenberg-Marquardt, keeping the lower reprojection error, so the error is the image's:
+pixel quantisation, range, viewing angle and the planar pose ambiguity.
 """
 
 from __future__ import annotations

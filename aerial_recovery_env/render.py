@@ -80,7 +80,8 @@ class PlanarRenderer:
         u, v = np.meshgrid(np.arange(width, dtype=np.float64),
                            np.arange(height, dtype=np.float64))
         self._rays_c = np.stack([u, v, np.ones_like(u)], axis=-1) @ kinv.T  # (H, W, 3)
-        self.airframe, self.platform = airframe, platform
+        # every face of every box, in its part's frame, built once
+        self._parts = [self._faces_of(airframe), self._faces_of(platform)]
         self._ground = int(round(255 * grey(GROUND_RGB) * (AMBIENT + DIFFUSE)))
         # texture pixel (col, row) -> platform plane (x_P, y_P): row 0 at +x (the nose),
         # column 0 at +y, as the tag mesh's UVs lay it
@@ -92,6 +93,19 @@ class PlanarRenderer:
                                 0, 255).astype(np.uint8)
         self._tex_mask = np.full(texture.shape, 255, dtype=np.uint8)
 
+    @staticmethod
+    def _faces_of(boxes: list[Box]) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+        corners, normals, albedo, textured = [], [], [], []
+        for box in boxes:
+            for axis, sign in _FACES:
+                corners.append(_face_corners(box, axis, sign))
+                n = np.zeros(3)
+                n[axis] = sign
+                normals.append(n)
+                albedo.append(255.0 * grey(box.rgb))
+                textured.append(box.textured_top and axis == 2 and sign > 0)
+        return (np.array(corners), np.array(normals), np.array(albedo), np.array(textured))
+
     def render(self, p_wc: NDArray, r_wc: NDArray, p_wm: NDArray, r_wm: NDArray,
                p_wp: NDArray, r_wp: NDArray) -> NDArray[np.uint8]:
         """Image (H, W) uint8 from the camera at ``p_wc``, ``r_wc`` (R_WC, OpenCV axes), the
@@ -101,19 +115,17 @@ class PlanarRenderer:
         dz = self._rays_c @ r_wc[2]
         img = np.where((dz < 0.0) & (p_wc[2] > 0.0), self._ground, SKY_GREY).astype(np.uint8)
         faces = []
-        for boxes, p_wf, r_wf in ((self.airframe, p_wm, r_wm), (self.platform, p_wp, r_wp)):
-            for box in boxes:
-                for axis, sign in _FACES:
-                    corners_w = _face_corners(box, axis, sign) @ r_wf.T + p_wf
-                    normal_w = r_wf[:, axis] * sign
-                    centre = corners_w.mean(axis=0)
-                    if normal_w @ (p_wc - centre) <= 0.0:
-                        continue  # back face
-                    textured = box.textured_top and axis == 2 and sign > 0
-                    shade = 255.0 * grey(box.rgb) * (
-                        AMBIENT + DIFFUSE * max(0.0, float(normal_w @ LIGHT_DIR)))
-                    faces.append((float(np.linalg.norm(centre - p_wc)), corners_w, shade,
-                                  textured))
+        for (corners, normals, albedo, textured), p_wf, r_wf in zip(
+                self._parts, (p_wm, p_wp), (r_wm, r_wp)):
+            corners_w = corners @ r_wf.T + p_wf          # (F, 4, 3)
+            normals_w = normals @ r_wf.T                  # (F, 3)
+            centres = corners_w.mean(axis=1)
+            to_cam = p_wc - centres
+            front = np.einsum("ij,ij->i", normals_w, to_cam) > 0.0  # back faces culled
+            shade = albedo * (AMBIENT + DIFFUSE * np.maximum(0.0, normals_w @ LIGHT_DIR))
+            dist = np.linalg.norm(to_cam, axis=1)
+            for i in np.flatnonzero(front):
+                faces.append((float(dist[i]), corners_w[i], float(shade[i]), bool(textured[i])))
         faces.sort(key=lambda f: -f[0])  # painter's algorithm: far to near
         for _, corners_w, shade, textured in faces:
             poly_c = _clip_near((corners_w - p_wc) @ r_cw.T)

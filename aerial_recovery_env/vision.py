@@ -30,6 +30,7 @@ import os
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -211,16 +212,49 @@ class TagDetection:
         return R_BC @ self.position_c + CAMERA_OFFSET_B
 
 
+_DETECTORS: dict[tuple, Any] = {}
+
+
+def _shared_detector(quad_decimate: float, quad_sigma: float) -> Any:
+    """One pupil-apriltags detector per setting for the whole process.
+
+    pupil-apriltags 1.0.4 frees the tag family before the detector that still points into it
+    in ``Detector.__del__``, which segfaults at random (pupil-labs/apriltags issues #46, #52).
+    The subclass frees them in the right order, and sharing one detector per setting means
+    environments never create or destroy one per episode.
+    """
+    key = (quad_decimate, quad_sigma)
+    if key not in _DETECTORS:
+        from pupil_apriltags import Detector
+
+        class _SafeDetector(Detector):
+            def __del__(self) -> None:
+                ptr = getattr(self, "tag_detector_ptr", None)
+                if ptr is None:
+                    return
+                self.tag_detector_ptr = None
+                self.libc.apriltag_detector_destroy.restype = None
+                self.libc.apriltag_detector_destroy(ptr)
+                for tf in self.tag_families.values():
+                    self.libc.tag36h11_destroy.restype = None
+                    self.libc.tag36h11_destroy(tf)
+
+        _DETECTORS[key] = _SafeDetector(families=TAG_FAMILY, nthreads=1,
+                                        quad_decimate=quad_decimate, quad_sigma=quad_sigma,
+                                        refine_edges=True, decode_sharpening=0.25)
+    return _DETECTORS[key]
+
+
 class TagDetector:
     """pupil-apriltags detector plus IPPE pose, reused across frames and episodes."""
 
     def __init__(self, layout: TagLayout, camera: CameraModel, quad_decimate: float = 1.0) -> None:
-        from pupil_apriltags import Detector
-
         self.layout = layout
         self.camera = camera
-        self._detector = Detector(families=TAG_FAMILY, nthreads=1, quad_decimate=quad_decimate,
-                                  quad_sigma=0.0, refine_edges=True, decode_sharpening=0.25)
+        # quad_sigma: a 0.8 px Gaussian before quad finding keeps sensor noise from spawning
+        # thousands of candidate quads (5 ms -> 1.5 ms a frame at 2 grey levels of noise);
+        # decoding still reads the unblurred image
+        self._detector = _shared_detector(quad_decimate, 0.8)
         self._k = camera.matrix
         self._objects = {tid: self._object_points(layout.size_of(tid))
                          for tid in (OUTER_ID, INNER_ID)}
@@ -283,8 +317,10 @@ def degrade(gray: NDArray[np.uint8], rng: np.random.Generator, noise_std: float,
             k[int(round(c + s * dy)) % n, int(round(c + s * dx)) % n] += 1.0
         img = cv2.filter2D(img, -1, k / k.sum())
     if noise_std > 0.0:
-        noisy = img.astype(np.float32) + rng.normal(0.0, noise_std, size=img.shape)
-        img = np.clip(noisy, 0, 255).astype(np.uint8)
+        noisy = rng.standard_normal(img.shape, dtype=np.float32)
+        noisy *= noise_std
+        noisy += img
+        img = np.clip(noisy, 0.0, 255.0, out=noisy).astype(np.uint8)
     return img
 
 

@@ -1,6 +1,7 @@
 """Environment throughput: steps per second and real-time factor on one core.
 
     python benchmarks/env_throughput.py [--steps 3000] [--repeats 5] [--observation state]
+                                        [--set camera=False]
 
 Each repeat runs ``--steps`` control steps of ``gymnasium.make("AerialRecovery-v0", ...)`` (all
 the default wrappers) with a hover-thrust action plus small random body rates, resetting when
@@ -51,12 +52,24 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="scenario override, e.g. camera=False (repeatable)")
     args = ap.parse_args()
-    print(f"{'scenario':20s} {'obs':8s} {'ctrl/phys Hz':>12s} {'steps/s':>9s} "
+    extra = {}
+    for item in args.set:
+        key, _, value = item.partition("=")
+        extra[key] = {"True": True, "False": False}.get(value, value)
+        if isinstance(extra[key], str):
+            try:
+                extra[key] = float(value) if "." in value else int(value)
+            except ValueError:
+                pass
+    label = args.observation + ("" if not args.set else " " + ",".join(args.set))
+    print(f"{'scenario':20s} {'obs / settings':24s} {'ctrl/phys Hz':>12s} {'steps/s':>9s} "
           f"{'RTF':>7s} {'RTF min-max':>14s}")
     for name in args.scenarios.split(","):
-        r = run(name, args.observation, args.steps, args.repeats, args.seed, {})
-        print(f"{name:20s} {args.observation:8s} {r['control_hz']:>5d}/{r['physics_hz']:<6d} "
+        r = run(name, args.observation, args.steps, args.repeats, args.seed, extra)
+        print(f"{name:20s} {label:24s} {r['control_hz']:>5d}/{r['physics_hz']:<6d} "
               f"{statistics.median(r['sps']):9.0f} {statistics.median(r['rtf']):7.1f} "
               f"{min(r['rtf']):6.1f}-{max(r['rtf']):<6.1f}")
 

@@ -1,0 +1,197 @@
+"""Kalman filter on the platform's state, and the paper's trajectory prediction (eqs 24-26).
+
+Per axis the state is ``[p, v, a, j, b]``: the platform centre's position, velocity,
+acceleration and jerk under a constant-jerk model (the paper's), plus ``b``, the offset of the
+radio-link position from the child's own navigation frame. The three axes are independent and
+share one model, so the filter runs them side by side (state (5, 3), covariance (3, 5, 5)).
+
+Why the offset state: the radio position is the mother's GPS, the child's position is its own
+GPS, and each drifts by some 0.15 m (SPEC section 5); the difference is a slowly varying bias
+the paper does not model. The tag, seen from the child, measures the platform directly in the
+child's navigation frame (its own position plus the camera's relative vector), which is the
+frame the controller flies in. So the filter estimates the platform in that frame: vision
+measures ``p``, the radio measures ``p + b``. Before the tag is seen ``b`` keeps its prior and
+the radio carries ``p``; once the tag is seen ``b`` becomes observable and the radio's drift
+stops leaking into the landing.
+
+Latency: a measurement taken ``tau`` seconds ago is compared with the current state
+propagated back by the model, ``p(t - tau) = p - v tau + a tau^2/2 - j tau^3/6`` (and likewise
+for the velocity), the standard way to fuse a delayed measurement without a state history.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+N = 5  # p, v, a, j, b
+
+
+@dataclass(frozen=True)
+class KalmanConfig:
+    """Noise model of :class:`PlatformKalmanFilter` (SI units, per axis)."""
+
+    snap_psd: float = 0.05
+    """Power spectral density of the white snap driving the jerk (m^2/s^7)."""
+    bias_psd: float = 1e-3
+    """PSD of the random walk of the radio offset (m^2/s)."""
+    radio_position_std: float = 0.12
+    """Radio position error (m): the two GPSs' fast errors, inflated for their correlation."""
+    radio_velocity_std: float = 0.08
+    """Radio velocity error (m/s)."""
+    vision_std_floor: float = 0.03
+    """Vision position error at zero range (m)."""
+    vision_std_per_m: float = 0.015
+    """Vision position error growth with range (m per m)."""
+    initial_position_std: float = 5.0
+    initial_velocity_std: float = 3.0
+    initial_acceleration_std: float = 2.0
+    initial_jerk_std: float = 1.0
+    initial_bias_std: float = 0.3
+
+
+def transition(dt: float) -> FloatArray:
+    """Constant-jerk transition for ``[p, v, a, j, b]`` over ``dt`` (the paper's eqs 24-26)."""
+    f = np.eye(N)
+    f[0, 1], f[0, 2], f[0, 3] = dt, dt**2 / 2, dt**3 / 6
+    f[1, 2], f[1, 3] = dt, dt**2 / 2
+    f[2, 3] = dt
+    return f
+
+
+def process_noise(dt: float, snap_psd: float, bias_psd: float) -> FloatArray:
+    """Discrete process noise of white snap (continuous PSD ``snap_psd``) on the jerk chain
+    and a random walk of PSD ``bias_psd`` on the offset."""
+    q = np.zeros((N, N))
+    # integral of Phi(s) G G^T Phi(s)^T over [0, dt] for G = e_j
+    powers = np.array([3, 2, 1, 0])  # p ~ s^3/6, v ~ s^2/2, a ~ s, j ~ 1
+    fact = np.array([6.0, 2.0, 1.0, 1.0])
+    for i in range(4):
+        for k in range(4):
+            e = powers[i] + powers[k]
+            q[i, k] = snap_psd * dt ** (e + 1) / ((e + 1) * fact[i] * fact[k])
+    q[4, 4] = bias_psd * dt
+    return q
+
+
+def delayed_row(tau: float, derivative: int) -> FloatArray:
+    """Measurement row for the position (0) or velocity (1) as it was ``tau`` seconds ago."""
+    if derivative == 0:
+        return np.array([1.0, -tau, tau**2 / 2, -(tau**3) / 6, 0.0])
+    return np.array([0.0, 1.0, -tau, tau**2 / 2, 0.0])
+
+
+class PlatformKalmanFilter:
+    """Constant-jerk Kalman filter of the platform centre, fusing radio and vision."""
+
+    def __init__(self, config: KalmanConfig | None = None) -> None:
+        self.config = config or KalmanConfig()
+        self.x = np.zeros((N, 3))
+        self.p = np.zeros((3, N, N))
+        self.initialised = False
+        self.vision_seen = False
+        self._dt = -1.0
+        self._f = np.eye(N)
+        self._q = np.zeros((N, N))
+
+    def reset(self) -> None:
+        self.__init__(self.config)
+
+    def initialise(self, position: FloatArray, velocity: FloatArray) -> None:
+        c = self.config
+        self.x[:] = 0.0
+        self.x[0], self.x[1] = position, velocity
+        d = np.array([c.initial_position_std, c.initial_velocity_std, c.initial_acceleration_std,
+                      c.initial_jerk_std, c.initial_bias_std]) ** 2
+        self.p[:] = np.diag(d)
+        self.initialised = True
+
+    def predict(self, dt: float) -> None:
+        if not self.initialised:
+            return
+        if dt != self._dt:
+            self._f = transition(dt)
+            self._q = process_noise(dt, self.config.snap_psd, self.config.bias_psd)
+            self._dt = dt
+        f = self._f
+        self.x = f @ self.x
+        self.p = f @ self.p @ f.T + self._q
+
+    def _update(self, h: FloatArray, z: FloatArray, var: float) -> FloatArray:
+        """Scalar-measurement update on each axis with row ``h`` (5,), values ``z`` (3,).
+        Returns the normalised innovation squared per axis."""
+        ph = self.p @ h                      # (3, 5)
+        s = ph @ h + var                     # (3,)
+        k = ph / s[:, None]                  # (3, 5)
+        innov = z - h @ self.x               # (3,)
+        self.x += k.T * innov
+        # Joseph form keeps P symmetric positive definite
+        i_kh = np.eye(N)[None] - k[:, :, None] * h[None, None, :]
+        self.p = i_kh @ self.p @ i_kh.transpose(0, 2, 1) + var * k[:, :, None] * k[:, None, :]
+        self.p = 0.5 * (self.p + self.p.transpose(0, 2, 1))
+        return innov**2 / s
+
+    def update_radio(self, position: FloatArray, velocity: FloatArray, age: float) -> None:
+        """Radio fix of the platform (m, m/s, in W) measured ``age`` seconds ago."""
+        if not self.initialised:
+            self.initialise(position, velocity)
+            return
+        c = self.config
+        h = delayed_row(age, 0)
+        h[4] = 1.0  # the radio position carries the GPS offset
+        self._update(h, position, c.radio_position_std**2)
+        self._update(delayed_row(age, 1), velocity, c.radio_velocity_std**2)
+
+    def update_vision(self, position: FloatArray, age: float, range_m: float) -> None:
+        """Tag fix of the platform centre (m, W, in the child's navigation frame), taken
+        ``age`` seconds ago at ``range_m`` metres. Ignored until the first radio message has
+        started the filter (a tag fix carries no velocity)."""
+        c = self.config
+        if not self.initialised:
+            return  # the radio starts the filter: vision alone knows no velocity
+        std = c.vision_std_floor + c.vision_std_per_m * range_m
+        self._update(delayed_row(age, 0), position, std**2)
+        self.vision_seen = True
+
+    # --- outputs ----------------------------------------------------------------------
+    @property
+    def position(self) -> FloatArray:
+        return self.x[0].copy()
+
+    @property
+    def velocity(self) -> FloatArray:
+        return self.x[1].copy()
+
+    @property
+    def acceleration(self) -> FloatArray:
+        return self.x[2].copy()
+
+    @property
+    def jerk(self) -> FloatArray:
+        return self.x[3].copy()
+
+    @property
+    def radio_offset(self) -> FloatArray:
+        return self.x[4].copy()
+
+    @property
+    def covariance(self) -> FloatArray:
+        """(3, 5, 5): per axis, over ``[p, v, a, j, b]``."""
+        return self.p.copy()
+
+
+def predict_trajectory(p: FloatArray, v: FloatArray, a: FloatArray, j: FloatArray, dt: float,
+                       steps: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The paper's eqs 24-26 iterated ``steps`` times: positions, velocities and
+    accelerations at ``dt, 2 dt, ...`` ahead, each of shape (steps, 3)."""
+    ps, vs, as_ = np.empty((steps, 3)), np.empty((steps, 3)), np.empty((steps, 3))
+    p, v, a = np.array(p, dtype=float), np.array(v, dtype=float), np.array(a, dtype=float)
+    for k in range(steps):
+        p = p + v * dt + a * dt**2 / 2 + j * dt**3 / 6
+        v = v + a * dt + j * dt**2 / 2
+        a = a + j * dt
+        ps[k], vs[k], as_[k] = p, v, a
+    return ps, vs, as_

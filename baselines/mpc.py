@@ -1,0 +1,288 @@
+"""The linear MPC trajectory generator (paper section 3.3, Table 2), solved with OSQP.
+
+Three decoupled axes, each a triple integrator with state ``[p, v, a]`` and jerk input,
+sampled at ``dt``::
+
+    x_{k+1} = A x_k + B u_k,  A = [[1, dt, dt^2/2], [0, 1, dt], [0, 0, 1]],
+                              B = [dt^3/6, dt^2/2, dt]
+
+    minimise  sum_{k=1..T} e_k' Q e_k + sum_{k=0..T-1} u_k' P u_k    (e_T weighted by Q_final)
+    s.t.      |u_k| <= u_max,  |u_k - u_{k-1}| <= S (u_{-1}: the input applied last step),
+              |v_k| <= v_max,  |a_k| <= a_max   (k = 1..T; the start state is given)
+
+Reading of the paper's Q = diag(6000, 3000, 1800): the weights of the position, velocity and
+acceleration errors of each axis against the reference trajectory (the paper does not say).
+
+The sparse QP over ``z = [x_0..x_T (all axes), u_0..u_{T-1} (all axes)]`` is built once;
+each step only the vectors change (start state, reference, previous input) and OSQP is
+warm-started from the last solution. A solve that does not end ``solved`` is counted in
+:attr:`MPCGenerator.failures` and its output is never used: the generator falls back to the
+tail of its last good plan (or, without one, to holding the jerk), clipped to the bounds.
+
+The generator runs its own closed-loop simulation of the model (the paper's Fig 8): the state
+it hands the tracking controller is the model's next state under the first planned input, not
+the measured state. It resynchronises to the measured state when the two drift further apart
+than :attr:`MPCConfig.resync_distance` (the paper is silent on this; a take-off from rest or a
+tag-loss climb can otherwise leave the model far from the vehicle).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class MPCConfig:
+    """Table 2 of the paper."""
+
+    dt: float = 0.01
+    horizon: int = 40
+    q: tuple[float, float, float] = (6000.0, 3000.0, 1800.0)
+    q_final: tuple[float, float, float] = (6000.0, 3000.0, 1800.0)
+    p: tuple[float, float, float] = (5.0, 5.0, 5.0)
+    """Input (jerk) weight of the x, y and z axes."""
+    s: tuple[float, float, float] = (0.1, 0.1, 0.1)
+    """Largest jerk change per step (m/s^3) of each axis."""
+    u_max: tuple[float, float, float] = (12.0, 12.0, 5.0)
+    """Jerk bound (m/s^3) of each axis."""
+    a_max: float = 12.0
+    v_max: float = 20.0
+    resync_distance: float = 2.0
+    """Model-to-vehicle position gap (m) beyond which the model restarts from the vehicle."""
+    eps: float = 1e-4
+    """OSQP absolute and relative tolerance."""
+    max_iter: int = 20000
+    extra: dict = field(default_factory=dict)
+    """Further OSQP settings."""
+
+
+def model_matrices(dt: float) -> tuple[FloatArray, FloatArray]:
+    a = np.array([[1.0, dt, dt**2 / 2], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
+    b = np.array([dt**3 / 6, dt**2 / 2, dt])
+    return a, b
+
+
+@dataclass
+class MPCOutput:
+    """The generator's reference for the tracking controller (all (3,) in W)."""
+
+    position: FloatArray
+    velocity: FloatArray
+    acceleration: FloatArray
+    jerk: FloatArray
+    solved: bool
+
+
+class MPCGenerator:
+    """OSQP MPC over three axes with its own model state."""
+
+    def __init__(self, config: MPCConfig | None = None) -> None:
+        self.cfg = c = config or MPCConfig()
+        t = c.horizon
+        self.nx = 3 * 3 * (t + 1)   # 3 axes x 3 states x (T+1)
+        self.nu = 3 * t
+        self.a_mat, self.b_vec = model_matrices(c.dt)
+        # named slices of the stacked decision vector
+        self.x_slice = slice(0, self.nx)
+        self.u_slice = slice(self.nx, self.nx + self.nu)
+        self._build()
+        self.reset()
+
+    # index helpers: state (axis i, step k, component s), input (axis i, step k)
+    def xi(self, axis: int, k: int, comp: int) -> int:
+        return (k * 3 + axis) * 3 + comp
+
+    def ui(self, axis: int, k: int) -> int:
+        return self.nx + k * 3 + axis
+
+    def _build(self) -> None:
+        c, t = self.cfg, self.cfg.horizon
+        n = self.nx + self.nu
+        # cost
+        diag = np.zeros(n)
+        for k in range(1, t + 1):
+            w = c.q_final if k == t else c.q
+            for i in range(3):
+                for s in range(3):
+                    diag[self.xi(i, k, s)] = w[s]
+        for k in range(t):
+            for i in range(3):
+                diag[self.ui(i, k)] = c.p[i]
+        self._q_diag = diag
+        self._ref_idx = np.array([[[self.xi(i, k, s) for s in range(3)] for i in range(3)]
+                                  for k in range(1, t + 1)])
+        self._ref_w = -2.0 * diag[self._ref_idx]
+        p_mat = sp.diags(2.0 * diag).tocsc()
+        rows, cols, vals = [], [], []
+        lo, hi = [], []
+        r = 0
+        # initial state: x_0 = x_init (rows 0..8)
+        self.init_rows = slice(0, 9)
+        for i in range(3):
+            for s in range(3):
+                rows.append(r)
+                cols.append(self.xi(i, 0, s))
+                vals.append(1.0)
+                lo.append(0.0)
+                hi.append(0.0)
+                r += 1
+        # dynamics: x_{k+1} - A x_k - B u_k = 0
+        for k in range(t):
+            for i in range(3):
+                for s in range(3):
+                    rows.append(r)
+                    cols.append(self.xi(i, k + 1, s))
+                    vals.append(1.0)
+                    for s2 in range(3):
+                        if self.a_mat[s, s2] != 0.0:
+                            rows.append(r)
+                            cols.append(self.xi(i, k, s2))
+                            vals.append(-self.a_mat[s, s2])
+                    rows.append(r)
+                    cols.append(self.ui(i, k))
+                    vals.append(-self.b_vec[s])
+                    lo.append(0.0)
+                    hi.append(0.0)
+                    r += 1
+        # input bounds
+        for k in range(t):
+            for i in range(3):
+                rows.append(r)
+                cols.append(self.ui(i, k))
+                vals.append(1.0)
+                lo.append(-c.u_max[i])
+                hi.append(c.u_max[i])
+                r += 1
+        # input rate: u_0 - u_prev (rows below carry u_prev in their bounds), u_k - u_{k-1}
+        self.rate0_rows = slice(r, r + 3)
+        for i in range(3):
+            rows.append(r)
+            cols.append(self.ui(i, 0))
+            vals.append(1.0)
+            lo.append(-c.s[i])
+            hi.append(c.s[i])
+            r += 1
+        for k in range(1, t):
+            for i in range(3):
+                rows += [r, r]
+                cols += [self.ui(i, k), self.ui(i, k - 1)]
+                vals += [1.0, -1.0]
+                lo.append(-c.s[i])
+                hi.append(c.s[i])
+                r += 1
+        # state bounds on v and a for k = 1..T
+        for k in range(1, t + 1):
+            for i in range(3):
+                for s, bound in ((1, c.v_max), (2, c.a_max)):
+                    rows.append(r)
+                    cols.append(self.xi(i, k, s))
+                    vals.append(1.0)
+                    lo.append(-bound)
+                    hi.append(bound)
+                    r += 1
+        a_mat = sp.csc_matrix((vals, (rows, cols)), shape=(r, n))
+        self._l = np.array(lo)
+        self._u = np.array(hi)
+        self._s = np.asarray(c.s)
+        self._q = np.zeros(n)
+        self._solver = osqp.OSQP()
+        self._solver.setup(p_mat, self._q, a_mat, self._l, self._u, verbose=False,
+                           eps_abs=c.eps, eps_rel=c.eps, max_iter=c.max_iter, polishing=False,
+                           warm_starting=True, **c.extra)
+        self._p_mat, self._a_csc = p_mat, a_mat
+
+    # ------------------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Fresh episode: model state, counters and the solver's warm start, so an episode
+        never depends on the ones before it."""
+        self._solver.warm_start(x=np.zeros(self.nx + self.nu), y=np.zeros(len(self._l)))
+        self.failures = 0
+        self.solves = 0
+        self.last_status = "unsolved"
+        self.state = np.zeros((3, 3))   # model state per axis [p, v, a]
+        self.u_prev = np.zeros(3)
+        self.started = False
+        self._plan: FloatArray | None = None  # last good input plan (T, 3)
+
+    def sync(self, position: FloatArray, velocity: FloatArray, acceleration: FloatArray) -> None:
+        """Restart the model from the vehicle's state (bounds respected)."""
+        c = self.cfg
+        self.state[:, 0] = position
+        self.state[:, 1] = np.clip(velocity, -c.v_max, c.v_max)
+        self.state[:, 2] = np.clip(acceleration, -c.a_max, c.a_max)
+        self.u_prev[:] = 0.0
+        self._plan = None
+        self.started = True
+
+    def solve(self, ref_p: FloatArray, ref_v: FloatArray, ref_a: FloatArray,
+              x0: FloatArray | None = None) -> tuple[bool, FloatArray]:
+        """Solve from ``x0`` (3 axes x [p, v, a]; default: the model state) towards the
+        reference over the horizon (each (T, 3): steps 1..T). Returns ``(solved, plan)``
+        with the input plan (T, 3); ``plan`` is the solver's output only when solved."""
+        t = self.cfg.horizon
+        x0 = (self.state if x0 is None else np.asarray(x0, dtype=float)).copy()
+        # solve in positions relative to the start: the model is translation invariant and
+        # OSQP's tolerances are relative to the size of the data, so 80 m of absolute
+        # position would cost decimetres of accuracy
+        origin = x0[:, 0].copy()
+        x0[:, 0] = 0.0
+        ref = np.stack([np.asarray(ref_p) - origin, ref_v, ref_a], axis=-1)  # (T, 3, 3)
+        q = self._q
+        q[self._ref_idx] = self._ref_w * ref
+        self._l[self.init_rows] = x0.reshape(-1)
+        self._u[self.init_rows] = x0.reshape(-1)
+        self._l[self.rate0_rows] = self.u_prev - self._s
+        self._u[self.rate0_rows] = self.u_prev + self._s
+        self._solver.update(q=q, l=self._l, u=self._u)
+        res = self._solver.solve()
+        self.solves += 1
+        ok = res.info.status_val == osqp.SolverStatus.OSQP_SOLVED
+        self.last_status = res.info.status
+        if not ok:
+            self.failures += 1
+            return False, np.zeros((t, 3))
+        return True, res.x[self.u_slice].reshape(t, 3)
+
+    def step(self, ref_p: FloatArray, ref_v: FloatArray, ref_a: FloatArray,
+             measured_p: FloatArray, measured_v: FloatArray,
+             measured_a: FloatArray) -> MPCOutput:
+        """One 100 Hz step: solve, advance the model by the first input, return the
+        model's next state as the tracking reference."""
+        c = self.cfg
+        if not self.started or np.linalg.norm(self.state[:, 0] - measured_p) > c.resync_distance:
+            self.sync(measured_p, measured_v, measured_a)
+        ok, plan = self.solve(ref_p, ref_v, ref_a)
+        if ok:
+            self._plan = plan
+            u = plan[0]
+        else:
+            # fall back on the last good plan, shifted; never on a failed solution
+            if self._plan is not None and len(self._plan) > 1:
+                self._plan = self._plan[1:]
+                u = self._plan[0]
+            else:
+                u = self.u_prev.copy()
+            u = np.clip(u, self.u_prev - self._s, self.u_prev + self._s)
+            u = np.clip(u, -np.asarray(c.u_max), np.asarray(c.u_max))
+        x = self.state
+        x_next = x @ self.a_mat.T + np.outer(u, self.b_vec)
+        x_next[:, 1] = np.clip(x_next[:, 1], -c.v_max, c.v_max)
+        x_next[:, 2] = np.clip(x_next[:, 2], -c.a_max, c.a_max)
+        self.state = x_next
+        self.u_prev = u.copy()
+        return MPCOutput(x_next[:, 0].copy(), x_next[:, 1].copy(), x_next[:, 2].copy(),
+                         u.copy(), ok)
+
+    def rollout(self, x0: FloatArray, plan: FloatArray) -> FloatArray:
+        """Model states (T+1, 3 axes, 3) under an input plan (T, 3) from ``x0`` (3, 3)."""
+        xs = [np.asarray(x0, dtype=float)]
+        for u in plan:
+            xs.append(xs[-1] @ self.a_mat.T + np.outer(u, self.b_vec))
+        return np.array(xs)

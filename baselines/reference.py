@@ -1,0 +1,352 @@
+"""The paper's pipeline as a policy: filter, prediction, MPC, tracking, landing state machine.
+
+:class:`ReferencePolicy` has Stable-Baselines3's ``predict`` signature, so the same
+``evaluate_policy`` (and this project's evaluation harness) scores it and a learned agent alike.
+It is built from the environment's documented static configuration (rates, safe height,
+platform offset, child mass and drag: :class:`PolicyConfig`) and reads nothing but the
+observation, decoded through the environment's published layout: no ground truth, no reach
+into the simulator.
+
+Every 100 Hz step (the paper's rates):
+
+1. new radio message (its age dropped) -> Kalman update with the platform position (mother
+   position plus the platform's height above her CoG) and velocity, at its age;
+   new tag fix (its age dropped) -> Kalman update with own position + R tag_position;
+2. prediction of the platform over the MPC horizon by eqs 24-26, the window shifted into the
+   future by a lead chosen from the estimated platform speed (hover or circling; see
+   :attr:`PolicyConfig.lead_circling` for why ours is 0 s), raised by the state machine's
+   height offset;
+3. MPC generator step (its own model state is the reference);
+4. SE(3) tracking with rotor-drag compensation -> ``ctbr`` action.
+
+**Landing state machine** (paper Fig 6): ``takeoff`` (climb to 1.5 m over the start) ->
+``approach`` (radio only, to the point at the safe height over the platform) -> ``track``
+(tag acquired; hold the safe height) -> ``land`` (the landing command, given by the machine
+itself once the horizontal error and relative speed have stayed small for
+``steady_time``; descend at ``descent_rate`` while tracking) -> touchdown and capture end the
+episode. Tag lost during the descent (no fix for ``tag_timeout`` while still high enough to
+see it) -> ``climb`` back to the safe height -> ``track`` -> ``land`` again (the second landing).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from aerial_recovery_env.observation import STATE_LAYOUT, ObsLayout
+
+from .control import CONTROLLERS, Reference, make_controller
+from .kalman import KalmanConfig, PlatformKalmanFilter
+from .mpc import MPCConfig, MPCGenerator
+
+FloatArray = NDArray[np.float64]
+PHASES = ("takeoff", "approach", "track", "land", "climb")
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    """What the policy knows of the vehicle and the mission (static, documented)."""
+
+    control_hz: float = 100.0
+    safe_height: float = 2.5
+    platform_height: float = 0.30
+    """Landing surface above the mother's CoG (m)."""
+    rest_height: float = 0.05
+    """Child CoG above the surface when landed (m)."""
+    mass: float = 1.0
+    max_thrust: float = 48.4
+    max_body_rate: tuple[float, float, float] = (6.0, 6.0, 3.0)
+    drag: tuple[float, float, float] = (0.45, 0.35, 0.0)
+    camera: bool = True
+    # --- state machine ---
+    takeoff_height: float = 1.5
+    acquire_distance: float = 3.0
+    """Horizontal distance (m, estimated) within which a fresh tag fix starts tracking."""
+    steady_error: float = 0.3
+    steady_speed: float = 0.5
+    steady_time: float = 1.5
+    descent_rate: float = 0.4
+    """Descent of the reference relative to the platform (m/s) during landing ..."""
+    final_descent_rate: float = 0.2
+    """... and below ``final_height`` (m over the resting height), for a soft touchdown."""
+    final_height: float = 0.7
+    touchdown_target: float = -0.15
+    """Final reference height of the CoG relative to its resting height (m): below the
+    surface, so the descent ends in contact."""
+    hold_error: float = 0.3
+    """Horizontal error (m) above which the descent pauses."""
+    tag_timeout: float = 0.4
+    """Seconds without a tag fix that abort a landing ..."""
+    blind_height: float = 0.6
+    """... unless the child is already this low (m over the surface): the camera's view is
+    then too small for the tag and the descent completes on the filter's prediction."""
+    lead_hover: float = 0.0
+    lead_circling: float = 0.0
+    """Start of the MPC's reference window in the future (s). The paper uses 0 s hovering
+    and 0.15 s circling, to cancel the lag of its Gazebo/PX4 loop. Our loop has almost none
+    (the SE(3) controller with drag compensation tracks a 10 m/s circle to under 1 cm), and
+    with 0.15 s the child flies 1.7 m ahead of a circling platform and never settles over it
+    (measured), so the default is 0; set 0.15 to run the paper's window."""
+    lead_speed: float = 3.0
+    """Platform speed (m/s) above which the circling lead is used."""
+    mpc: MPCConfig = field(default_factory=MPCConfig)
+    kalman: KalmanConfig = field(default_factory=KalmanConfig)
+
+    @classmethod
+    def from_env(cls, env: Any, **overrides: Any) -> PolicyConfig:
+        """From an environment's static configuration (its scenario and child parameters)."""
+        u = env.unwrapped
+        sc, cp = u.scenario, u.child_params
+        kw = dict(control_hz=float(sc.control_hz), safe_height=sc.safe_height,
+                  platform_height=sc.platform_height, rest_height=cp.half_extents[2],
+                  mass=cp.mass, max_thrust=cp.max_thrust, max_body_rate=cp.max_body_rate,
+                  drag=cp.rotor_drag, camera=sc.camera)
+        kw.update(overrides)
+        return cls(**kw)
+
+
+@dataclass
+class StepLog:
+    """What one step of the pipeline did, for plots and tests."""
+
+    phase: str
+    platform_estimate: FloatArray
+    reference: Reference
+    mpc_solved: bool
+
+
+class _Pipeline:
+    """The pipeline for one environment."""
+
+    def __init__(self, cfg: PolicyConfig, controller: str) -> None:
+        self.cfg = cfg
+        self.dt = 1.0 / cfg.control_hz
+        self.kf = PlatformKalmanFilter(cfg.kalman)
+        self.mpc = MPCGenerator(cfg.mpc)
+        self.controller = make_controller(controller, cfg.mass, cfg.drag)
+        self.reset()
+
+    def reset(self) -> None:
+        self.kf.reset()
+        self.mpc.reset()
+        self.controller.reset()
+        self.phase = "takeoff"
+        self.t = 0.0
+        self.attempts = 0
+        self.offset = self.cfg.safe_height
+        self._steady = 0.0
+        self._last_radio_age = math.inf
+        self._last_tag_age = math.inf
+        self._last_fix_time = -math.inf
+        self._start_p: FloatArray | None = None
+        self._last_thrust = 0.0
+        self._holding = False
+        self._yaw = 0.0
+        self.log: StepLog | None = None
+
+    # ------------------------------------------------------------------------------------
+    def step(self, o: dict[str, FloatArray]) -> NDArray[np.float32]:
+        cfg, dt = self.cfg, self.dt
+        p, v = o["position"], o["velocity"]
+        r = o["rotation"].reshape(3, 3)
+        self._p = p
+        if self._start_p is None:
+            self._start_p = p.copy()
+            self._yaw = math.atan2(r[1, 0], r[0, 0])
+            if p[2] > cfg.takeoff_height:  # already flying (the *-terminal starts)
+                self.phase = "approach"
+        self.kf.predict(dt)
+        # --- measurements (only new ones) ---
+        age = float(o["radio_age"][0])
+        if age < self._last_radio_age + 0.5 * dt and age < 9.0:
+            up = np.array([0.0, 0.0, cfg.platform_height])
+            self.kf.update_radio(p + o["mother_relative_position"] + up, o["mother_velocity"],
+                                 age)
+        self._last_radio_age = age
+        tag_age = float(o["tag_age"][0])
+        fresh_fix = tag_age < self._last_tag_age + 0.5 * dt and o["tag_level"][0] > 0
+        if fresh_fix:
+            rel = r @ o["tag_position"]
+            self.kf.update_vision(p + rel, tag_age, float(np.linalg.norm(rel)))
+            self._last_fix_time = self.t - tag_age
+        self._last_tag_age = tag_age
+        if not self.kf.initialised:
+            self.t += dt
+            return self._hover_action()
+        # --- state machine ---
+        est_p, est_v = self.kf.position, self.kf.velocity
+        rel_xy = float(np.hypot(*(est_p[:2] - p[:2])))
+        height = p[2] - est_p[2] - cfg.rest_height
+        since_fix = self.t - self._last_fix_time
+        self._advance_phase(rel_xy, height, since_fix, float(np.linalg.norm(est_v - v)))
+        self._holding = (self.phase == "land" and rel_xy >= cfg.hold_error
+                         and height >= cfg.blind_height)
+        # --- reference: predicted platform, lead window, height offset ---
+        speed = float(np.linalg.norm(est_v[:2]))
+        lead = cfg.lead_circling if speed > cfg.lead_speed else cfg.lead_hover
+        n = cfg.mpc.horizon
+        taus = lead + dt * np.arange(1, n + 1)
+        j = self.kf.jerk
+        a = self.kf.acceleration
+        ref_p = (est_p + np.outer(taus, est_v) + np.outer(taus**2 / 2, a)
+                 + np.outer(taus**3 / 6, j))
+        ref_v = est_v + np.outer(taus, a) + np.outer(taus**2 / 2, j)
+        ref_a = a + np.outer(taus, j)
+        ref_p[:, 2] += cfg.rest_height + self._offset_profile(taus - lead)
+        if self.phase == "takeoff":
+            ref_p[:, :2] = self._start_p[:2]
+            ref_v[:, :2] = 0.0
+            ref_a[:, :2] = 0.0
+            ref_p[:, 2] = max(ref_p[0, 2], self._start_p[2] + cfg.takeoff_height)
+        ref_v[:, 2] += self._offset_rate()
+        out = self.mpc.step(ref_p, ref_v, ref_a, p, v, self._measured_acceleration(r, v))
+        if speed > cfg.lead_speed:
+            self._yaw = math.atan2(est_v[1], est_v[0])
+            yaw_rate = float((est_v[0] * a[1] - est_v[1] * a[0]) / max(speed**2, 1e-6))
+        else:
+            yaw_rate = 0.0
+        ref = Reference(out.position, out.velocity, out.acceleration, out.jerk, self._yaw,
+                        yaw_rate)
+        cmd = self.controller(p, v, r, ref, dt)
+        self._last_thrust = cmd.thrust
+        self.log = StepLog(self.phase, est_p, ref, out.solved)
+        self.t += dt
+        return self._action(cmd.thrust, cmd.body_rate)
+
+    def _measured_acceleration(self, r: FloatArray, v: FloatArray) -> FloatArray:
+        """The vehicle's acceleration from its attitude and last thrust command (what the
+        MPC model starts from when it (re)synchronises); zero on the ground."""
+        if self._last_thrust <= 0.0 or self.phase == "takeoff":
+            return np.zeros(3)
+        c = self.cfg
+        drag = r @ (np.asarray(c.drag) * (r.T @ v))
+        return self._last_thrust / c.mass * r[:, 2] - np.array([0.0, 0.0, 9.81]) - drag
+
+    def _descent_rate(self, offset: FloatArray | float) -> FloatArray | float:
+        c = self.cfg
+        return np.where(np.asarray(offset) > c.final_height, c.descent_rate,
+                        c.final_descent_rate)
+
+    def _offset_profile(self, taus: FloatArray) -> FloatArray:
+        """Height offset over the horizon (m above the resting height)."""
+        c = self.cfg
+        if self.phase != "land" or self._holding:
+            return np.full_like(taus, self.offset)
+        # two-rate descent: fast to final_height, then slow, down to touchdown_target
+        fast = max(0.0, self.offset - c.final_height)
+        t_fast = fast / c.descent_rate
+        prof = np.where(taus < t_fast, self.offset - c.descent_rate * taus,
+                        min(self.offset, c.final_height)
+                        - c.final_descent_rate * (taus - t_fast))
+        return np.maximum(prof, c.touchdown_target)
+
+    def _offset_rate(self) -> float:
+        if self.phase == "land" and not self._holding and self.offset > self.cfg.touchdown_target:
+            return -float(self._descent_rate(self.offset))
+        return 0.0
+
+    def _advance_phase(self, rel_xy: float, height: float, since_fix: float,
+                       rel_speed: float) -> None:
+        cfg, dt = self.cfg, self.dt
+        fix_fresh = since_fix < cfg.tag_timeout
+        if self.phase == "takeoff":
+            if self._p[2] >= self._start_p[2] + 0.8 * cfg.takeoff_height:
+                self.phase = "approach"
+        elif self.phase == "approach":
+            if (fix_fresh or not cfg.camera) and rel_xy < cfg.acquire_distance:
+                self.phase = "track"
+                self._steady = 0.0
+        elif self.phase in ("track", "climb"):
+            self.offset = min(cfg.safe_height, self.offset + cfg.descent_rate * dt)
+            if self.phase == "climb" and self.offset >= cfg.safe_height - 1e-9 and fix_fresh:
+                self.phase = "track"
+            if self.phase == "track":
+                steady = rel_xy < cfg.steady_error and rel_speed < cfg.steady_speed
+                steady = steady and (fix_fresh or not cfg.camera)
+                self._steady = self._steady + dt if steady else 0.0
+                if self._steady >= cfg.steady_time:
+                    self.phase = "land"
+                    self.attempts += 1
+        elif self.phase == "land":
+            # descend while centred; hold the height while the horizontal error is large
+            # (below the blind height the descent is committed)
+            if rel_xy < cfg.hold_error or height < cfg.blind_height:
+                self.offset = max(cfg.touchdown_target,
+                                  self.offset - float(self._descent_rate(self.offset)) * dt)
+            lost = cfg.camera and not fix_fresh and height > cfg.blind_height
+            if lost or rel_xy > 2.0 * cfg.steady_error + 0.3:
+                self.phase = "climb"
+                self._steady = 0.0
+
+    # ------------------------------------------------------------------------------------
+    def _action(self, thrust: float, rates: FloatArray) -> NDArray[np.float32]:
+        cfg = self.cfg
+        a = np.empty(4, dtype=np.float32)
+        a[0] = 2.0 * thrust / cfg.max_thrust - 1.0
+        a[1:] = rates / np.asarray(cfg.max_body_rate)
+        return np.clip(a, -1.0, 1.0)
+
+    def _hover_action(self) -> NDArray[np.float32]:
+        """Before the first radio message: level out and hold the weight (zero thrust on
+        the ground, where the take-off has not started)."""
+        if self.phase == "takeoff":
+            return self._action(0.0, np.zeros(3))
+        self._last_thrust = self.cfg.mass * 9.81
+        return self._action(self._last_thrust, np.zeros(3))
+
+
+class ReferencePolicy:
+    """The paper's classical pipeline with SB3's ``predict`` interface.
+
+    ``controller``: ``se3_drag`` (default), ``se3`` or ``pid``. Works on single or batched
+    ``state`` (or ``vision``: its ``state`` part) observations; with a batch, each index keeps
+    its own pipeline and ``episode_start`` resets it.
+    """
+
+    def __init__(self, config: PolicyConfig | None = None, controller: str = "se3_drag",
+                 layout: ObsLayout = STATE_LAYOUT) -> None:
+        if controller not in CONTROLLERS:
+            raise ValueError(f"unknown controller {controller!r}; choose one of "
+                             f"{', '.join(CONTROLLERS)}")
+        self.config = config or PolicyConfig()
+        self.controller_name = controller
+        self.layout = layout
+        self._pipes: list[_Pipeline] = []
+
+    @classmethod
+    def from_env(cls, env: Any, controller: str = "se3_drag", **overrides: Any
+                 ) -> ReferencePolicy:
+        u = env.unwrapped
+        if u.observation_mode == "privileged":
+            raise ValueError("the reference policy reads the 'state' or 'vision' observation, "
+                             "not 'privileged'")
+        if u.action_mode != "ctbr":
+            raise ValueError("the reference policy acts through action='ctbr'")
+        return cls(PolicyConfig.from_env(env, **overrides), controller, u.layout)
+
+    def reset(self) -> None:
+        for p in self._pipes:
+            p.reset()
+
+    def pipeline(self, index: int = 0) -> _Pipeline:
+        return self._pipes[index]
+
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[NDArray[np.float32], None]:
+        obs = observation["state"] if isinstance(observation, dict) else observation
+        obs = np.asarray(obs, dtype=np.float64)
+        single = obs.ndim == 1
+        batch = obs[None] if single else obs
+        while len(self._pipes) < len(batch):
+            self._pipes.append(_Pipeline(self.config, self.controller_name))
+        if episode_start is not None:
+            for i, start in enumerate(np.atleast_1d(episode_start)):
+                if start:
+                    self._pipes[i].reset()
+        actions = np.stack([self._pipes[i].step(self.layout.decode(batch[i]))
+                            for i in range(len(batch))])
+        return (actions[0] if single else actions), None

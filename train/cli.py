@@ -1,0 +1,180 @@
+"""``aerial-recovery``: the command line.
+
+    aerial-recovery demo [--scenario circling] [--seed 0] [--out runs/demo]
+    aerial-recovery evaluate --policy reference|random|hover|PATH.zip [--controller se3_drag]
+        [--scenario NAME] [--observation state|vision] [--episodes N] [--seed S]
+        [--set KEY=VALUE ...] [--jobs J] [--out DIR] [--plot] [--plot-episode K] [--video]
+
+``demo`` is the main job: the reference pipeline recovers the child on a circling mother,
+prints its score and writes the paper's mission plots. Every bad input stops with one line on
+stderr and exit status 2 before any episode runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from aerial_recovery_env import SCENARIOS, make_scenario
+from aerial_recovery_env.env import OBSERVATION_MODES
+from baselines.control import CONTROLLERS
+
+
+class CLIError(Exception):
+    pass
+
+
+def parse_overrides(items: list[str]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise CLIError(f"--set expects KEY=VALUE, got {item!r}")
+        try:
+            out[key] = ast.literal_eval(value)
+        except (ValueError, SyntaxError):
+            out[key] = value
+    return out
+
+
+def _check(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
+    from .evaluate import PolicySpec
+
+    if args.scenario not in SCENARIOS:
+        raise CLIError(f"unknown scenario {args.scenario!r}; choose one of "
+                       f"{', '.join(SCENARIOS)}")
+    if args.observation not in ("state", "vision"):
+        raise CLIError(f"--observation must be state or vision, got {args.observation!r}")
+    if args.episodes < 1:
+        raise CLIError(f"--episodes must be at least 1, got {args.episodes}")
+    if args.jobs < 1:
+        raise CLIError(f"--jobs must be at least 1, got {args.jobs}")
+    overrides = parse_overrides(args.set)
+    try:
+        make_scenario(args.scenario, **overrides)
+        spec = PolicySpec.parse(args.policy, args.controller)
+    except ValueError as e:
+        raise CLIError(str(e)) from None
+    if spec.kind == "sb3":
+        # load once now, so a bad checkpoint fails before any episode
+        from .evaluate import make_env, make_policy
+
+        env = make_env(args.scenario, args.observation, overrides)
+        try:
+            make_policy(spec, env)
+        except (ValueError, ImportError) as e:
+            raise CLIError(str(e)) from None
+        finally:
+            env.close()
+    if args.plot_episode is not None and not 0 <= args.plot_episode < args.episodes:
+        raise CLIError(f"--plot-episode must be in [0, {args.episodes - 1}], got "
+                       f"{args.plot_episode}")
+    return spec, overrides
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from .evaluate import (
+        Trace,
+        evaluate,
+        format_table,
+        make_env,
+        make_policy,
+        run_episode,
+        summarise,
+        write_outputs,
+    )
+
+    spec, overrides = _check(args)
+    out = Path(args.out)
+    from tqdm import tqdm
+
+    k = args.plot_episode or 0
+    trace = Trace() if args.plot and args.jobs == 1 else None
+    t0 = time.perf_counter()
+    with tqdm(total=args.episodes, desc=f"{spec.label} on {args.scenario}", unit="ep",
+              file=sys.stderr, disable=args.quiet) as bar:
+        results = evaluate(spec, args.scenario, args.observation, args.episodes, args.seed,
+                           overrides, args.jobs, progress=bar.update, trace=trace,
+                           trace_episode=k)
+    wall = time.perf_counter() - t0
+    summary = summarise(results, spec, args.scenario, args.observation, args.seed, wall,
+                        overrides)
+    write_outputs(out, summary, results)
+    print(format_table(summary))
+    if args.plot or args.video:
+        env = make_env(args.scenario, args.observation, overrides, render=args.video)
+        fps = 20
+        if trace is None or args.video:  # the episode is replayed (same seed, same episode)
+            policy = make_policy(spec, env)
+            trace = Trace()
+            every = max(1, int(round(env.unwrapped.scenario.control_hz / fps)))
+            run_episode(env, policy, args.seed + k, trace,
+                        video_every=every if args.video else 0)
+        title = f"{spec.label} - {args.scenario} - seed {args.seed + k}"
+        if args.plot:
+            from .plots import plot_episode
+
+            for p in plot_episode(trace, out, title, env.unwrapped.child_params.max_rotor_speed):
+                print(f"wrote {p}")
+        if args.video and trace.frames:
+            from .plots import write_video
+
+            print(f"wrote {write_video(trace.frames, out / 'episode.mp4', fps)}")
+        env.close()
+    print(f"wrote {out / 'summary.json'} and {out / 'episodes.csv'}")
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    args.policy, args.controller, args.observation = "reference", "se3_drag", "state"
+    args.set, args.jobs, args.plot, args.video, args.plot_episode = [], 1, True, False, None
+    return cmd_evaluate(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="aerial-recovery", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    demo = sub.add_parser("demo", help="the reference pipeline lands on a circling mother")
+    demo.add_argument("--scenario", default="circling")
+    demo.add_argument("--episodes", type=int, default=1)
+    demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument("--out", default="runs/demo")
+    demo.add_argument("--quiet", action="store_true")
+    demo.set_defaults(func=cmd_demo)
+
+    ev = sub.add_parser("evaluate", help="score a policy on seeded episodes")
+    ev.add_argument("--policy", required=True)
+    ev.add_argument("--controller", default="se3_drag", choices=CONTROLLERS)
+    ev.add_argument("--scenario", default="circling")
+    ev.add_argument("--observation", default="state",
+                    choices=[m for m in OBSERVATION_MODES if m != "privileged"])
+    ev.add_argument("--episodes", type=int, default=10)
+    ev.add_argument("--seed", type=int, default=0)
+    ev.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    ev.add_argument("--jobs", type=int, default=1)
+    ev.add_argument("--out", default="runs/eval")
+    ev.add_argument("--plot", action="store_true")
+    ev.add_argument("--plot-episode", type=int, default=None)
+    ev.add_argument("--video", action="store_true")
+    ev.add_argument("--quiet", action="store_true", help="no progress bar")
+    ev.set_defaults(func=cmd_evaluate)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except CLIError as e:
+        print(f"aerial-recovery: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,361 @@
+"""One scoring harness for every policy: seeded episodes, per-episode metrics, a summary.
+
+Episode ``k`` of a run with ``seed=S`` is reset with seed ``S + k``, so two policies scored
+with the same seed meet the same episodes (the same mother motion, sensor noise and start).
+Episodes are independent, so ``jobs > 1`` runs them in worker processes with identical
+per-episode results.
+
+Metrics of an episode: ``outcome``, ``success``, ``first_attempt`` (the reference policy
+counts its landing attempts; for a policy without that notion a success counts as a first
+attempt), ``time_to_land_s``, ``landing_error_m``, ``touchdown_speed_mps``,
+``max_rotor_speed`` (after the first ``SATURATION_GRACE_S`` seconds) and
+``saturated_fraction`` (share of steps after the grace period with a rotor at its limit).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import multiprocessing as mp
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import aerial_recovery_env  # noqa: F401  (registers the environment)
+from baselines.control import CONTROLLERS
+from baselines.reference import ReferencePolicy
+
+SATURATION_GRACE_S = 5.0
+"""The chase's first seconds, where the paper also sees the rotors at their limit."""
+SATURATION_LEVEL = 0.995
+"""A rotor above this fraction of its maximum speed counts as saturated."""
+
+
+@dataclass(frozen=True)
+class PolicySpec:
+    """What to evaluate: ``reference`` (with ``controller``), ``random``, ``hover`` or the path
+    of a Stable-Baselines3 checkpoint."""
+
+    kind: str
+    controller: str = "se3_drag"
+    path: str | None = None
+
+    @staticmethod
+    def parse(text: str, controller: str = "se3_drag") -> PolicySpec:
+        if text in ("reference", "random", "hover"):
+            if text == "reference" and controller not in CONTROLLERS:
+                raise ValueError(f"unknown controller {controller!r}; choose one of "
+                                 f"{', '.join(CONTROLLERS)}")
+            return PolicySpec(text, controller)
+        p = Path(text)
+        if p.suffix == ".zip":
+            if not p.is_file():
+                raise ValueError(f"checkpoint {text!r} does not exist")
+            return PolicySpec("sb3", controller, str(p))
+        raise ValueError(f"unknown policy {text!r}; use reference, random, hover or the path "
+                         "of a Stable-Baselines3 .zip checkpoint")
+
+    @property
+    def label(self) -> str:
+        if self.kind == "reference":
+            return f"reference[{self.controller}]"
+        return self.path if self.kind == "sb3" else self.kind
+
+
+@dataclass
+class EpisodeResult:
+    seed: int
+    outcome: str
+    success: bool
+    first_attempt: bool
+    attempts: int
+    time_s: float
+    time_to_land_s: float
+    landing_error_m: float
+    touchdown_speed_mps: float
+    max_rotor_speed: float
+    saturated_fraction: float
+    mpc_failures: int
+    reward: float
+
+
+@dataclass
+class Trace:
+    """Time series of one episode, for the plots (all in W, SI)."""
+
+    t: list[float] = field(default_factory=list)
+    child: list[list[float]] = field(default_factory=list)
+    platform: list[list[float]] = field(default_factory=list)
+    reference: list[list[float]] = field(default_factory=list)
+    child_v: list[list[float]] = field(default_factory=list)
+    platform_v: list[list[float]] = field(default_factory=list)
+    rotors: list[list[float]] = field(default_factory=list)
+    phase: list[str] = field(default_factory=list)
+    max_rotor_speed: float = 0.0
+    frames: list[Any] = field(default_factory=list)
+
+
+def make_policy(spec: PolicySpec, env: gym.Env) -> Any:
+    """An object with SB3's ``predict`` for ``spec`` on ``env``."""
+    if spec.kind == "reference":
+        return ReferencePolicy.from_env(env, controller=spec.controller)
+    if spec.kind == "random":
+        return _RandomPolicy(env)
+    if spec.kind == "hover":
+        return _HoverPolicy(env)
+    from agents.checkpoint import load_policy  # needs the rl extra
+
+    return load_policy(spec.path, env)
+
+
+class _RandomPolicy:
+    def __init__(self, env: gym.Env) -> None:
+        self.space = env.action_space
+        self.rng = np.random.default_rng(0)
+
+    def reset(self) -> None:
+        pass
+
+    def predict(self, obs: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, None]:
+        a = self.rng.uniform(self.space.low, self.space.high).astype(np.float32)
+        return a, None
+
+
+class _HoverPolicy:
+    def __init__(self, env: gym.Env) -> None:
+        u = env.unwrapped
+        if u.action_mode != "ctbr":
+            raise ValueError("the hover policy needs action='ctbr'")
+        self.action = u.hover_action.copy()
+
+    def reset(self) -> None:
+        pass
+
+    def predict(self, obs: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, None]:
+        return self.action.copy(), None
+
+
+def make_env(scenario: str, observation: str, overrides: dict[str, Any],
+             render: bool = False) -> gym.Env:
+    return gym.make("AerialRecovery-v0", scenario=scenario, observation=observation,
+                    render_mode="rgb_array" if render else None, **overrides)
+
+
+def run_episode(env: gym.Env, policy: Any, seed: int, trace: Trace | None = None,
+                video_every: int = 0) -> EpisodeResult:
+    u = env.unwrapped
+    obs, _ = env.reset(seed=seed)
+    if hasattr(policy, "reset"):
+        policy.reset()
+    limit = u.child_params.max_rotor_speed
+    steps_after, saturated, max_rotor, total = 0, 0, 0.0, 0.0
+    start = True
+    info: dict[str, Any] = {}
+    k = 0
+    while True:
+        action, _ = policy.predict(obs, episode_start=np.array([start]), deterministic=True)
+        start = False
+        obs, r, term, trunc, info = env.step(action)
+        total += float(r)
+        k += 1
+        rotors = u.quad.rotor_speeds
+        if u.t > SATURATION_GRACE_S:
+            steps_after += 1
+            top = max(rotors)
+            max_rotor = max(max_rotor, top)
+            saturated += top >= SATURATION_LEVEL * limit
+        if trace is not None:
+            _record(trace, u, policy)
+            if video_every and k % video_every == 0:
+                trace.frames.append(env.render())
+        if term or trunc:
+            break
+    attempts = _attempts(policy)
+    success = bool(info.get("is_success", False))
+    if trace is not None:
+        trace.max_rotor_speed = max_rotor
+    return EpisodeResult(
+        seed=seed, outcome=str(info.get("outcome", "timeout")), success=success,
+        first_attempt=success and attempts <= 1, attempts=attempts, time_s=float(u.t),
+        time_to_land_s=float(u.t) if success else math.nan,
+        landing_error_m=float(info.get("landing_error_m", math.nan)),
+        touchdown_speed_mps=float(info.get("touchdown_speed_mps", math.nan)),
+        max_rotor_speed=max_rotor,
+        saturated_fraction=saturated / steps_after if steps_after else 0.0,
+        mpc_failures=_mpc_failures(policy), reward=total)
+
+
+def _attempts(policy: Any) -> int:
+    if isinstance(policy, ReferencePolicy) and policy._pipes:
+        return policy.pipeline(0).attempts
+    return 1
+
+
+def _mpc_failures(policy: Any) -> int:
+    if isinstance(policy, ReferencePolicy) and policy._pipes:
+        return policy.pipeline(0).mpc.failures
+    return 0
+
+
+def _record(trace: Trace, u: Any, policy: Any) -> None:
+    ms = u.ms
+    trace.t.append(u.t)
+    trace.child.append(u.true_p.tolist())
+    trace.platform.append(ms.platform_position.tolist())
+    trace.child_v.append(u.true_v.tolist())
+    trace.platform_v.append(ms.platform_velocity.tolist())
+    trace.rotors.append(list(u.quad.rotor_speeds))
+    log = policy.pipeline(0).log if isinstance(policy, ReferencePolicy) and policy._pipes \
+        else None
+    if log is not None:
+        # the reference is flown in the child's navigation frame; shift it by the
+        # navigation error so it is drawn in the true frame beside the child
+        nav_err = u.nav_solution.position - u.true_p
+        trace.reference.append((log.reference.position - nav_err).tolist())
+        trace.phase.append(log.phase)
+    else:
+        trace.reference.append([math.nan] * 3)
+        trace.phase.append("")
+
+
+# ---------------------------------------------------------------------------------------
+def _worker(args: tuple) -> list[dict]:
+    spec, scenario, observation, overrides, seeds = args
+    env = make_env(scenario, observation, overrides)
+    policy = make_policy(spec, env)
+    out = [asdict(run_episode(env, policy, s)) for s in seeds]
+    env.close()
+    return out
+
+
+def evaluate(spec: PolicySpec, scenario: str, observation: str = "state", episodes: int = 10,
+             seed: int = 0, overrides: dict[str, Any] | None = None, jobs: int = 1,
+             progress: Callable[[int], None] | None = None, trace: Trace | None = None,
+             trace_episode: int = 0) -> list[EpisodeResult]:
+    """Run ``episodes`` episodes (seeds ``seed .. seed + episodes - 1``). With ``trace`` (and
+    ``jobs == 1``) episode ``trace_episode`` is recorded into it."""
+    overrides = overrides or {}
+    seeds = [seed + k for k in range(episodes)]
+    if jobs <= 1:
+        env = make_env(scenario, observation, overrides)
+        policy = make_policy(spec, env)
+        results = []
+        for k, s in enumerate(seeds):
+            results.append(run_episode(env, policy, s, trace if k == trace_episode else None))
+            if progress:
+                progress(1)
+        env.close()
+        return results
+    chunks = [[s] for s in seeds]
+    ctx = mp.get_context("spawn")
+    results_d: list[dict] = []
+    with ctx.Pool(jobs) as pool:
+        for part in pool.imap(_worker, [(spec, scenario, observation, overrides, c)
+                                        for c in chunks]):
+            results_d.extend(part)
+            if progress:
+                progress(len(part))
+    return [EpisodeResult(**d) for d in results_d]
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """95% Wilson score interval of a binomial proportion."""
+    if n == 0:
+        return (math.nan, math.nan)
+    p = successes / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def _stats(values: list[float]) -> dict[str, float] | None:
+    v = np.array([x for x in values if not math.isnan(x)])
+    if v.size == 0:
+        return None
+    return {"mean": float(v.mean()), "median": float(np.median(v)),
+            "p95": float(np.percentile(v, 95)), "max": float(v.max())}
+
+
+def summarise(results: list[EpisodeResult], spec: PolicySpec, scenario: str,
+              observation: str, seed: int, wall: float,
+              overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    n = len(results)
+    ok = [r for r in results if r.success]
+    outcomes: dict[str, int] = {}
+    for r in results:
+        outcomes[r.outcome] = outcomes.get(r.outcome, 0) + 1
+    lo, hi = wilson_interval(len(ok), n)
+    return {
+        "policy": spec.label, "scenario": scenario, "observation": observation,
+        "overrides": overrides or {}, "episodes": n, "seed": seed,
+        "success_rate": len(ok) / n if n else math.nan,
+        "success_rate_ci95": [lo, hi],
+        "first_attempt_success_rate": sum(r.first_attempt for r in results) / n if n else 0,
+        "outcomes": outcomes,
+        "landing_error_m": _stats([r.landing_error_m for r in ok]),
+        "touchdown_speed_mps": _stats([r.touchdown_speed_mps for r in ok]),
+        "time_to_land_s": _stats([r.time_to_land_s for r in ok]),
+        "max_rotor_speed_after_grace": max((r.max_rotor_speed for r in results), default=0.0),
+        "episodes_with_saturation_after_grace": sum(r.saturated_fraction > 0 for r in results),
+        "mpc_failures": sum(r.mpc_failures for r in results),
+        "wall_time_s": wall,
+    }
+
+
+def write_outputs(out: Path, summary: dict[str, Any], results: list[EpisodeResult]) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False,
+                                                 default=_json_default))
+    with open(out / "episodes.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(asdict(results[0]).keys()))
+        w.writeheader()
+        for r in results:
+            w.writerow(asdict(r))
+
+
+def _json_default(x: Any) -> Any:
+    raise TypeError(f"not JSON serialisable: {x!r}")
+
+
+def format_table(summary: dict[str, Any]) -> str:
+    def f(stat: dict | None, key: str, fmt: str = "{:.3f}") -> str:
+        return "-" if stat is None else fmt.format(stat[key])
+
+    lo, hi = summary["success_rate_ci95"]
+    rows = [
+        ("policy", summary["policy"]),
+        ("scenario", summary["scenario"]),
+        ("episodes (seeds)", f"{summary['episodes']} ({summary['seed']}.."
+                             f"{summary['seed'] + summary['episodes'] - 1})"),
+        ("success rate [95% CI]", f"{summary['success_rate']:.2%} [{lo:.2%}, {hi:.2%}]"),
+        ("first-attempt success", f"{summary['first_attempt_success_rate']:.2%}"),
+        ("outcomes", ", ".join(f"{k} {v}" for k, v in sorted(summary["outcomes"].items()))),
+        ("landing error m (median / p95 / max)",
+         " / ".join(f(summary["landing_error_m"], k) for k in ("median", "p95", "max"))),
+        ("touchdown speed m/s (median / p95 / max)",
+         " / ".join(f(summary["touchdown_speed_mps"], k) for k in ("median", "p95", "max"))),
+        ("time to land s (median / max)",
+         " / ".join(f(summary["time_to_land_s"], k, "{:.1f}") for k in ("median", "max"))),
+        ("peak rotor speed after 5 s, rad/s", f"{summary['max_rotor_speed_after_grace']:.0f}"),
+        ("episodes saturated after 5 s", str(summary["episodes_with_saturation_after_grace"])),
+        ("wall time s", f"{summary['wall_time_s']:.1f}"),
+    ]
+    width = max(len(k) for k, _ in rows)
+    lines = ["| metric | value |", "| --- | --- |"]
+    lines += [f"| {k:<{width}} | {v} |" for k, v in rows]
+    return "\n".join(lines)
+
+
+def timed(fn: Callable[[], Any]) -> tuple[Any, float]:
+    t0 = time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - t0

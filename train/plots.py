@@ -1,0 +1,114 @@
+"""The paper's mission figures (Figs 17-24) for one episode, as PNG files."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .evaluate import Trace
+
+
+def plot_episode(trace: Trace, out: Path, title: str, rotor_limit: float) -> list[Path]:
+    """Write trajectory_3d.png, position.png, velocity.png and rotors.png; return paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out.mkdir(parents=True, exist_ok=True)
+    t = np.asarray(trace.t)
+    c, pl = np.asarray(trace.child), np.asarray(trace.platform)
+    ref = np.asarray(trace.reference)
+    cv, pv = np.asarray(trace.child_v), np.asarray(trace.platform_v)
+    rot = np.asarray(trace.rotors)
+    paths = []
+
+    fig = plt.figure(figsize=(7, 6))
+    ax = fig.add_subplot(projection="3d")
+    ax.plot(*pl.T, label="platform", color="tab:orange")
+    if np.isfinite(ref).any():
+        ax.plot(*ref.T, label="MPC reference", color="tab:green", lw=0.8, ls="--")
+    ax.plot(*c.T, label="child", color="tab:blue")
+    ax.scatter(*c[-1], color="red", s=30, label="landing point")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    ax.set_title(title)
+    ax.legend()
+    paths.append(out / "trajectory_3d.png")
+    fig.savefig(paths[-1], dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+    fig, axes = plt.subplots(4, 1, figsize=(8, 9), sharex=True)
+    for i, name in enumerate("xyz"):
+        axes[i].plot(t, pl[:, i], label="platform", color="tab:orange")
+        axes[i].plot(t, c[:, i], label="child", color="tab:blue")
+        axes[i].set_ylabel(f"{name} [m]")
+    axes[0].legend(loc="best")
+    axes[3].plot(t, np.hypot(*(c - pl)[:, :2].T), color="tab:red")
+    axes[3].axhline(1.0, color="k", ls=":", lw=0.8)
+    axes[3].set_ylabel("horizontal error [m]")
+    axes[3].set_yscale("log")
+    axes[3].set_xlabel("t [s]")
+    fig.suptitle(title)
+    paths.append(out / "position.png")
+    fig.savefig(paths[-1], dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+    fig, axes = plt.subplots(4, 1, figsize=(8, 9), sharex=True)
+    for i, name in enumerate("xyz"):
+        axes[i].plot(t, pv[:, i], label="platform", color="tab:orange")
+        axes[i].plot(t, cv[:, i], label="child", color="tab:blue")
+        axes[i].set_ylabel(f"v{name} [m/s]")
+    axes[0].legend(loc="best")
+    axes[3].plot(t, np.linalg.norm(cv - pv, axis=1), color="tab:red")
+    axes[3].axhline(0.5, color="k", ls=":", lw=0.8)
+    axes[3].set_ylabel("relative speed [m/s]")
+    axes[3].set_yscale("log")
+    axes[3].set_xlabel("t [s]")
+    fig.suptitle(title)
+    paths.append(out / "velocity.png")
+    fig.savefig(paths[-1], dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for i, name in enumerate(("FL", "FR", "RR", "RL")):
+        ax.plot(t, rot[:, i], lw=0.8, label=name)
+    ax.axhline(rotor_limit, color="k", ls="--", lw=1, label="limit")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("rotor speed [rad/s]")
+    ax.set_title(title)
+    ax.legend(ncol=5, loc="lower right")
+    paths.append(out / "rotors.png")
+    fig.savefig(paths[-1], dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return paths
+
+
+def write_video(frames: list, path: Path, fps: int) -> Path:
+    """MP4 through OpenCV (GIF through matplotlib if the MP4 codec is missing)."""
+    import cv2
+
+    h, w = frames[0].shape[:2]
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
+    if writer.isOpened():
+        for f in frames:
+            writer.write(cv2.cvtColor(np.asarray(f), cv2.COLOR_RGB2BGR))
+        writer.release()
+        if path.exists() and path.stat().st_size > 0:
+            return path
+    gif = path.with_suffix(".gif")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.animation as animation
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure(figsize=(w / 100, h / 100), dpi=100)
+    im = plt.imshow(frames[0])
+    plt.axis("off")
+    ani = animation.FuncAnimation(fig, lambda i: im.set_data(frames[i]), frames=len(frames))
+    ani.save(str(gif), writer=animation.PillowWriter(fps=fps))
+    plt.close(fig)
+    return gif

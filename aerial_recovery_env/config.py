@@ -228,10 +228,10 @@ SCENARIOS: dict[str, Scenario] = {
     "circling": _GROUND_CIRCLING,
     "hover-terminal": dataclasses.replace(
         _GROUND_HOVER, name="hover-terminal", start_mode="above_platform", start_jitter=0.3,
-        time_limit=20.0, max_separation=20.0),
+        time_limit=30.0, max_separation=20.0),
     "circling-terminal": dataclasses.replace(
         _GROUND_CIRCLING, name="circling-terminal", start_mode="above_platform",
-        start_jitter=0.3, time_limit=20.0, max_separation=20.0),
+        start_jitter=0.3, time_limit=30.0, max_separation=20.0),
 }
 """The named scenarios: the paper's two missions and their terminal-landing curricula."""
 

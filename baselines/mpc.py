@@ -13,11 +13,12 @@ sampled at ``dt``::
 Reading of the paper's Q = diag(6000, 3000, 1800): the weights of the position, velocity and
 acceleration errors of each axis against the reference trajectory (the paper does not say).
 
-The sparse QP over ``z = [x_0..x_T (all axes), u_0..u_{T-1} (all axes)]`` is built once;
-each step only the vectors change (start state, reference, previous input) and OSQP is
-warm-started from the last solution. A solve that does not end ``solved`` is counted in
-:attr:`MPCGenerator.failures` and its output is never used: the generator falls back to the
-tail of its last good plan (or, without one, to holding the jerk), clipped to the bounds.
+The sparse QP over ``z = [x_0..x_T (all axes), u_0..u_{T-1} (all axes)]`` is built once
+(a fresh OSQP workspace on it per episode); each step only the vectors change (start state,
+reference, previous input) and OSQP is warm-started from the last solution. A solve that does
+not end ``solved`` is counted in :attr:`MPCGenerator.failures` and its output is never used:
+the generator falls back to the tail of its last good plan (or, without one, to holding the
+jerk), clipped to the bounds.
 
 The generator runs its own closed-loop simulation of the model (the paper's Fig 8): the state
 it hands the tracking controller is the model's next state under the first planned input, not
@@ -40,7 +41,14 @@ FloatArray = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class MPCConfig:
-    """Table 2 of the paper."""
+    """Table 2 of the paper.
+
+    With these weights the generator works off a 0.5 m position offset in about 5 s (it
+    weighs velocity and acceleration errors heavily against the position error; measured in
+    ``tests/test_mpc.py::test_table2_weights_work_off_offsets_slowly``). Lighter velocity and
+    acceleration weights converge faster but drive the generator to its acceleration bound on
+    a long approach, where its bounds are not recursively feasible (the jerk may change by
+    only 0.1 m/s^3 a step) and the solves turn infeasible; we keep Table 2."""
 
     dt: float = 0.01
     horizon: int = 40
@@ -61,6 +69,7 @@ class MPCConfig:
     max_iter: int = 20000
     extra: dict = field(default_factory=dict)
     """Further OSQP settings."""
+
 
 
 def model_matrices(dt: float) -> tuple[FloatArray, FloatArray]:
@@ -192,17 +201,27 @@ class MPCGenerator:
         self._u = np.array(hi)
         self._s = np.asarray(c.s)
         self._q = np.zeros(n)
-        self._solver = osqp.OSQP()
-        self._solver.setup(p_mat, self._q, a_mat, self._l, self._u, verbose=False,
-                           eps_abs=c.eps, eps_rel=c.eps, max_iter=c.max_iter, polishing=False,
-                           warm_starting=True, **c.extra)
         self._p_mat, self._a_csc = p_mat, a_mat
+        self._l0, self._u0 = self._l.copy(), self._u.copy()
+
+    def _new_solver(self) -> None:
+        """A fresh OSQP workspace on the matrices built once: OSQP adapts its step size
+        (rho) as it solves, so reusing a workspace across episodes would make an episode
+        depend on the ones before it."""
+        c = self.cfg
+        self._l, self._u = self._l0.copy(), self._u0.copy()
+        self._solver = osqp.OSQP()
+        settings = dict(verbose=False, eps_abs=c.eps, eps_rel=c.eps, max_iter=c.max_iter,
+                        polishing=False, warm_starting=True)
+        settings.update(c.extra)
+        self._solver.setup(self._p_mat, self._q, self._a_csc, self._l, self._u, **settings)
 
     # ------------------------------------------------------------------------------------
     def reset(self) -> None:
         """Fresh episode: model state, counters and the solver's warm start, so an episode
         never depends on the ones before it."""
-        self._solver.warm_start(x=np.zeros(self.nx + self.nu), y=np.zeros(len(self._l)))
+        self._q[:] = 0.0
+        self._new_solver()
         self.failures = 0
         self.solves = 0
         self.last_status = "unsolved"
@@ -241,7 +260,7 @@ class MPCGenerator:
         self._l[self.rate0_rows] = self.u_prev - self._s
         self._u[self.rate0_rows] = self.u_prev + self._s
         self._solver.update(q=q, l=self._l, u=self._u)
-        res = self._solver.solve()
+        res = self._solver.solve(raise_error=False)
         self.solves += 1
         ok = res.info.status_val == osqp.SolverStatus.OSQP_SOLVED
         self.last_status = res.info.status
@@ -261,7 +280,9 @@ class MPCGenerator:
         ok, plan = self.solve(ref_p, ref_v, ref_a)
         if ok:
             self._plan = plan
-            u = plan[0]
+            # the solver meets the bounds to its tolerance; the applied input meets them
+            u = np.clip(plan[0], self.u_prev - self._s, self.u_prev + self._s)
+            u = np.clip(u, -np.asarray(c.u_max), np.asarray(c.u_max))
         else:
             # fall back on the last good plan, shifted; never on a failed solution
             if self._plan is not None and len(self._plan) > 1:

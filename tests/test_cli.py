@@ -1,0 +1,63 @@
+"""The command line: outputs, parallel runs, bad input."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+
+from train.cli import main
+
+TINY = ["--scenario", "hover-terminal", "--set", "time_limit=1.5", "--quiet"]
+
+
+def test_evaluate_writes_summary_and_episodes(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["evaluate", "--policy", "reference", "--episodes", "2", "--seed", "5",
+                 "--out", str(out), "--plot", *TINY]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    for key in ("policy", "scenario", "episodes", "seed", "success_rate",
+                "first_attempt_success_rate", "outcomes", "landing_error_m",
+                "touchdown_speed_mps", "time_to_land_s", "wall_time_s", "success_rate_ci95"):
+        assert key in s
+    assert s["episodes"] == 2 and s["seed"] == 5 and s["scenario"] == "hover-terminal"
+    rows = list(csv.DictReader(open(out / "episodes.csv")))
+    assert [int(r["seed"]) for r in rows] == [5, 6]
+    for name in ("trajectory_3d.png", "position.png", "velocity.png", "rotors.png"):
+        assert (out / name).stat().st_size > 10_000
+    assert "success rate" in capsys.readouterr().out
+
+
+def test_jobs_do_not_change_results(tmp_path):
+    outs = []
+    for jobs in (1, 2):
+        out = tmp_path / f"j{jobs}"
+        assert main(["evaluate", "--policy", "reference", "--episodes", "2", "--jobs",
+                     str(jobs), "--out", str(out), *TINY]) == 0
+        outs.append([{k: v for k, v in r.items()}
+                     for r in csv.DictReader(open(out / "episodes.csv"))])
+    assert outs[0] == outs[1]
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--policy", "magic"], "unknown policy 'magic'"),
+    (["--policy", "reference", "--scenario", "moon"], "unknown scenario 'moon'"),
+    (["--policy", "reference", "--set", "warp=1"], "unknown scenario setting"),
+    (["--policy", "reference", "--set", "mother_speed=99"], "mother_speed=99"),
+    (["--policy", "reference", "--set", "oops"], "--set expects KEY=VALUE"),
+    (["--policy", "missing.zip"], "does not exist"),
+    (["--policy", "reference", "--episodes", "0"], "--episodes must be at least 1"),
+])
+def test_bad_input_exits_with_one_clear_line(args, message, capsys, tmp_path):
+    assert main(["evaluate", *args, "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0]
+    assert not (tmp_path / "x").exists()  # nothing ran, nothing written
+
+
+def test_malformed_checkpoint_is_rejected(tmp_path, capsys):
+    bad = tmp_path / "model.zip"
+    bad.write_bytes(b"not a zip at all")
+    assert main(["evaluate", "--policy", str(bad), "--out", str(tmp_path / "x")]) == 2
+    assert "not a Stable-Baselines3 checkpoint" in capsys.readouterr().err

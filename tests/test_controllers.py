@@ -1,0 +1,103 @@
+"""Tracking controllers: zero-error behaviour, flatness feedforward, Table 4 ordering."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from aerial_recovery_env import AerialRecoveryEnv
+from aerial_recovery_env.config import GRAVITY
+from baselines.control import (
+    CascadedPID,
+    Reference,
+    SE3Controller,
+    SE3Gains,
+    flat_attitude,
+    flat_body_rates,
+    make_controller,
+)
+
+DRAG = (0.45, 0.35, 0.0)
+
+
+@pytest.mark.parametrize("name", ["se3_drag", "se3", "pid"])
+def test_zero_error_at_hover_commands_hover_thrust_and_zero_rates(name):
+    ctrl = make_controller(name, 1.0, DRAG)
+    p = np.array([3.0, -2.0, 5.0])
+    for yaw in (0.0, 1.2):
+        r = flat_attitude(np.zeros(3), np.zeros(3), yaw, DRAG)[0]
+        ref = Reference(p, np.zeros(3), np.zeros(3), np.zeros(3), yaw, 0.0)
+        cmd = ctrl(p, np.zeros(3), r, ref)
+        assert cmd.thrust == pytest.approx(GRAVITY, abs=1e-9)
+        np.testing.assert_allclose(cmd.body_rate, 0.0, atol=1e-9)
+
+
+def _circle(t, radius=10.0, w=1.0):
+    s, c = math.sin(w * t), math.cos(w * t)
+    return Reference(np.array([radius * s, radius * c, 5.0]),
+                     np.array([radius * w * c, -radius * w * s, 0.0]),
+                     np.array([-radius * w * w * s, -radius * w * w * c, 0.0]),
+                     np.array([-radius * w**3 * c, radius * w**3 * s, 0.0]),
+                     0.3 * t, 0.3)
+
+
+@pytest.mark.parametrize("drag", [DRAG, (0.0, 0.0, 0.0)])
+def test_feedforward_rates_match_finite_differences_of_the_flat_attitude(drag):
+    h = 1e-5
+    for t in (0.0, 0.7, 2.9):
+        ref = _circle(t)
+        r0 = flat_attitude(ref.acceleration, ref.velocity, ref.yaw, drag)[0]
+        rp = flat_attitude(_circle(t + h).acceleration, _circle(t + h).velocity,
+                           _circle(t + h).yaw, drag)[0]
+        rm = flat_attitude(_circle(t - h).acceleration, _circle(t - h).velocity,
+                           _circle(t - h).yaw, drag)[0]
+        w = r0.T @ (rp - rm) / (2 * h)
+        w_fd = np.array([w[2, 1], w[0, 2], w[1, 0]])
+        np.testing.assert_allclose(flat_body_rates(ref, drag), w_fd, atol=1e-5)
+
+
+def _track_circle(ctrl, seconds=25.0):
+    """Table 4: the 10 m/s circle x = 10 sin t, y = 10 cos t at 5 m, tracked with the
+    simulator's true state (no estimation), MAE over t > 5 s."""
+    env = AerialRecoveryEnv(scenario="hover", camera=False, child_start=(0.0, 10.0, 5.0),
+                            time_limit=seconds + 1, max_separation=1000.0)
+    env.reset(seed=0)
+    ref = _circle(0.0)
+    ref = Reference(ref.position, ref.velocity, ref.acceleration, ref.jerk, 0.0, 0.0)
+    env.set_child_state(ref.position, ref.velocity,
+                        flat_attitude(ref.acceleration, ref.velocity, 0.0, DRAG)[0])
+    cp = env.child_params
+    errs = []
+    for _ in range(int(seconds * 100)):
+        c = _circle(env.t)
+        ref = Reference(c.position, c.velocity, c.acceleration, c.jerk, 0.0, 0.0)
+        cmd = ctrl(env.true_p, env.true_v, env.true_r, ref)
+        a = np.concatenate([[2 * cmd.thrust / cp.max_thrust - 1],
+                            cmd.body_rate / np.asarray(cp.max_body_rate)])
+        _, _, term, _, info = env.step(np.clip(a, -1, 1))
+        if term:
+            env.close()
+            return None
+        if env.t > 5.0:
+            errs.append(np.abs(env.true_p - _circle(env.t).position))
+    env.close()
+    return np.mean(errs, axis=0)
+
+
+def test_table4_ordering_and_drag_compensation():
+    mae = {name: _track_circle(make_controller(name, 1.0, DRAG))
+           for name in ("se3_drag", "se3", "pid")}
+    xy = {k: v[:2].mean() for k, v in mae.items()}
+    assert xy["se3_drag"] < xy["se3"] < xy["pid"]
+    assert xy["se3_drag"] <= 0.6 * xy["se3"]  # drag compensation cuts x-y MAE by >= 40%
+    assert max(mae["se3_drag"][:2]) <= 0.2
+    assert isinstance(make_controller("pid", 1.0, DRAG), CascadedPID)
+
+
+def test_tables_attitude_gain_is_unstable_here():
+    """Why K_R differs from Table 2 (see baselines/control.py): with K_R = 1 the child
+    cannot follow the circle and crashes or ends far off."""
+    mae = _track_circle(SE3Controller(1.0, DRAG, SE3Gains(k_r=(1.0, 1.0, 1.0))), 20.0)
+    assert mae is None or mae[:2].mean() > 1.0

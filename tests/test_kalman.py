@@ -1,0 +1,96 @@
+"""The platform Kalman filter and the paper's prediction equations."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import stats
+
+from baselines.kalman import (
+    KalmanConfig,
+    PlatformKalmanFilter,
+    predict_trajectory,
+    process_noise,
+    transition,
+)
+
+
+def _simulate(rng, cfg, steps, dt, vision_every=3):
+    """A linear-Gaussian world that is exactly the filter's model: white snap drives the
+    jerk, the radio offset random-walks, measurements carry white noise of the stated std."""
+    f, q = transition(dt), process_noise(dt, cfg.snap_psd, cfg.bias_psd)
+    lq = np.linalg.cholesky(q + 1e-18 * np.eye(5))
+    x = np.zeros((5, 3))
+    x[0] = rng.normal(0, 1.0, 3)
+    x[1] = rng.normal(0, 1.0, 3)
+    x[4] = rng.normal(0, cfg.initial_bias_std, 3)
+    kf = PlatformKalmanFilter(cfg)
+    nees = []
+    for k in range(steps):
+        x = f @ x + lq @ rng.standard_normal((5, 3))
+        kf.predict(dt)
+        if k % 5 == 0:
+            kf.update_radio(x[0] + x[4] + rng.normal(0, cfg.radio_position_std, 3),
+                            x[1] + rng.normal(0, cfg.radio_velocity_std, 3), 0.0)
+        if kf.initialised and k % vision_every == 0:
+            rng_m = 2.0
+            std = cfg.vision_std_floor + cfg.vision_std_per_m * rng_m
+            kf.update_vision(x[0] + rng.normal(0, std, 3), 0.0, rng_m)
+        if kf.initialised:
+            p = kf.covariance
+            assert np.allclose(p, p.transpose(0, 2, 1))
+            assert np.all(np.linalg.eigvalsh(p) > 0)
+            e = x - kf.x
+            nees.append(sum(e[:, i] @ np.linalg.solve(p[i], e[:, i]) for i in range(3)))
+    return np.array(nees)
+
+
+def test_normalised_estimation_error_within_chi_square_bounds():
+    cfg = KalmanConfig(initial_position_std=1.0, initial_velocity_std=1.0)
+    rng = np.random.default_rng(0)
+    runs, steps = 40, 600
+    nees = np.array([_simulate(rng, cfg, steps, 0.01) for _ in range(runs)])
+    dof = 15  # 5 states x 3 axes
+    avg = nees.mean(axis=0)[50:]  # after the first radio updates
+    lo, hi = stats.chi2.ppf([0.025, 0.975], runs * dof) / runs
+    inside = np.mean((avg >= lo) & (avg <= hi))
+    assert inside >= 0.9, f"average NEES inside [{lo:.1f}, {hi:.1f}] only {inside:.0%} of steps"
+    assert abs(avg.mean() - dof) < 0.15 * dof
+
+
+def test_vision_waits_for_the_radio_and_then_pins_the_offset():
+    cfg = KalmanConfig()
+    kf = PlatformKalmanFilter(cfg)
+    kf.update_vision(np.ones(3), 0.0, 2.0)
+    assert not kf.initialised
+    truth, offset = np.array([10.0, -5.0, 4.3]), np.array([0.3, -0.2, 0.1])
+    rng = np.random.default_rng(1)
+    for k in range(2000):
+        kf.predict(0.01)
+        if k % 5 == 0:
+            kf.update_radio(truth + offset + rng.normal(0, 0.1, 3), rng.normal(0, 0.05, 3), 0.0)
+        if k > 200 and k % 3 == 0:
+            kf.update_vision(truth + rng.normal(0, 0.03, 3), 0.0, 2.0)
+    np.testing.assert_allclose(kf.position, truth, atol=0.03)
+    np.testing.assert_allclose(kf.radio_offset, offset, atol=0.05)
+
+
+def test_delayed_radio_message_is_fused_at_its_age():
+    """A platform at 10 m/s: messages 0.1 s old, the estimate still has no lag."""
+    kf = PlatformKalmanFilter(KalmanConfig())
+    v = np.array([10.0, 0.0, 0.0])
+    for k in range(1000):
+        t = (k + 1) * 0.01
+        kf.predict(0.01)
+        if k % 5 == 0:
+            kf.update_radio(v * (t - 0.1), v, 0.1)
+    np.testing.assert_allclose(kf.position, v * 10.0, atol=0.02)
+
+
+def test_prediction_is_the_papers_equations():
+    p, v, a, j = np.array([1.0, 2, 3]), np.array([4.0, -1, 0]), np.array([0.5, 0, -1]), \
+        np.array([0.1, 0.2, 0.3])
+    ps, vs, as_ = predict_trajectory(p, v, a, j, 0.01, 40)
+    t = 0.4
+    np.testing.assert_allclose(ps[-1], p + v * t + a * t**2 / 2 + j * t**3 / 6, atol=1e-12)
+    np.testing.assert_allclose(vs[-1], v + a * t + j * t**2 / 2, atol=1e-12)
+    np.testing.assert_allclose(as_[-1], a + j * t, atol=1e-12)

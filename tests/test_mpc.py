@@ -1,0 +1,152 @@
+"""The OSQP MPC trajectory generator."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+from baselines.mpc import MPCConfig, MPCGenerator
+
+# OSQP stops when every constraint row holds to eps_abs + eps_rel * max(|Ax|, |z|); the
+# largest row values here are the 20 m/s speed bounds, so the plan's bound is 1e-4 * (1 + 20)
+TOL = 1e-4 * (1 + 20.0)
+
+
+def _ref(rng, n=40):
+    p0 = rng.uniform(-50, 50, 3)
+    v = rng.uniform(-12, 12, 3)
+    a = rng.uniform(-3, 3, 3)
+    t = 0.01 * np.arange(1, n + 1)
+    return (p0 + np.outer(t, v) + np.outer(t**2 / 2, a), v + np.outer(t, a), np.tile(a, (n, 1)))
+
+
+def _check_bounds(gen, x0, plan, u_prev):
+    c = gen.cfg
+    assert np.all(np.abs(plan) <= np.asarray(c.u_max) + TOL)
+    du = np.diff(np.vstack([u_prev, plan]), axis=0)
+    assert np.all(np.abs(du) <= np.asarray(c.s) + TOL)
+    xs = gen.rollout(x0, plan)[1:]
+    assert np.all(np.abs(xs[:, :, 1]) <= c.v_max + TOL)
+    assert np.all(np.abs(xs[:, :, 2]) <= c.a_max + TOL)
+
+
+GEN = MPCGenerator()
+
+
+def _feasible_by_construction(gen, x0, u_prev):
+    """A start is feasible if ramping the jerk to zero at the rate bound keeps every
+    constraint over the horizon (a witness input exists)."""
+    c = gen.cfg
+    s = np.asarray(c.s)
+    plan, u = [], u_prev.copy()
+    for _ in range(c.horizon):
+        u = u - np.clip(u, -s, s)
+        plan.append(u.copy())
+    xs = gen.rollout(x0, np.array(plan))[1:]
+    return bool(np.all(np.abs(xs[:, :, 1]) <= c.v_max) and np.all(np.abs(xs[:, :, 2]) <= c.a_max))
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1))
+def test_mpc_meets_every_bound_from_random_feasible_starts(seed):
+    rng = np.random.default_rng(seed)
+    c = GEN.cfg
+    x0 = np.column_stack([rng.uniform(-50, 50, 3), rng.uniform(-0.95, 0.95, 3) * c.v_max,
+                          rng.uniform(-0.9, 0.9, 3) * c.a_max])
+    u_prev = rng.uniform(-0.9, 0.9, 3) * np.asarray(c.u_max)
+    assume(_feasible_by_construction(GEN, x0, u_prev))
+    GEN.reset()
+    GEN.u_prev = u_prev
+    ok, plan = GEN.solve(*_ref(rng), x0=x0)
+    assert ok, GEN.last_status
+    _check_bounds(GEN, x0, plan, GEN.u_prev)
+
+
+def _cost(gen, x0, plan, ref):
+    c = gen.cfg
+    xs = gen.rollout(x0, plan)[1:]
+    r = np.stack(ref, axis=-1)
+    e = xs - r
+    q = np.tile(np.asarray(c.q), (len(plan), 3, 1))
+    q[-1] = np.asarray(c.q_final)
+    return float(np.sum(q * e**2) + np.sum(np.asarray(c.p) * plan**2))
+
+
+def test_mpc_matches_a_tightly_solved_reference():
+    tight = MPCGenerator(MPCConfig(eps=1e-9, max_iter=200000, extra={"polishing": True}))
+    rng = np.random.default_rng(4)
+    for _ in range(10):
+        x0 = np.column_stack([rng.uniform(-20, 20, 3), rng.uniform(-8, 8, 3),
+                              rng.uniform(-2, 2, 3)])
+        ref = _ref(rng)
+        for g in (GEN, tight):
+            g.reset()
+        ok1, plan = GEN.solve(*ref, x0=x0)
+        ok2, best = tight.solve(*ref, x0=x0)
+        assert ok1 and ok2
+        c1, c2 = _cost(GEN, x0, plan, ref), _cost(tight, x0, best, ref)
+        # the default tolerance may undercut the tight optimum by a hair (its constraints
+        # hold to the tolerance); either way the costs agree closely
+        assert abs(c1 - c2) / c2 < 1e-3
+        # the first input, the one applied, agrees to a small fraction of its range
+        assert np.max(np.abs(plan[0] - best[0])) < 0.02
+
+
+def test_mpc_tracks_a_moving_reference_with_its_own_model():
+    g = MPCGenerator()
+    v = np.array([11.5, 0.0, 0.0])
+    p = np.array([0.0, 0.0, 10.0])
+    g.sync(p, v, np.zeros(3))
+    for _ in range(200):
+        t = 0.01 * np.arange(1, 41)
+        out = g.step(p + np.outer(t, v), np.tile(v, (40, 1)), np.zeros((40, 3)), g.state[:, 0],
+                     g.state[:, 1], g.state[:, 2])
+        p = p + v * 0.01
+        assert out.solved
+    np.testing.assert_allclose(out.position, p, atol=1e-3)
+    np.testing.assert_allclose(out.velocity, v, atol=1e-3)
+    assert g.failures == 0 and g.solves == 200
+
+
+def test_failed_solve_is_counted_and_never_used():
+    g = MPCGenerator(MPCConfig(max_iter=1))
+    g.sync(np.zeros(3), np.zeros(3), np.zeros(3))
+    ref = _ref(np.random.default_rng(0))
+    out = g.step(*ref, np.zeros(3), np.zeros(3), np.zeros(3))
+    assert not out.solved and g.failures == 1
+    # no plan yet: the jerk is held at the previous input (zero), within the rate bound
+    np.testing.assert_array_equal(out.jerk, np.zeros(3))
+
+
+def _offset_decay(cfg, seconds):
+    """Error of the generator's model after ``seconds`` on a 11.5 m/s, 78 m circle,
+    starting 0.5 m off it."""
+    import math
+
+    g = MPCGenerator(cfg)
+    w = 11.5 / 78.0
+
+    def state(t):
+        th = w * t
+        p = np.array([78 * math.cos(th), 78 * math.sin(th), 8.0])
+        v = np.array([-78 * w * math.sin(th), 78 * w * math.cos(th), 0.0])
+        return p, v, -w * w * np.array([p[0], p[1], 0.0])
+
+    p, v, a = state(0.0)
+    g.sync(p + np.array([0.5, 0.0, 0.0]), v, a)
+    taus = 0.01 * np.arange(1, 41)
+    for k in range(int(seconds * 100)):
+        ref = [state(k * 0.01 + x) for x in taus]
+        out = g.step(*(np.array([r[i] for r in ref]) for i in range(3)), g.state[:, 0],
+                     g.state[:, 1], g.state[:, 2])
+    return float(np.linalg.norm(out.position - state(seconds)[0]))
+
+
+def test_table2_weights_work_off_offsets_slowly():
+    """The property documented in MPCConfig: seconds to work off a 0.5 m offset with
+    Table 2's weights, about 2 s with lighter velocity/acceleration weights."""
+    assert _offset_decay(MPCConfig(), 2.0) > 0.3
+    assert 0.05 < _offset_decay(MPCConfig(), 5.0) < 0.2
+    light = MPCConfig(q=(6000.0, 1000.0, 100.0), q_final=(6000.0, 1000.0, 100.0))
+    assert _offset_decay(light, 2.0) < 0.15

@@ -179,18 +179,18 @@ class BulletWorld:
 
     def set_child_state(self, position: np.ndarray, quaternion: np.ndarray,
                         velocity: np.ndarray, angular_velocity_w: np.ndarray) -> None:
-        cid = self.cid
-        pb.resetBasePositionAndOrientation(self.child, list(position), list(quaternion),
-                                           physicsClientId=cid)
-        pb.resetBaseVelocity(self.child, list(velocity), list(angular_velocity_w),
-                             physicsClientId=cid)
+        self._set_base(self.child, position, quaternion, velocity, angular_velocity_w)
 
     def set_mother_state(self, position: np.ndarray, quaternion: np.ndarray,
                          velocity: np.ndarray, angular_velocity_w: np.ndarray) -> None:
+        self._set_base(self.mother, position, quaternion, velocity, angular_velocity_w)
+
+    def _set_base(self, body: int, position: np.ndarray, quaternion: np.ndarray,
+                  velocity: np.ndarray, angular_velocity_w: np.ndarray) -> None:
         cid = self.cid
-        pb.resetBasePositionAndOrientation(self.mother, list(position), list(quaternion),
+        pb.resetBasePositionAndOrientation(body, list(position), list(quaternion),
                                            physicsClientId=cid)
-        pb.resetBaseVelocity(self.mother, list(velocity), list(angular_velocity_w),
+        pb.resetBaseVelocity(body, list(velocity), list(angular_velocity_w),
                              physicsClientId=cid)
 
     def child_state(self) -> tuple[tuple[float, ...], tuple[float, ...],

@@ -40,37 +40,27 @@ def plot_episode(trace: Trace, out: Path, title: str, rotor_limit: float) -> lis
     fig.savefig(paths[-1], dpi=110, bbox_inches="tight")
     plt.close(fig)
 
-    fig, axes = plt.subplots(4, 1, figsize=(8, 9), sharex=True)
-    for i, name in enumerate("xyz"):
-        axes[i].plot(t, pl[:, i], label="platform", color="tab:orange")
-        axes[i].plot(t, c[:, i], label="child", color="tab:blue")
-        axes[i].set_ylabel(f"{name} [m]")
-    axes[0].legend(loc="best")
-    axes[3].plot(t, np.hypot(*(c - pl)[:, :2].T), color="tab:red")
-    axes[3].axhline(1.0, color="k", ls=":", lw=0.8)
-    axes[3].set_ylabel("horizontal error [m]")
-    axes[3].set_yscale("log")
-    axes[3].set_xlabel("t [s]")
-    fig.suptitle(title)
-    paths.append(out / "position.png")
-    fig.savefig(paths[-1], dpi=110, bbox_inches="tight")
-    plt.close(fig)
+    def per_axis(child, platform, unit, error, limit, error_label, name):
+        fig, axes = plt.subplots(4, 1, figsize=(8, 9), sharex=True)
+        for i, axis in enumerate("xyz"):
+            axes[i].plot(t, platform[:, i], label="platform", color="tab:orange")
+            axes[i].plot(t, child[:, i], label="child", color="tab:blue")
+            axes[i].set_ylabel(f"{unit.format(axis)}")
+        axes[0].legend(loc="best")
+        axes[3].plot(t, error, color="tab:red")
+        axes[3].axhline(limit, color="k", ls=":", lw=0.8)
+        axes[3].set_ylabel(error_label)
+        axes[3].set_yscale("log")
+        axes[3].set_xlabel("t [s]")
+        fig.suptitle(title)
+        paths.append(out / name)
+        fig.savefig(paths[-1], dpi=110, bbox_inches="tight")
+        plt.close(fig)
 
-    fig, axes = plt.subplots(4, 1, figsize=(8, 9), sharex=True)
-    for i, name in enumerate("xyz"):
-        axes[i].plot(t, pv[:, i], label="platform", color="tab:orange")
-        axes[i].plot(t, cv[:, i], label="child", color="tab:blue")
-        axes[i].set_ylabel(f"v{name} [m/s]")
-    axes[0].legend(loc="best")
-    axes[3].plot(t, np.linalg.norm(cv - pv, axis=1), color="tab:red")
-    axes[3].axhline(0.5, color="k", ls=":", lw=0.8)
-    axes[3].set_ylabel("relative speed [m/s]")
-    axes[3].set_yscale("log")
-    axes[3].set_xlabel("t [s]")
-    fig.suptitle(title)
-    paths.append(out / "velocity.png")
-    fig.savefig(paths[-1], dpi=110, bbox_inches="tight")
-    plt.close(fig)
+    per_axis(c, pl, "{} [m]", np.hypot(*(c - pl)[:, :2].T), 1.0, "horizontal error [m]",
+             "position.png")
+    per_axis(cv, pv, "v{} [m/s]", np.linalg.norm(cv - pv, axis=1), 0.5,
+             "relative speed [m/s]", "velocity.png")
 
     fig, ax = plt.subplots(figsize=(8, 4))
     for i, name in enumerate(("FL", "FR", "RR", "RL")):

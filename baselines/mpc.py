@@ -230,13 +230,16 @@ class MPCGenerator:
         self.started = False
         self._plan: FloatArray | None = None  # last good input plan (T, 3)
 
-    def sync(self, position: FloatArray, velocity: FloatArray, acceleration: FloatArray) -> None:
-        """Restart the model from the vehicle's state (bounds respected)."""
+    def sync(self, position: FloatArray, velocity: FloatArray, acceleration: FloatArray,
+             jerk: FloatArray | None = None) -> None:
+        """Restart the model from the vehicle's state (bounds respected); ``jerk`` is the
+        input it is taken to be flying with (zero if None)."""
         c = self.cfg
         self.state[:, 0] = position
         self.state[:, 1] = np.clip(velocity, -c.v_max, c.v_max)
         self.state[:, 2] = np.clip(acceleration, -c.a_max, c.a_max)
-        self.u_prev[:] = 0.0
+        self.u_prev[:] = 0.0 if jerk is None else np.clip(jerk, -np.asarray(c.u_max),
+                                                          np.asarray(c.u_max))
         self._plan = None
         self.started = True
 

@@ -7,7 +7,6 @@ import math
 import numpy as np
 import pytest
 
-from aerial_recovery_env import AerialRecoveryEnv
 from aerial_recovery_env.config import GRAVITY
 from baselines.control import (
     CascadedPID,
@@ -18,6 +17,7 @@ from baselines.control import (
     flat_body_rates,
     make_controller,
 )
+from train.reproduce import table4, table5
 
 DRAG = (0.45, 0.35, 0.0)
 
@@ -58,46 +58,28 @@ def test_feedforward_rates_match_finite_differences_of_the_flat_attitude(drag):
         np.testing.assert_allclose(flat_body_rates(ref, drag), w_fd, atol=1e-5)
 
 
-def _track_circle(ctrl, seconds=25.0):
-    """Table 4: the 10 m/s circle x = 10 sin t, y = 10 cos t at 5 m, tracked with the
-    simulator's true state (no estimation), MAE over t > 5 s."""
-    env = AerialRecoveryEnv(scenario="hover", camera=False, child_start=(0.0, 10.0, 5.0),
-                            time_limit=seconds + 1, max_separation=1000.0)
-    env.reset(seed=0)
-    ref = _circle(0.0)
-    ref = Reference(ref.position, ref.velocity, ref.acceleration, ref.jerk, 0.0, 0.0)
-    env.set_child_state(ref.position, ref.velocity,
-                        flat_attitude(ref.acceleration, ref.velocity, 0.0, DRAG)[0])
-    cp = env.child_params
-    errs = []
-    for _ in range(int(seconds * 100)):
-        c = _circle(env.t)
-        ref = Reference(c.position, c.velocity, c.acceleration, c.jerk, 0.0, 0.0)
-        cmd = ctrl(env.true_p, env.true_v, env.true_r, ref)
-        a = np.concatenate([[2 * cmd.thrust / cp.max_thrust - 1],
-                            cmd.body_rate / np.asarray(cp.max_body_rate)])
-        _, _, term, _, info = env.step(np.clip(a, -1, 1))
-        if term:
-            env.close()
-            return None
-        if env.t > 5.0:
-            errs.append(np.abs(env.true_p - _circle(env.t).position))
-    env.close()
-    return np.mean(errs, axis=0)
-
-
 def test_table4_ordering_and_drag_compensation():
-    mae = {name: _track_circle(make_controller(name, 1.0, DRAG))
-           for name in ("se3_drag", "se3", "pid")}
-    xy = {k: v[:2].mean() for k, v in mae.items()}
+    t4 = table4(seconds=25.0)
+    xy = {k: float(np.mean(v["mae"][:2])) for k, v in t4.items()}
+    assert not any(v["crashed"] for v in t4.values())
     assert xy["se3_drag"] < xy["se3"] < xy["pid"]
     assert xy["se3_drag"] <= 0.6 * xy["se3"]  # drag compensation cuts x-y MAE by >= 40%
-    assert max(mae["se3_drag"][:2]) <= 0.2
+    assert max(t4["se3_drag"]["mae"][:2]) <= 0.2
     assert isinstance(make_controller("pid", 1.0, DRAG), CascadedPID)
 
 
-def test_tables_attitude_gain_is_unstable_here():
+def test_table5_mpc_generator_on_the_circle():
+    t5 = table5(seconds=15.0)
+    assert t5["mpc_failures"] == 0
+    assert max(t5["mpc"]["mae"][:2]) < 0.2 and max(t5["tracking"]["mae"][:2]) < 0.25
+
+
+def test_tables_attitude_gain_is_unstable_here(monkeypatch):
     """Why K_R differs from Table 2 (see baselines/control.py): with K_R = 1 the child
     cannot follow the circle and crashes or ends far off."""
-    mae = _track_circle(SE3Controller(1.0, DRAG, SE3Gains(k_r=(1.0, 1.0, 1.0))), 20.0)
-    assert mae is None or mae[:2].mean() > 1.0
+    import train.reproduce as rep
+
+    slow = SE3Controller(1.0, DRAG, SE3Gains(k_r=(1.0, 1.0, 1.0)))
+    monkeypatch.setattr(rep, "make_controller", lambda *a: slow)
+    r = rep.track_circle("se3_drag", seconds=20.0)
+    assert r["crashed"] or np.mean(r["mae"][:2]) > 1.0

@@ -4,6 +4,8 @@
     aerial-recovery evaluate --policy reference|random|hover|PATH.zip [--controller se3_drag]
         [--scenario NAME] [--observation state|vision] [--episodes N] [--seed S]
         [--set KEY=VALUE ...] [--jobs J] [--out DIR] [--plot] [--plot-episode K] [--video]
+    aerial-recovery reproduce [--only table4,table5,hover,circling,robustness] [--seed S]
+        [--jobs J] [--out DIR]
 
 ``demo`` is the main job: the reference pipeline recovers the child on a circling mother,
 prints its score and writes the paper's mission plots. Every bad input stops with one line on
@@ -135,6 +137,23 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return cmd_evaluate(args)
 
 
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from .reproduce import EXPERIMENTS, reproduce
+
+    only = [x.strip() for x in args.only.split(",") if x.strip()]
+    bad = [x for x in only if x not in EXPERIMENTS]
+    if bad or not only:
+        raise CLIError(f"--only takes a comma-separated subset of {', '.join(EXPERIMENTS)}; "
+                       f"got {args.only!r}")
+    if args.jobs < 1:
+        raise CLIError(f"--jobs must be at least 1, got {args.jobs}")
+    out = Path(args.out)
+    reproduce(only, out, seed=args.seed, jobs=args.jobs)
+    print((out / "report.md").read_text())
+    print(f"wrote {out / 'results.json'} and {out / 'report.md'}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="aerial-recovery", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
@@ -163,6 +182,13 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--video", action="store_true")
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.set_defaults(func=cmd_evaluate)
+
+    rp = sub.add_parser("reproduce", help="the paper's experiments beside its numbers")
+    rp.add_argument("--only", default="table4,table5,hover,circling,robustness")
+    rp.add_argument("--seed", type=int, default=0)
+    rp.add_argument("--jobs", type=int, default=1)
+    rp.add_argument("--out", default="runs/reproduce")
+    rp.set_defaults(func=cmd_reproduce)
     return ap
 
 

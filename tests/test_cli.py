@@ -61,3 +61,17 @@ def test_malformed_checkpoint_is_rejected(tmp_path, capsys):
     bad.write_bytes(b"not a zip at all")
     assert main(["evaluate", "--policy", str(bad), "--out", str(tmp_path / "x")]) == 2
     assert "not a Stable-Baselines3 checkpoint" in capsys.readouterr().err
+
+
+def test_video_is_written(tmp_path):
+    out = tmp_path / "v"
+    assert main(["evaluate", "--policy", "hover", "--episodes", "1", "--video", "--out",
+                 str(out), "--scenario", "hover-terminal", "--set", "time_limit=1.0",
+                 "--quiet"]) == 0
+    videos = list(out.glob("episode.*"))
+    assert videos and videos[0].stat().st_size > 1000
+
+
+def test_reproduce_rejects_unknown_experiments(capsys, tmp_path):
+    assert main(["reproduce", "--only", "table9", "--out", str(tmp_path / "r")]) == 2
+    assert "table4" in capsys.readouterr().err

@@ -73,7 +73,7 @@ class PolicyConfig:
     """Descent of the reference relative to the platform (m/s) during landing ..."""
     final_descent_rate: float = 0.2
     """... and below ``final_height`` (m over the resting height), for a soft touchdown."""
-    final_height: float = 0.7
+    final_height: float = 1.2
     touchdown_target: float = -0.15
     """Final reference height of the CoG relative to its resting height (m): below the
     surface, so the descent ends in contact."""
@@ -83,7 +83,8 @@ class PolicyConfig:
     """Seconds without a tag fix that abort a landing ..."""
     blind_height: float = 0.6
     """... unless the child is already this low (m over the surface): the camera's view is
-    then too small for the tag and the descent completes on the filter's prediction."""
+    then too small for the tag, and the descent completes at ``final_descent_rate`` relative
+    to the platform's estimated velocity, without a height target."""
     lead_hover: float = 0.0
     lead_circling: float = 0.0
     """Start of the MPC's reference window in the future (s). The paper uses 0 s hovering
@@ -203,6 +204,14 @@ class _Pipeline:
             ref_a[:, :2] = 0.0
             ref_p[:, 2] = max(ref_p[0, 2], self._start_p[2] + cfg.takeoff_height)
         ref_v[:, 2] += self._offset_rate()
+        if self.phase == "land" and height < cfg.blind_height:
+            # blind final descent: the tag is out of view and the relative height rests on
+            # two GPS fixes' fast errors, so sink at a constant rate relative to the
+            # platform instead of chasing a height (the reference starts where the
+            # generator is, so only the sink rate is tracked)
+            ref_v[:, 2] = est_v[2] - cfg.final_descent_rate
+            ref_a[:, 2] = 0.0
+            ref_p[:, 2] = self.mpc.state[2, 0] + np.cumsum(ref_v[:, 2]) * dt
         out = self.mpc.step(ref_p, ref_v, ref_a, p, v, self._measured_acceleration(r, v))
         if speed > cfg.lead_speed:
             self._yaw = math.atan2(est_v[1], est_v[0])

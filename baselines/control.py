@@ -50,6 +50,12 @@ def _vee(m: FloatArray) -> FloatArray:
     return np.array([m[2, 1], m[0, 2], m[1, 0]])
 
 
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    # np.cross costs ~15 us on 3-vectors; the controller takes a dozen a step
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
+
+
 @dataclass(frozen=True)
 class Reference:
     """A point of the reference trajectory (W, SI)."""
@@ -78,9 +84,9 @@ def flat_attitude(acc: FloatArray, vel: FloatArray, yaw: float,
     alpha = acc + g + dx * vel
     beta = acc + g + dy * vel
     y_c = np.array([-math.sin(yaw), math.cos(yaw), 0.0])
-    x_b = _unit(np.cross(y_c, alpha))
-    y_b = _unit(np.cross(beta, x_b))
-    z_b = np.cross(x_b, y_b)
+    x_b = _unit(_cross(y_c, alpha))
+    y_b = _unit(_cross(beta, x_b))
+    z_b = _cross(x_b, y_b)
     r = np.column_stack([x_b, y_b, z_b])
     return r, float(z_b @ (acc + g + dz * vel))
 
@@ -127,8 +133,8 @@ class SE3Controller:
                  + ref.acceleration - a_rd + GRAVITY * Z_W)
         z_des = _unit(a_des)
         y_c = np.array([-math.sin(ref.yaw), math.cos(ref.yaw), 0.0])
-        x_des = _unit(np.cross(y_c, z_des))
-        y_des = np.cross(z_des, x_des)
+        x_des = _unit(_cross(y_c, z_des))
+        y_des = _cross(z_des, x_des)
         r_des = np.column_stack([x_des, y_des, z_des])
         thrust = self.mass * float(a_des @ r[:, 2])
         e_r = 0.5 * _vee(r_des.T @ r - r.T @ r_des)
@@ -175,8 +181,8 @@ class CascadedPID:
         a_des = a_sp + GRAVITY * Z_W
         z_des = _unit(a_des)
         y_c = np.array([-math.sin(ref.yaw), math.cos(ref.yaw), 0.0])
-        x_des = _unit(np.cross(y_c, z_des))
-        r_des = np.column_stack([x_des, np.cross(z_des, x_des), z_des])
+        x_des = _unit(_cross(y_c, z_des))
+        r_des = np.column_stack([x_des, _cross(z_des, x_des), z_des])
         thrust = self.mass * float(a_des @ r[:, 2])
         e_r = 0.5 * _vee(r_des.T @ r - r.T @ r_des)
         return Command(max(thrust, 0.0), -np.asarray(g.att_p) * e_r)

@@ -64,8 +64,11 @@ class MPCConfig:
     v_max: float = 20.0
     resync_distance: float = 2.0
     """Model-to-vehicle position gap (m) beyond which the model restarts from the vehicle."""
-    eps: float = 1e-4
-    """OSQP absolute and relative tolerance."""
+    eps: float = 1e-3
+    """OSQP absolute and relative tolerance. With the paper's weights the problem is poorly
+    conditioned (about 275 iterations a solve at 1e-4, 50 at 1e-3, measured on a circling
+    recovery); 1e-3 keeps the solve near 0.5 ms and changes the Table 5 errors by under 1 mm.
+    The applied input is clipped to the exact bounds either way."""
     max_iter: int = 20000
     extra: dict = field(default_factory=dict)
     """Further OSQP settings."""
@@ -222,6 +225,9 @@ class MPCGenerator:
         never depends on the ones before it."""
         self._q[:] = 0.0
         self._new_solver()
+        self._last_z: FloatArray | None = None
+        self._last_origin = np.zeros(3)
+        self.last_iterations = 0
         self.failures = 0
         self.solves = 0
         self.last_status = "unsolved"
@@ -263,14 +269,30 @@ class MPCGenerator:
         self._l[self.rate0_rows] = self.u_prev - self._s
         self._u[self.rate0_rows] = self.u_prev + self._s
         self._solver.update(q=q, l=self._l, u=self._u)
+        if self._last_z is not None:
+            self._solver.warm_start(x=self._shifted(self._last_z, origin - self._last_origin))
         res = self._solver.solve(raise_error=False)
         self.solves += 1
         ok = res.info.status_val == osqp.SolverStatus.OSQP_SOLVED
         self.last_status = res.info.status
+        self.last_iterations = res.info.iter
         if not ok:
             self.failures += 1
+            self._last_z = None
             return False, np.zeros((t, 3))
+        self._last_z, self._last_origin = res.x.copy(), origin
         return True, res.x[self.u_slice].reshape(t, 3)
+
+    def _shifted(self, z: FloatArray, shift: FloatArray) -> FloatArray:
+        """Last solution moved one step on (the usual MPC warm start), positions re-expressed
+        from the new origin; the last state and input are held."""
+        t = self.cfg.horizon
+        xs = z[self.x_slice].reshape(t + 1, 3, 3).copy()
+        us = z[self.u_slice].reshape(t, 3).copy()
+        xs[:-1], xs[-1] = xs[1:], xs[-1] @ self.a_mat.T + np.outer(us[-1], self.b_vec)
+        us[:-1] = us[1:]
+        xs[:, :, 0] -= shift
+        return np.concatenate([xs.reshape(-1), us.reshape(-1)])
 
     def step(self, ref_p: FloatArray, ref_v: FloatArray, ref_a: FloatArray,
              measured_p: FloatArray, measured_v: FloatArray,

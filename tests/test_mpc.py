@@ -9,8 +9,8 @@ from hypothesis import strategies as st
 from baselines.mpc import MPCConfig, MPCGenerator
 
 # OSQP stops when every constraint row holds to eps_abs + eps_rel * max(|Ax|, |z|); the
-# largest row values here are the 20 m/s speed bounds, so the plan's bound is 1e-4 * (1 + 20)
-TOL = 1e-4 * (1 + 20.0)
+# largest row values here are the 20 m/s speed bounds, so the plan's bound is eps * (1 + 20)
+TOL = MPCConfig().eps * (1 + 20.0)
 
 
 def _ref(rng, n=40):
@@ -75,17 +75,18 @@ def _cost(gen, x0, plan, ref):
 
 def test_mpc_matches_a_tightly_solved_reference():
     tight = MPCGenerator(MPCConfig(eps=1e-9, max_iter=200000, extra={"polishing": True}))
+    loose = MPCGenerator()
     rng = np.random.default_rng(4)
     for _ in range(10):
         x0 = np.column_stack([rng.uniform(-20, 20, 3), rng.uniform(-8, 8, 3),
                               rng.uniform(-2, 2, 3)])
         ref = _ref(rng)
-        for g in (GEN, tight):
+        for g in (loose, tight):
             g.reset()
-        ok1, plan = GEN.solve(*ref, x0=x0)
+        ok1, plan = loose.solve(*ref, x0=x0)
         ok2, best = tight.solve(*ref, x0=x0)
         assert ok1 and ok2
-        c1, c2 = _cost(GEN, x0, plan, ref), _cost(tight, x0, best, ref)
+        c1, c2 = _cost(loose, x0, plan, ref), _cost(tight, x0, best, ref)
         # the default tolerance may undercut the tight optimum by a hair (its constraints
         # hold to the tolerance); either way the costs agree closely
         assert abs(c1 - c2) / c2 < 1e-3

@@ -66,9 +66,9 @@ class MPCConfig:
     """Model-to-vehicle position gap (m) beyond which the model restarts from the vehicle."""
     eps: float = 1e-3
     """OSQP absolute and relative tolerance. With the paper's weights the problem is poorly
-    conditioned (about 275 iterations a solve at 1e-4, 50 at 1e-3, measured on a circling
-    recovery); 1e-3 keeps the solve near 0.5 ms and changes the Table 5 errors by under 1 mm.
-    The applied input is clipped to the exact bounds either way."""
+    conditioned (with OSQP's default scaling about 275 iterations a solve at 1e-4, 50 at 1e-3,
+    measured on a circling recovery); 1e-3 changes the Table 5 errors by under 1 mm. The
+    applied input is clipped to the exact bounds either way."""
     max_iter: int = 20000
     extra: dict = field(default_factory=dict)
     """Further OSQP settings."""
@@ -214,8 +214,10 @@ class MPCGenerator:
         c = self.cfg
         self._l, self._u = self._l0.copy(), self._u0.copy()
         self._solver = osqp.OSQP()
+        # scaling=0: OSQP's Ruiz equilibration doubles the ADMM iterations on this problem
+        # (50 -> 25 median on a circling recovery, 0.63 -> 0.37 ms a solve; measured)
         settings = dict(verbose=False, eps_abs=c.eps, eps_rel=c.eps, max_iter=c.max_iter,
-                        polishing=False, warm_starting=True)
+                        polishing=False, warm_starting=True, scaling=0)
         settings.update(c.extra)
         self._solver.setup(self._p_mat, self._q, self._a_csc, self._l, self._u, **settings)
 

@@ -18,7 +18,6 @@ environment, tiny NumPy arrays cost more in call overhead than the arithmetic th
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -102,14 +101,6 @@ def _mix_scalar(a: float, c: float, f_min: float, f_max: float, thrust: float,
 
 def _clamp(x: float, lim: float) -> float:
     return -lim if x < -lim else lim if x > lim else x
-
-
-@dataclass
-class Wrench:
-    """Body-frame collective thrust (N, along +z_B) and torque (N m)."""
-
-    thrust: float
-    torque: tuple[float, float, float]
 
 
 class Quadrotor:

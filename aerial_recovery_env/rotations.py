@@ -111,8 +111,3 @@ def axis_angle_to_rot(rotvec: ArrayLike) -> FloatArray:
         return np.eye(3) + hat(v)
     k = hat(v / angle)
     return np.eye(3) + math.sin(angle) * k + (1.0 - math.cos(angle)) * (k @ k)
-
-
-def tilt_angle(r: ArrayLike) -> float:
-    """Angle (rad) between the body z axis and the world z axis."""
-    return math.acos(max(-1.0, min(1.0, float(np.asarray(r)[2, 2]))))

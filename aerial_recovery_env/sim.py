@@ -201,17 +201,6 @@ class BulletWorld:
         vel, ang = pb.getBaseVelocity(self.child, physicsClientId=cid)
         return pos, quat, vel, ang
 
-    def apply_child_wrench(self, force_w: tuple[float, float, float],
-                           torque_w: tuple[float, float, float],
-                           at: tuple[float, float, float]) -> None:
-        """Force (N) at the CoG ``at`` and torque (N m), both in W, for the next step only."""
-        cid = self.cid
-        pb.applyExternalForce(self.child, -1, force_w, at, pb.WORLD_FRAME, physicsClientId=cid)
-        pb.applyExternalTorque(self.child, -1, torque_w, pb.WORLD_FRAME, physicsClientId=cid)
-
-    def step(self) -> None:
-        pb.stepSimulation(physicsClientId=self.cid)
-
     def child_contacts(self, with_ground: bool, with_mother: bool) -> list[Contact]:
         """Contacts of the child after the last step (asked only where one is possible)."""
         out: list[Contact] = []

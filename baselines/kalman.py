@@ -195,3 +195,12 @@ def predict_trajectory(p: FloatArray, v: FloatArray, a: FloatArray, j: FloatArra
         a = a + j * dt
         ps[k], vs[k], as_[k] = p, v, a
     return ps, vs, as_
+
+
+def predict_window(p: FloatArray, v: FloatArray, a: FloatArray, j: FloatArray,
+                   taus: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Positions, velocities and accelerations (each (len(taus), 3)) at the times ``taus``
+    (s) ahead under the constant-jerk model: the closed form of iterating eqs 24-26, which is
+    exact for it (``tests/test_kalman.py`` checks the two agree)."""
+    t = np.asarray(taus, dtype=float)[:, None]
+    return (p + t * v + t**2 / 2 * a + t**3 / 6 * j, v + t * a + t**2 / 2 * j, a + t * j)

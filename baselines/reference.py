@@ -40,7 +40,7 @@ from numpy.typing import NDArray
 from aerial_recovery_env.observation import STATE_LAYOUT, ObsLayout
 
 from .control import CONTROLLERS, Reference, make_controller
-from .kalman import KalmanConfig, PlatformKalmanFilter
+from .kalman import KalmanConfig, PlatformKalmanFilter, predict_window
 from .mpc import MPCConfig, MPCGenerator
 
 FloatArray = NDArray[np.float64]
@@ -191,12 +191,8 @@ class _Pipeline:
         lead = cfg.lead_circling if speed > cfg.lead_speed else cfg.lead_hover
         n = cfg.mpc.horizon
         taus = lead + dt * np.arange(1, n + 1)
-        j = self.kf.jerk
         a = self.kf.acceleration
-        ref_p = (est_p + np.outer(taus, est_v) + np.outer(taus**2 / 2, a)
-                 + np.outer(taus**3 / 6, j))
-        ref_v = est_v + np.outer(taus, a) + np.outer(taus**2 / 2, j)
-        ref_a = a + np.outer(taus, j)
+        ref_p, ref_v, ref_a = predict_window(est_p, est_v, a, self.kf.jerk, taus)
         ref_p[:, 2] += cfg.rest_height + self._offset_profile(taus - lead)
         if self.phase == "takeoff":
             ref_p[:, :2] = self._start_p[:2]

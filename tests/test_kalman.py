@@ -9,6 +9,7 @@ from baselines.kalman import (
     KalmanConfig,
     PlatformKalmanFilter,
     predict_trajectory,
+    predict_window,
     process_noise,
     transition,
 )
@@ -94,3 +95,8 @@ def test_prediction_is_the_papers_equations():
     np.testing.assert_allclose(ps[-1], p + v * t + a * t**2 / 2 + j * t**3 / 6, atol=1e-12)
     np.testing.assert_allclose(vs[-1], v + a * t + j * t**2 / 2, atol=1e-12)
     np.testing.assert_allclose(as_[-1], a + j * t, atol=1e-12)
+    # the pipeline's closed-form window is the same prediction
+    wp, wv, wa = predict_window(p, v, a, j, 0.01 * np.arange(1, 41))
+    np.testing.assert_allclose(wp, ps, atol=1e-10)
+    np.testing.assert_allclose(wv, vs, atol=1e-10)
+    np.testing.assert_allclose(wa, as_, atol=1e-10)

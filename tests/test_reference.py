@@ -54,10 +54,10 @@ def test_vision_observation_works_with_the_reference():
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario,rate", [("hover", 0.95), ("circling", 0.90)])
 def test_acceptance_50_episodes(scenario, rate):
-    """Issue 4's closed-loop acceptance on seeds 1000-1049 (not used for tuning)."""
+    """Issue 4's closed-loop acceptance on seeds 2000-2049 (not used for tuning)."""
     spec = PolicySpec("reference")
-    res = evaluate(spec, scenario, episodes=50, seed=1000, jobs=2)
-    s = summarise(res, spec, scenario, "state", 1000, 0.0)
+    res = evaluate(spec, scenario, episodes=50, seed=2000, jobs=2)
+    s = summarise(res, spec, scenario, "state", 2000, 0.0)
     assert s["success_rate"] >= rate
     assert s["landing_error_m"]["median"] <= 0.3
     assert s["touchdown_speed_mps"]["p95"] <= 0.5

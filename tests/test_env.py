@@ -33,7 +33,7 @@ def test_gymnasium_check_env_passes_without_warnings(scenario, observation, acti
     env.close()
 
 
-@pytest.mark.parametrize("scenario,observation,action", MODES[::3])
+@pytest.mark.parametrize("scenario,observation,action", MODES)
 def test_sb3_check_env_passes_without_warnings(scenario, observation, action):
     sb3_env_checker = pytest.importorskip("stable_baselines3.common.env_checker")
     env = AerialRecoveryEnv(scenario=scenario, observation=observation, action=action)

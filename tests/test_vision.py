@@ -12,7 +12,7 @@ import pytest
 from pupil_apriltags import Detector
 
 import aerial_recovery_env  # noqa: F401
-from aerial_recovery_env import AerialRecoveryEnv
+from aerial_recovery_env import SCENARIOS, AerialRecoveryEnv
 from aerial_recovery_env.rotations import euler_to_rot
 from aerial_recovery_env.vision import INNER_ID, OUTER_ID, nested_tag_image, tag_assets
 
@@ -141,7 +141,7 @@ def test_vision_observation_is_a_dict_with_a_uint8_image(make_env):
     assert env.observation_space.contains(obs)
 
 
-@pytest.mark.parametrize("scenario", ["hover", "circling-terminal"])
+@pytest.mark.parametrize("scenario", sorted(SCENARIOS))
 @pytest.mark.parametrize("action", ["ctbr", "motors"])
 def test_check_env_passes_for_vision_observations(scenario, action):
     from gymnasium.utils.env_checker import check_env

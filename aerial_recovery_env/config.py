@@ -268,12 +268,3 @@ def make_scenario(name: str | Scenario = "hover", **overrides: Any) -> Scenario:
     scenario = dataclasses.replace(base, **coerced)
     validate(scenario)
     return scenario
-
-
-def describe_fields(cls: type = Scenario) -> list[tuple[str, str, str, str]]:
-    """(name, default, unit, doc) rows for documentation."""
-    rows = []
-    for f in dataclasses.fields(cls):
-        if f.metadata:
-            rows.append((f.name, repr(f.default), f.metadata["unit"], f.metadata["doc"]))
-    return rows

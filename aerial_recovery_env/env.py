@@ -170,6 +170,7 @@ class AerialRecoveryEnv(gym.Env):
                                       / self.child_params.max_thrust - 1.0, 0, 0, 0],
                                      dtype=np.float32)
         self._wind = tuple(float(w) for w in sc.wind_velocity)
+        self._max_steps = sc.max_episode_steps
         self._started = False
 
     # ------------------------------------------------------------------------------------
@@ -304,7 +305,7 @@ class AerialRecoveryEnv(gym.Env):
         reward = float(sum(terms.values()))
         self.prev_action = a.astype(np.float32)
         terminated = self.outcome is not None
-        truncated = not terminated and self.steps >= self.scenario.max_episode_steps
+        truncated = not terminated and self.steps >= self._max_steps
         info: dict[str, Any] = {"time_s": self.t, "reward_terms": terms}
         if terminated or truncated:
             outcome = self.outcome if terminated else "timeout"

@@ -47,7 +47,6 @@ class ObsLayout:
         self.low = np.asarray(lo, dtype=np.float32)
         self.high = np.asarray(hi, dtype=np.float32)
         self._inv_scale = 1.0 / np.asarray(scale, dtype=np.float64)
-        self._scale = np.asarray(scale, dtype=np.float64)
         self._low64 = self.low.astype(np.float64)
         self._high64 = self.high.astype(np.float64)
 

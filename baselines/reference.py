@@ -154,7 +154,6 @@ class _Pipeline:
         cfg, dt = self.cfg, self.dt
         p, v = o["position"], o["velocity"]
         r = o["rotation"].reshape(3, 3)
-        self._p = p
         if self._start_p is None:
             self._start_p = p.copy()
             self._yaw = math.atan2(r[1, 0], r[0, 0])
@@ -183,7 +182,7 @@ class _Pipeline:
         rel_xy = float(np.hypot(*(est_p[:2] - p[:2])))
         height = p[2] - est_p[2] - cfg.rest_height
         since_fix = self.t - self._last_fix_time
-        self._advance_phase(rel_xy, height, since_fix, float(np.linalg.norm(est_v - v)))
+        self._advance_phase(p, rel_xy, height, since_fix, float(np.linalg.norm(est_v - v)))
         self._holding = (self.phase == "land" and rel_xy >= cfg.hold_error
                          and height >= cfg.blind_height)
         # --- reference: predicted platform, lead window, height offset ---
@@ -254,12 +253,12 @@ class _Pipeline:
             return -float(self._descent_rate(self.offset))
         return 0.0
 
-    def _advance_phase(self, rel_xy: float, height: float, since_fix: float,
+    def _advance_phase(self, p: FloatArray, rel_xy: float, height: float, since_fix: float,
                        rel_speed: float) -> None:
         cfg, dt = self.cfg, self.dt
         fix_fresh = since_fix < cfg.tag_timeout
         if self.phase == "takeoff":
-            if self._p[2] >= self._start_p[2] + 0.8 * cfg.takeoff_height:
+            if p[2] >= self._start_p[2] + 0.8 * cfg.takeoff_height:
                 self.phase = "approach"
         elif self.phase == "approach":
             if (fix_fresh or not cfg.camera) and rel_xy < cfg.acquire_distance:

@@ -18,7 +18,6 @@ import csv
 import json
 import math
 import multiprocessing as mp
-import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -313,17 +312,12 @@ def summarise(results: list[EpisodeResult], spec: PolicySpec, scenario: str,
 
 def write_outputs(out: Path, summary: dict[str, Any], results: list[EpisodeResult]) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False,
-                                                 default=_json_default))
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False))
     with open(out / "episodes.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(asdict(results[0]).keys()))
         w.writeheader()
         for r in results:
             w.writerow(asdict(r))
-
-
-def _json_default(x: Any) -> Any:
-    raise TypeError(f"not JSON serialisable: {x!r}")
 
 
 def format_table(summary: dict[str, Any]) -> str:
@@ -353,9 +347,3 @@ def format_table(summary: dict[str, Any]) -> str:
     lines = ["| metric | value |", "| --- | --- |"]
     lines += [f"| {k:<{width}} | {v} |" for k, v in rows]
     return "\n".join(lines)
-
-
-def timed(fn: Callable[[], Any]) -> tuple[Any, float]:
-    t0 = time.perf_counter()
-    out = fn()
-    return out, time.perf_counter() - t0

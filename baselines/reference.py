@@ -120,19 +120,63 @@ class StepLog:
     mpc_solved: bool
 
 
+class PlatformTracker:
+    """Step 1 of the pipeline: the Kalman filter fed with each new radio message and tag fix
+    of a decoded ``state`` observation (stale repeats are recognised by their age).
+
+    Shared by the reference pipeline and by learned agents that take the estimate as
+    observation features (``use_tags=False`` feeds the radio only).
+    """
+
+    def __init__(self, cfg: PolicyConfig, use_tags: bool = True) -> None:
+        self.cfg = cfg
+        self.dt = 1.0 / cfg.control_hz
+        self.use_tags = use_tags
+        self.kf = PlatformKalmanFilter(cfg.kalman)
+        self.reset()
+
+    def reset(self) -> None:
+        self.kf.reset()
+        self._last_radio_age = math.inf
+        self._last_tag_age = math.inf
+        self.last_fix_time = -math.inf
+
+    def step(self, o: dict[str, FloatArray], t: float) -> bool:
+        """Predict one control step, then update with what is new in ``o`` (at time ``t``).
+        Returns whether a fresh tag fix was used."""
+        dt, kf = self.dt, self.kf
+        p = o["position"]
+        kf.predict(dt)
+        age = float(o["radio_age"][0])
+        if age < self._last_radio_age + 0.5 * dt and age < 9.0:
+            up = np.array([0.0, 0.0, self.cfg.platform_height])
+            kf.update_radio(p + o["mother_relative_position"] + up, o["mother_velocity"], age)
+        self._last_radio_age = age
+        tag_age = float(o["tag_age"][0])
+        fresh_fix = (self.use_tags and tag_age < self._last_tag_age + 0.5 * dt
+                     and o["tag_level"][0] > 0)
+        if fresh_fix:
+            rel = o["rotation"].reshape(3, 3) @ o["tag_position"]
+            kf.update_vision(p + rel, tag_age, float(np.linalg.norm(rel)))
+            self.last_fix_time = t - tag_age
+        self._last_tag_age = tag_age
+        return fresh_fix
+
+
 class _Pipeline:
     """The pipeline for one environment."""
 
     def __init__(self, cfg: PolicyConfig, controller: str) -> None:
         self.cfg = cfg
         self.dt = 1.0 / cfg.control_hz
-        self.kf = PlatformKalmanFilter(cfg.kalman)
+        self.tracker = PlatformTracker(cfg)
+        self.kf = self.tracker.kf
         self.mpc = MPCGenerator(cfg.mpc)
         self.controller = make_controller(controller, cfg.mass, cfg.drag)
         self.reset()
 
     def reset(self) -> None:
-        self.kf.reset()
+        self.tracker.reset()
         self.mpc.reset()
         self.controller.reset()
         self.phase = "takeoff"
@@ -140,9 +184,6 @@ class _Pipeline:
         self.attempts = 0
         self.offset = self.cfg.safe_height
         self._steady = 0.0
-        self._last_radio_age = math.inf
-        self._last_tag_age = math.inf
-        self._last_fix_time = -math.inf
         self._start_p: FloatArray | None = None
         self._last_thrust = 0.0
         self._holding = False
@@ -159,21 +200,7 @@ class _Pipeline:
             self._yaw = math.atan2(r[1, 0], r[0, 0])
             if p[2] > cfg.takeoff_height:  # already flying (the *-terminal starts)
                 self.phase = "approach"
-        self.kf.predict(dt)
-        # --- measurements (only new ones) ---
-        age = float(o["radio_age"][0])
-        if age < self._last_radio_age + 0.5 * dt and age < 9.0:
-            up = np.array([0.0, 0.0, cfg.platform_height])
-            self.kf.update_radio(p + o["mother_relative_position"] + up, o["mother_velocity"],
-                                 age)
-        self._last_radio_age = age
-        tag_age = float(o["tag_age"][0])
-        fresh_fix = tag_age < self._last_tag_age + 0.5 * dt and o["tag_level"][0] > 0
-        if fresh_fix:
-            rel = r @ o["tag_position"]
-            self.kf.update_vision(p + rel, tag_age, float(np.linalg.norm(rel)))
-            self._last_fix_time = self.t - tag_age
-        self._last_tag_age = tag_age
+        self.tracker.step(o, self.t)
         if not self.kf.initialised:
             self.t += dt
             return self._hover_action()
@@ -181,7 +208,7 @@ class _Pipeline:
         est_p, est_v = self.kf.position, self.kf.velocity
         rel_xy = float(np.hypot(*(est_p[:2] - p[:2])))
         height = p[2] - est_p[2] - cfg.rest_height
-        since_fix = self.t - self._last_fix_time
+        since_fix = self.t - self.tracker.last_fix_time
         self._advance_phase(p, rel_xy, height, since_fix, float(np.linalg.norm(est_v - v)))
         self._holding = (self.phase == "land" and rel_xy >= cfg.hold_error
                          and height >= cfg.blind_height)

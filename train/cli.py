@@ -6,6 +6,12 @@
         [--set KEY=VALUE ...] [--jobs J] [--out DIR] [--plot] [--plot-episode K] [--video]
     aerial-recovery reproduce [--only table4,table5,hover,circling,robustness] [--seed S]
         [--jobs J] [--out DIR]
+    aerial-recovery train --algo ppo|sac [--scenario NAME] [--observation state|vision]
+        [--residual] [--timesteps N] [--envs K] [--seed S] [--out DIR] [--config FILE]
+        [--resume CKPT.zip] [--curriculum] [--eval-freq N] [--eval-episodes N]
+        [--checkpoint-freq N] [--device auto|cpu|cuda] [--set KEY=VALUE ...]
+    aerial-recovery compare --policy P [--policy P ...] [--scenario NAME] [--episodes N]
+        [--seed S] [--jobs J] [--set KEY=VALUE ...] [--out DIR]
 
 ``demo`` is the main job: the reference pipeline recovers the child on a circling mother,
 prints its score and writes the paper's mission plots. Every bad input stops with one line on
@@ -154,6 +160,60 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_train(args: argparse.Namespace) -> int:
+    try:
+        import stable_baselines3  # noqa: F401
+    except ImportError:
+        raise CLIError("training needs the rl extra: pip install '.[rl]'") from None
+    from .training import TrainSettings, train
+
+    settings = TrainSettings(
+        algo=args.algo, scenario=args.scenario, observation=args.observation,
+        residual=args.residual, timesteps=args.timesteps, envs=args.envs, seed=args.seed,
+        out=args.out, config=args.config, resume=args.resume, curriculum=args.curriculum,
+        curriculum_threshold=args.curriculum_threshold, eval_freq=args.eval_freq,
+        eval_episodes=args.eval_episodes, checkpoint_freq=args.checkpoint_freq,
+        device=args.device, progress=not args.quiet, overrides=parse_overrides(args.set))
+    try:
+        record = train(settings)
+    except ValueError as e:
+        raise CLIError(str(e)) from None
+    ev = record["final_evaluation"]
+    print(f"trained {record['timesteps']} steps in {record['wall_time_s']:.0f} s; final "
+          f"evaluation on {ev['scenario']} (stage {ev['stage']}): success "
+          f"{ev['success_rate']:.0%}, mean reward {ev['mean_reward']:.1f}")
+    print(f"wrote {Path(args.out) / 'best_model.zip'}, {Path(args.out) / 'final_model.zip'} "
+          f"and {Path(args.out) / 'evaluations.csv'}")
+    return 0
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    import json
+
+    from .evaluate import evaluate, format_comparison, summarise
+
+    specs = []
+    for text in args.policy:
+        ns = argparse.Namespace(**{**vars(args), "policy": text, "plot_episode": None})
+        specs.append(_check(ns)[0])
+    overrides = parse_overrides(args.set)
+    summaries = []
+    for spec in specs:
+        t0 = time.perf_counter()
+        res = evaluate(spec, args.scenario, args.observation, args.episodes, args.seed,
+                       overrides, args.jobs)
+        summaries.append(summarise(res, spec, args.scenario, args.observation, args.seed,
+                                   time.perf_counter() - t0, overrides))
+    table = format_comparison(summaries)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "comparison.json").write_text(json.dumps(summaries, indent=2, allow_nan=False))
+    (out / "comparison.md").write_text(table + "\n")
+    print(table)
+    print(f"wrote {out / 'comparison.md'} and {out / 'comparison.json'}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="aerial-recovery", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
@@ -189,6 +249,42 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--jobs", type=int, default=1)
     rp.add_argument("--out", default="runs/reproduce")
     rp.set_defaults(func=cmd_reproduce)
+
+    tr = sub.add_parser("train", help="train a PPO or SAC agent")
+    tr.add_argument("--algo", required=True, choices=("ppo", "sac"))
+    tr.add_argument("--scenario", default="hover-terminal")
+    tr.add_argument("--observation", default="state", choices=("state", "vision"))
+    tr.add_argument("--residual", action="store_true",
+                    help="learn a bounded correction on top of the reference pipeline")
+    tr.add_argument("--timesteps", type=int, default=1_000_000,
+                    help="agent decisions in total (a resumed run counts from its checkpoint)")
+    tr.add_argument("--envs", type=int, default=4, help="environments in subprocesses")
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--out", default="runs/train")
+    tr.add_argument("--config", default=None, help="agent config file (default: the shipped "
+                    "agents/configs/ALGO-OBSERVATION.json)")
+    tr.add_argument("--resume", default=None, metavar="CKPT.zip")
+    tr.add_argument("--curriculum", action="store_true")
+    tr.add_argument("--curriculum-threshold", type=float, default=0.8)
+    tr.add_argument("--eval-freq", type=int, default=50_000)
+    tr.add_argument("--eval-episodes", type=int, default=20)
+    tr.add_argument("--checkpoint-freq", type=int, default=200_000)
+    tr.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"))
+    tr.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    tr.add_argument("--quiet", action="store_true", help="no progress bar")
+    tr.set_defaults(func=cmd_train)
+
+    cp = sub.add_parser("compare", help="several policies on the same seeded episodes")
+    cp.add_argument("--policy", action="append", required=True)
+    cp.add_argument("--controller", default="se3_drag", choices=CONTROLLERS)
+    cp.add_argument("--scenario", default="hover-terminal")
+    cp.add_argument("--observation", default="state", choices=("state", "vision"))
+    cp.add_argument("--episodes", type=int, default=20)
+    cp.add_argument("--seed", type=int, default=0)
+    cp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    cp.add_argument("--jobs", type=int, default=1)
+    cp.add_argument("--out", default="runs/compare")
+    cp.set_defaults(func=cmd_compare)
     return ap
 
 

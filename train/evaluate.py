@@ -347,3 +347,24 @@ def format_table(summary: dict[str, Any]) -> str:
     lines = ["| metric | value |", "| --- | --- |"]
     lines += [f"| {k:<{width}} | {v} |" for k, v in rows]
     return "\n".join(lines)
+
+
+def format_comparison(summaries: list[dict[str, Any]]) -> str:
+    """One Markdown table of several policies' summaries (same scenario and seeds)."""
+    def f(stat: dict | None, key: str) -> str:
+        return "-" if stat is None else f"{stat[key]:.3f}"
+
+    lines = ["| policy | scenario | episodes (seeds) | success [95% CI] | landing error m "
+             "(median / p95) | touchdown m/s (median / p95) | time to land s (median) |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    for s in summaries:
+        lo, hi = s["success_rate_ci95"]
+        t = s["time_to_land_s"]
+        t_land = "-" if t is None else f"{t['median']:.1f}"
+        lines.append(
+            f"| {s['policy']} | {s['scenario']} | {s['episodes']} ({s['seed']}.."
+            f"{s['seed'] + s['episodes'] - 1}) | {s['success_rate']:.0%} [{lo:.0%}, {hi:.0%}] "
+            f"| {f(s['landing_error_m'], 'median')} / {f(s['landing_error_m'], 'p95')} "
+            f"| {f(s['touchdown_speed_mps'], 'median')} / {f(s['touchdown_speed_mps'], 'p95')} "
+            f"| {t_land} |")
+    return "\n".join(lines)

@@ -1,0 +1,211 @@
+"""What a learned agent sees and how its action reaches the environment.
+
+An :class:`Adapter` sits between the environment's ``state`` (or ``vision``) observation and
+an SB3 model, in training (as the :class:`AgentEnv` wrapper) and in evaluation (inside
+:class:`agents.checkpoint.SB3Policy`), so both see exactly the same transformation:
+
+* **features**: chosen fields of the state vector, as the environment scales them, plus
+  optionally the reference pipeline's Kalman-filter estimate of the platform relative to the
+  child (``platform_estimate``: relative position / 5 m and velocity / 5 m/s, clipped to
+  +-10, and a flag that the filter has started) and, for a residual agent, the reference's
+  own action;
+* **action**: the agent's ``[-1, 1]^4`` output, optionally low-pass filtered
+  (``smoothing``: weight of the previous output), scaled per axis (``action_scale``) and
+  added to a base action: the hover command, or the reference pipeline's ``ctbr`` command for a
+  **residual** agent, so that learning starts from a policy that already lands; the sum is
+  clipped to the action space;
+* **action repeat**: the agent decides every ``action_repeat`` control steps (the base is
+  recomputed at every step, so a residual correction rides on the live reference).
+
+Everything here is deterministic given the observations: no random numbers.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import NDArray
+
+from aerial_recovery_env.observation import STATE_LAYOUT
+from baselines.control import CONTROLLERS
+from baselines.reference import PlatformTracker, PolicyConfig, ReferencePolicy
+
+ESTIMATE_SCALE = 5.0
+"""Scale (m, m/s) of the platform-estimate features."""
+ESTIMATE_BOUND = 10.0
+
+
+@dataclass(frozen=True)
+class AdapterConfig:
+    """How an agent observes and acts (stored with every checkpoint as ``agent.json``)."""
+
+    fields: tuple[str, ...] = ("velocity", "rotation", "body_rate", "last_action")
+    """Fields of the environment's state vector passed through (as the env scales them)."""
+    platform_estimate: bool = True
+    """Append the Kalman-filter estimate of the platform relative to the child."""
+    estimate_uses_tags: bool = False
+    """Feed the filter the camera's tag fixes too (else the radio only)."""
+    residual: bool = False
+    """Base action = the reference pipeline's command (else the hover command)."""
+    controller: str = "se3_drag"
+    """The reference pipeline's tracking controller, for a residual agent."""
+    action_scale: tuple[float, float, float, float] = (0.3, 0.5, 0.5, 0.3)
+    """Agent output +-1 moves the action by this much (thrust, roll, pitch, yaw rates)."""
+    action_repeat: int = 4
+    smoothing: float = 0.0
+    """Weight of the previous (filtered) agent output in [0, 1)."""
+
+    def __post_init__(self) -> None:
+        bad = [f for f in self.fields if f not in STATE_LAYOUT.slices]
+        if bad:
+            raise ValueError(f"adapter fields {bad} are not state fields; choose from "
+                             f"{', '.join(STATE_LAYOUT.names)}")
+        if not self.fields and not self.platform_estimate and not self.residual:
+            raise ValueError("adapter has no features: give fields or platform_estimate")
+        if self.controller not in CONTROLLERS:
+            raise ValueError(f"adapter controller {self.controller!r} unknown; choose one of "
+                             f"{', '.join(CONTROLLERS)}")
+        if len(self.action_scale) != 4 or not all(0.0 < s <= 2.0 for s in self.action_scale):
+            raise ValueError(f"adapter action_scale must be 4 numbers in (0, 2], got "
+                             f"{self.action_scale}")
+        if not (isinstance(self.action_repeat, int) and 1 <= self.action_repeat <= 50):
+            raise ValueError(f"adapter action_repeat must be an integer in [1, 50], got "
+                             f"{self.action_repeat!r}")
+        if not 0.0 <= self.smoothing < 1.0:
+            raise ValueError(f"adapter smoothing must lie in [0, 1), got {self.smoothing}")
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> AdapterConfig:
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"unknown adapter setting(s) {', '.join(unknown)}; allowed: "
+                             f"{', '.join(sorted(known))}")
+        kw = dict(d)
+        for key in ("fields", "action_scale"):
+            if key in kw:
+                kw[key] = tuple(kw[key])
+        return cls(**kw)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["fields"], d["action_scale"] = list(self.fields), list(self.action_scale)
+        return d
+
+    @property
+    def feature_size(self) -> int:
+        n = sum(STATE_LAYOUT.slices[f].stop - STATE_LAYOUT.slices[f].start
+                for f in self.fields)
+        return n + (7 if self.platform_estimate else 0) + (4 if self.residual else 0)
+
+
+class Adapter:
+    """The stateful observation/action transformation for one environment."""
+
+    def __init__(self, config: AdapterConfig, env: gym.Env) -> None:
+        u = env.unwrapped
+        if u.observation_mode not in ("state", "vision"):
+            raise ValueError("learned agents read the 'state' or 'vision' observation")
+        if u.action_mode != "ctbr":
+            raise ValueError("learned agents act through action='ctbr'")
+        self.config = config
+        self.vision = u.observation_mode == "vision"
+        self.layout = u.layout
+        self._slices = [self.layout.slices[f] for f in config.fields]
+        pcfg = PolicyConfig.from_env(env)
+        self.tracker = PlatformTracker(pcfg, use_tags=config.estimate_uses_tags)
+        self.reference = (ReferencePolicy.from_env(env, controller=config.controller)
+                          if config.residual else None)
+        self.hover = np.asarray(u.hover_action, dtype=np.float64)
+        self.dt = 1.0 / pcfg.control_hz
+        self.scale = np.asarray(config.action_scale, dtype=np.float64)
+        n = config.feature_size
+        box = spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float32)
+        if self.vision:
+            self.observation_space: spaces.Space = spaces.Dict({
+                "state": box, "image": u.observation_space["image"]})
+        else:
+            self.observation_space = box
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
+        self.reset()
+
+    def reset(self) -> None:
+        self.tracker.reset()
+        if self.reference is not None:
+            self.reference.reset()
+        self.t = 0.0
+        self.base = self.hover.copy()
+        self.held = np.zeros(4)
+        self._first = True
+
+    def observe(self, obs: Any) -> Any:
+        """Features of one environment observation (call once per control step)."""
+        state = obs["state"] if self.vision else obs
+        state = np.asarray(state, dtype=np.float64)
+        o = self.layout.decode(state)
+        self.tracker.step(o, self.t)
+        self.t += self.dt
+        parts = [state[s] for s in self._slices]
+        if self.config.platform_estimate:
+            kf = self.tracker.kf
+            if kf.initialised:
+                rel = np.concatenate([kf.position - o["position"], kf.velocity - o["velocity"]])
+                parts += [np.clip(rel / ESTIMATE_SCALE, -ESTIMATE_BOUND, ESTIMATE_BOUND), [1.0]]
+            else:
+                parts += [np.zeros(6), [0.0]]
+        if self.reference is not None:
+            self.base = np.asarray(self.reference.predict(state, episode_start=[self._first])[0],
+                                   dtype=np.float64)
+            parts.append(self.base)
+        self._first = False
+        feats = np.concatenate(parts).astype(np.float32)
+        if self.vision:
+            return {"state": feats, "image": obs["image"]}
+        return feats
+
+    def action(self, agent_action: Any, decide: bool = True) -> NDArray[np.float32]:
+        """The environment action: ``decide`` takes a new agent output, else the held one."""
+        if decide:
+            a = np.asarray(agent_action, dtype=np.float64).reshape(-1)
+            if a.shape != (4,) or not np.all(np.isfinite(a)):
+                raise ValueError(f"agent action must be 4 finite numbers, got {agent_action!r}")
+            a = np.clip(a, -1.0, 1.0)
+            s = self.config.smoothing
+            self.held = s * self.held + (1.0 - s) * a if s > 0.0 else a
+        return np.clip(self.base + self.scale * self.held, -1.0, 1.0).astype(np.float32)
+
+
+class AgentEnv(gym.Wrapper):
+    """The environment as a learned agent sees it (training side of :class:`Adapter`).
+
+    One step of this wrapper is ``action_repeat`` control steps of the environment; the
+    reward is their sum; the episode ends at the first terminal or truncated step.
+    """
+
+    def __init__(self, env: gym.Env, config: AdapterConfig) -> None:
+        super().__init__(env)
+        self.adapter = Adapter(config, env)
+        self.observation_space = self.adapter.observation_space
+        self.action_space = self.adapter.action_space
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[Any, dict]:
+        obs, info = self.env.reset(seed=seed, options=options)
+        self.adapter.reset()
+        return self.adapter.observe(obs), info
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
+        ad = self.adapter
+        total = 0.0
+        for k in range(ad.config.action_repeat):
+            obs, r, term, trunc, info = self.env.step(ad.action(action, decide=k == 0))
+            total += float(r)
+            feats = ad.observe(obs)
+            if term or trunc:
+                break
+        return feats, total, term, trunc, info
+

@@ -1,0 +1,166 @@
+"""PPO and SAC agents built from versioned configuration files.
+
+A configuration (``agents/configs/{algo}-{observation}.json``, or any file of the same form)
+names the algorithm, the observation mode, the :class:`~agents.adapter.AdapterConfig`, the
+changes a residual agent makes to it, scenario overrides used only while training (e.g. the
+camera off for a state agent that does not read the tag fields: the episodes are the same,
+the steps 5x cheaper), observation / reward normalisation, the network and the algorithm's
+hyperparameters. ``format`` and ``version`` identify the schema; a file of another version is
+refused with the reason.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from .adapter import AdapterConfig
+
+CONFIG_FORMAT = "aerial-recovery-agent"
+CONFIG_VERSION = 1
+CONFIG_DIR = Path(__file__).parent / "configs"
+ALGOS = ("ppo", "sac")
+OBSERVATIONS = ("state", "vision")
+ACTIVATIONS = ("tanh", "relu", "elu")
+_KEYS = {"format", "version", "algo", "observation", "adapter", "residual_adapter",
+         "train_overrides", "normalize", "policy", "hyperparameters"}
+
+
+def default_config_path(algo: str, observation: str) -> Path:
+    if algo not in ALGOS:
+        raise ValueError(f"unknown algorithm {algo!r}; choose one of {', '.join(ALGOS)}")
+    if observation not in OBSERVATIONS:
+        raise ValueError(f"unknown observation {observation!r}; choose one of "
+                         f"{', '.join(OBSERVATIONS)}")
+    return CONFIG_DIR / f"{algo}-{observation}.json"
+
+
+def load_config(path: str | Path) -> dict[str, Any]:
+    """Read and check an agent configuration file."""
+    path = Path(path)
+    try:
+        cfg = json.loads(path.read_text())
+    except OSError as e:
+        raise ValueError(f"cannot read agent config {path}: {e}") from None
+    except json.JSONDecodeError as e:
+        raise ValueError(f"agent config {path} is not valid JSON: {e}") from None
+    return check_config(cfg, str(path))
+
+
+def check_config(cfg: Any, where: str = "agent config") -> dict[str, Any]:
+    if not isinstance(cfg, dict) or cfg.get("format") != CONFIG_FORMAT:
+        raise ValueError(f"{where}: not an agent configuration (format must be "
+                         f"{CONFIG_FORMAT!r})")
+    if cfg.get("version") != CONFIG_VERSION:
+        raise ValueError(f"{where}: config version {cfg.get('version')!r} is not supported; "
+                         f"this release reads version {CONFIG_VERSION}")
+    unknown = sorted(set(cfg) - _KEYS)
+    if unknown:
+        raise ValueError(f"{where}: unknown key(s) {', '.join(unknown)}")
+    if cfg.get("algo") not in ALGOS:
+        raise ValueError(f"{where}: algo must be one of {', '.join(ALGOS)}")
+    if cfg.get("observation") not in OBSERVATIONS:
+        raise ValueError(f"{where}: observation must be one of {', '.join(OBSERVATIONS)}")
+    AdapterConfig.from_dict(cfg.get("adapter", {}))
+    act = cfg.get("policy", {}).get("activation", "tanh")
+    if act not in ACTIVATIONS:
+        raise ValueError(f"{where}: policy.activation must be one of {', '.join(ACTIVATIONS)}")
+    return cfg
+
+
+def adapter_config(cfg: dict[str, Any], residual: bool) -> AdapterConfig:
+    d = dict(cfg.get("adapter", {}))
+    if residual:
+        d.update(cfg.get("residual_adapter", {"residual": True}))
+        d["residual"] = True
+    return AdapterConfig.from_dict(d)
+
+
+def algo_class(name: str) -> Any:
+    import stable_baselines3 as sb3
+
+    return {"ppo": sb3.PPO, "sac": sb3.SAC}[name]
+
+
+def small_cnn_extractor() -> Any:
+    """The features extractor class for ``vision`` (built lazily: needs torch)."""
+    import torch
+    from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+
+    class SmallCNNExtractor(BaseFeaturesExtractor):
+        """A three-layer CNN on the grayscale image, concatenated with the state features.
+
+        Sized for a 96 px image: 8x8/4, 4x4/2, 3x3/1 convolutions, then a linear layer to
+        ``cnn_features``. Images arrive channel-first (SB3 transposes them), scaled to [0, 1].
+        """
+
+        def __init__(self, observation_space: gym.spaces.Dict,
+                     cnn_channels: tuple[int, int, int] = (16, 32, 32),
+                     cnn_features: int = 64) -> None:
+            img = observation_space["image"]
+            n_state = int(np.prod(observation_space["state"].shape))
+            super().__init__(observation_space, features_dim=cnn_features + n_state)
+            c1, c2, c3 = cnn_channels
+            nn = torch.nn
+            self.cnn = nn.Sequential(
+                nn.Conv2d(img.shape[0], c1, 8, stride=4), nn.ReLU(),
+                nn.Conv2d(c1, c2, 4, stride=2), nn.ReLU(),
+                nn.Conv2d(c2, c3, 3, stride=1), nn.ReLU(), nn.Flatten())
+            with torch.no_grad():
+                n_flat = self.cnn(torch.zeros(1, *img.shape)).shape[1]
+            self.head = nn.Sequential(nn.Linear(n_flat, cnn_features), nn.ReLU())
+
+        def forward(self, observations: dict[str, Any]) -> Any:
+            z = self.head(self.cnn(observations["image"]))
+            return torch.cat([z, torch.flatten(observations["state"], 1)], dim=1)
+
+    return SmallCNNExtractor
+
+
+def policy_kwargs(cfg: dict[str, Any]) -> dict[str, Any]:
+    import torch
+
+    p = cfg.get("policy", {})
+    kw: dict[str, Any] = {
+        "net_arch": list(p.get("net_arch", [128, 128])),
+        "activation_fn": {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU,
+                          "elu": torch.nn.ELU}[p.get("activation", "tanh")],
+    }
+    if "log_std_init" in p:
+        kw["log_std_init"] = float(p["log_std_init"])
+    if cfg["observation"] == "vision":
+        kw["features_extractor_class"] = small_cnn_extractor()
+        kw["features_extractor_kwargs"] = {
+            "cnn_channels": tuple(p.get("cnn_channels", (16, 32, 32))),
+            "cnn_features": int(p.get("cnn_features", 64))}
+    return kw
+
+
+def pick_device(cfg: dict[str, Any], device: str) -> str:
+    """``auto``: the GPU when present for SAC or a CNN (PPO with an MLP runs faster on the
+    CPU, as SB3 documents); ``cpu`` / ``cuda`` as given."""
+    if device != "auto":
+        return device
+    import torch
+
+    if torch.cuda.is_available() and (cfg["algo"] == "sac" or cfg["observation"] == "vision"):
+        return "cuda"
+    return "cpu"
+
+
+def make_model(cfg: dict[str, Any], venv: Any, seed: int, device: str = "auto",
+               tensorboard_log: str | None = None) -> Any:
+    algo = algo_class(cfg["algo"])
+    hp = copy.deepcopy(cfg.get("hyperparameters", {}))
+    policy = "MultiInputPolicy" if cfg["observation"] == "vision" else "MlpPolicy"
+    try:
+        return algo(policy, venv, seed=seed, device=pick_device(cfg, device),
+                    tensorboard_log=tensorboard_log, policy_kwargs=policy_kwargs(cfg),
+                    verbose=0, **hp)
+    except TypeError as e:
+        raise ValueError(f"bad hyperparameters for {cfg['algo']}: {e}") from None

@@ -60,6 +60,8 @@ class QuadrotorParams:
     rate_ki: tuple[float, float, float] = _f((8.0, 8.0, 4.0), "1/s^2", 0.0, 500.0,
                                              "body-rate I gain", length=3)
     rate_integral_limit: float = _f(0.5, "rad", 0.0, 10.0, "anti-windup bound on the integral")
+    rotor_radius: float = _f(0.127, "m", 0.02, 0.5,
+                             "propeller radius (10 in), for ground effect and induced velocity")
 
     @property
     def max_rotor_thrust(self) -> float:
@@ -77,7 +79,8 @@ class QuadrotorParams:
         return math.sqrt(self.mass * GRAVITY / (4.0 * self.thrust_coefficient))
 
 
-MOTHER_MODES = ("hover", "circling")
+MOTHER_MODES = ("hover", "circling", "cruise")
+TURBULENCE_LEVELS = ("none", "light", "moderate", "severe")
 START_MODES = ("ground", "above_platform")
 CAMERA_RENDERERS = ("planar", "tiny", "egl")
 
@@ -92,7 +95,9 @@ class Scenario:
 
     name: str = "custom"
     # --- the mother (SPEC section 4) ---
-    mother_mode: str = _f("hover", "", choices=MOTHER_MODES, doc="hover or circling")
+    mother_mode: str = _f("hover", "", choices=MOTHER_MODES,
+                          doc="hover, circling, or cruise (straight and level from "
+                              "mother_position along mother_heading)")
     mother_position: tuple[float, float, float] = _f(
         (13.0, 0.0, 4.0), "m", -500.0, 500.0, "hover point of the mother's CoG in W, paper 4.4.1",
         length=3)
@@ -100,6 +105,8 @@ class Scenario:
     mother_radius: float = _f(78.0, "m", 10.0, 1000.0, "circling radius about the W origin")
     mother_altitude: float = _f(8.0, "m", 2.0, 100.0, "circling altitude of the mother's CoG")
     mother_direction: int = _f(1, "", choices=(1, -1), doc="+1 anticlockwise seen from above")
+    mother_heading: float = _f(0.0, "rad", -6.2832, 6.2832,
+                               "cruise course, anticlockwise from W +x")
     mother_wander_position: float = _f(0.15, "m", 0.0, 2.0,
                                        "amplitude of the slow position wander (each axis)")
     mother_wander_attitude: float = _f(0.02, "rad", 0.0, 0.3,
@@ -134,9 +141,28 @@ class Scenario:
                                "horizontal distance from the platform beyond which the child "
                                "is out of bounds")
     ceiling: float = _f(60.0, "m", 5.0, 1000.0, "altitude above which the child is out of bounds")
-    # --- air ---
+    # --- air (see aerial_recovery_env.wind) ---
     wind_velocity: tuple[float, float, float] = _f((0.0, 0.0, 0.0), "m/s", -30.0, 30.0,
-                                                   "steady wind in W", length=3)
+                                                   "steady wind in W (added to wind_speed)",
+                                                   length=3)
+    wind_speed: float = _f(0.0, "m/s", 0.0, 30.0, "steady horizontal wind speed")
+    wind_direction: float = _f(0.0, "rad", -6.2832, 6.2832,
+                               "direction the wind blows toward, anticlockwise from W +x")
+    turbulence: str = _f("none", "", choices=TURBULENCE_LEVELS,
+                         doc="Dryden intensity (MIL-F-8785C low altitude: W20 = 15 / 30 / 45 kt)")
+    wake_speed: float = _f(0.0, "m/s", 0.0, 10.0,
+                           "downwash over the platform centre at its surface (0 = off)")
+    ground_effect: bool = _f(False, "", choices=(True, False),
+                             doc="Cheeseman-Bennett thrust gain near the platform and ground")
+    inflow_thrust_gain: float = _f(0.0, "", 0.0, 2.0,
+                                   "kappa: thrust loss per unit axial inflow / hover induced "
+                                   "velocity (0 = the paper's model)")
+    mother_gust_response: tuple[float, float] = _f(
+        (0.0, 0.0), "1/s", 0.0, 10.0,
+        "the mother's acceleration per m/s of gust (horizontal, vertical); 0 = she ignores it",
+        length=2)
+    mother_autopilot_bandwidth: float = _f(1.5, "rad/s", 0.1, 20.0,
+                                           "natural frequency of her path-holding loop")
     # --- own navigation (SPEC section 5) ---
     nav_position_noise: float = _f(0.05, "m", 0.0, 5.0,
                                    "std of the fast (0.5 s correlated) position error")
@@ -148,7 +174,14 @@ class Scenario:
     # --- radio link from the mother ---
     radio_rate_hz: float = _f(20.0, "Hz", 1.0, 200.0, "message rate")
     radio_latency: float = _f(0.05, "s", 0.0, 1.0, "age of a message when it arrives")
-    radio_loss: float = _f(0.02, "", 0.0, 0.99, "fraction of messages lost")
+    radio_loss: float = _f(0.02, "", 0.0, 0.99, "fraction of messages lost at random")
+    radio_jitter: float = _f(0.0, "s", 0.0, 1.0,
+                             "std of an extra, half-normal delay (delivery stays in order)")
+    radio_burst_rate: float = _f(0.0, "1/s", 0.0, 10.0, "rate at which loss bursts start")
+    radio_burst_duration: float = _f(0.5, "s", 0.01, 30.0, "mean length of a loss burst")
+    radio_outage_start: float = _f(0.0, "s", 0.0, 3600.0, "start of a total outage")
+    radio_outage_duration: float = _f(0.0, "s", 0.0, 3600.0,
+                                      "length of the outage (0 = none)")
     mother_gps_noise: float = _f(0.05, "m", 0.0, 5.0, "std of the mother's fast position error")
     mother_gps_bias: float = _f(0.15, "m", 0.0, 10.0, "std of the mother's slow GPS drift")
     mother_velocity_noise: float = _f(0.05, "m/s", 0.0, 2.0, "std of the mother's velocity error")
@@ -166,6 +199,13 @@ class Scenario:
     camera_exposure_time: float = _f(0.004, "s", 0.0, 0.05,
                                      "exposure; motion blur = image motion during it")
     camera_dropout: float = _f(0.0, "", 0.0, 1.0, "probability that a frame is lost")
+    camera_exposure_variation: float = _f(0.0, "", 0.0, 1.0,
+                                          "std of log exposure (auto-exposure wander, 2 s "
+                                          "correlated): scales brightness and blur")
+    # --- domain randomisation ---
+    randomize: bool = _f(False, "", choices=(True, False),
+                         doc="draw the mother motion, wind, sensor noise, child mass and drag "
+                             "per episode from RANDOMIZATION")
     image_size: int = _f(96, "px", 16, 512, "side of the grayscale image in the vision observation")
 
     @property
@@ -223,6 +263,9 @@ def validate(obj: Any) -> None:
 _GROUND_HOVER = Scenario(name="hover", mother_mode="hover", time_limit=60.0)
 _GROUND_CIRCLING = Scenario(name="circling", mother_mode="circling", time_limit=90.0)
 
+_AIR = dict(ground_effect=True, inflow_thrust_gain=0.4)
+"""The extended air model of the scenarios beyond the paper (see aerial_recovery_env.wind)."""
+
 SCENARIOS: dict[str, Scenario] = {
     "hover": _GROUND_HOVER,
     "circling": _GROUND_CIRCLING,
@@ -232,8 +275,23 @@ SCENARIOS: dict[str, Scenario] = {
     "circling-terminal": dataclasses.replace(
         _GROUND_CIRCLING, name="circling-terminal", start_mode="above_platform",
         start_jitter=0.3, time_limit=30.0, max_separation=20.0),
+    "hover-gusty": dataclasses.replace(
+        _GROUND_HOVER, name="hover-gusty", wind_speed=4.0, wind_direction=0.8,
+        turbulence="moderate", wake_speed=1.2, mother_gust_response=(0.3, 0.3), **_AIR),
+    "circling-gusty": dataclasses.replace(
+        _GROUND_CIRCLING, name="circling-gusty", wind_speed=3.0, wind_direction=0.8,
+        turbulence="moderate", wake_speed=0.3, mother_gust_response=(0.3, 1.0), **_AIR),
+    "circling-fast": dataclasses.replace(
+        _GROUND_CIRCLING, name="circling-fast", mother_speed=15.0, wake_speed=0.3, **_AIR),
+    "cruise": dataclasses.replace(
+        _GROUND_CIRCLING, name="cruise", mother_mode="cruise", mother_heading=0.0,
+        mother_position=(-40.0, 10.0, 8.0), wake_speed=0.3, **_AIR),
+    "randomized": dataclasses.replace(
+        _GROUND_CIRCLING, name="randomized", randomize=True, mother_gust_response=(0.3, 0.6),
+        **_AIR),
 }
-"""The named scenarios: the paper's two missions and their terminal-landing curricula."""
+"""The named scenarios: the paper's two missions, their terminal-landing curricula, and the
+disturbance suite beyond the paper (extended air model, wind, turbulence, other motions)."""
 
 
 def _coerce(f: dataclasses.Field, value: Any) -> Any:

@@ -17,6 +17,7 @@ from .geometry import airframe_boxes, platform_boxes
 from .mother import MotherState, MotherTrajectory
 from .observation import NO_MESSAGE_AGE, PRIVILEGED_LAYOUT, STATE_LAYOUT, ObsLayout
 from .quadrotor import Quadrotor, steady_flight_attitude
+from .randomization import randomize
 from .render import PlanarRenderer
 from .rotations import quat_to_rot, quat_to_rot_rows, rot_to_quat
 from .sensors import NavigationSensor, NavSolution, RadioLink
@@ -33,6 +34,7 @@ from .vision import (
     motion_blur,
     nested_tag_image,
 )
+from .wind import AirModel, downwash
 
 OBSERVATION_MODES = ("state", "vision", "privileged")
 ACTION_MODES = ("ctbr", "motors")
@@ -46,13 +48,16 @@ At 11.5 m/s airspeed the child flies about 30 deg nose-down relative to the plat
 off the rotor drag, and touches down so; the 0.1 m height window is the binding limit (it
 admits about 33 deg for the 0.4 m x 0.1 m airframe). This bound only rules out a child on
 its side or upside down."""
+EXPOSURE_TIME = 2.0
+"""Correlation time (s) of the auto-exposure wander (``camera_exposure_variation``)."""
 PLATFORM_CONTACT_TIMEOUT = 2.0
 """Seconds in contact with the platform without meeting the capture conditions before the
 touchdown counts as a failed (off-zone) landing."""
 
 REWARD_WEIGHTS = {
     "progress": 2.0,       # per metre of closing on the landing funnel (potential-based)
-    "velocity": -0.05,     # per m/s of relative speed, weighted by closeness
+    "velocity": -0.005,    # per m/s of relative speed, weighted by closeness (per step: at
+                           # 100 Hz it costs 0.5 v per second, below the 2 v of progress)
     "tilt": -0.02,         # per rad^2 of tilt
     "spin": -0.002,        # per (rad/s)^2 of body rate
     "action_rate": -0.01,  # per squared change of the normalised action
@@ -120,6 +125,7 @@ class AerialRecoveryEnv(gym.Env):
                  child: QuadrotorParams | None = None, **overrides: Any) -> None:
         super().__init__()
         self.scenario = make_scenario(scenario, **overrides)
+        self.base_scenario = self.scenario
         if observation not in OBSERVATION_MODES:
             raise ValueError(f"unknown observation mode {observation!r}; choose one of "
                              f"{', '.join(OBSERVATION_MODES)}")
@@ -130,6 +136,7 @@ class AerialRecoveryEnv(gym.Env):
             raise ValueError(f"unknown render_mode {render_mode!r}; choose 'rgb_array' or None")
         self.child_params = child if child is not None else QuadrotorParams()
         validate(self.child_params)
+        self.base_child_params = self.child_params
         self.observation_mode = observation
         self.action_mode = action
         self.render_mode = render_mode
@@ -169,8 +176,9 @@ class AerialRecoveryEnv(gym.Env):
         self.hover_action = np.array([2.0 * self.child_params.mass * GRAVITY
                                       / self.child_params.max_thrust - 1.0, 0, 0, 0],
                                      dtype=np.float32)
-        self._wind = tuple(float(w) for w in sc.wind_velocity)
+        self._wind = (0.0, 0.0, 0.0)
         self._max_steps = sc.max_episode_steps
+        self._exposure_gain = 1.0
         self._started = False
 
     # ------------------------------------------------------------------------------------
@@ -181,15 +189,23 @@ class AerialRecoveryEnv(gym.Env):
     def reset(self, *, seed: int | None = None,
               options: dict[str, Any] | None = None) -> tuple[Any, dict]:
         super().reset(seed=seed)
-        sc = self.scenario
-        seeds = self.np_random.integers(0, 2**63 - 1, size=5)
-        rng_mother, rng_nav, rng_radio, rng_start, self._rng_camera = (
+        # one stream per subsystem, so switching a feature on leaves the others' draws alone
+        seeds = self.np_random.integers(0, 2**63 - 1, size=7)
+        rng_mother, rng_nav, rng_radio, rng_start, self._rng_camera, rng_wind, rng_dr = (
             np.random.default_rng(int(s)) for s in seeds)
+        if self.base_scenario.randomize:
+            self.scenario, self.child_params = randomize(self.base_scenario,
+                                                         self.base_child_params, rng_dr)
+            self.quad = Quadrotor(self.child_params)
+        sc = self.scenario
         self.t = 0.0
         self.steps = 0
         self.mother = MotherTrajectory(sc, rng_mother)
         self.ms = self.mother.state(0.0)
-        self.world.new_child()
+        self.air = AirModel(sc, self.child_params, rng_wind, self.ms.velocity,
+                            float(self.ms.position[2]), self.control_dt)
+        self._wind = tuple(float(w) for w in self.air.wind)
+        self.world.new_child(self.child_params)
         self._set_mother(self.ms)
         self._place_child(rng_start)
         self.nav = NavigationSensor(sc, rng_nav)
@@ -212,6 +228,8 @@ class AerialRecoveryEnv(gym.Env):
         self.last_gray: NDArray[np.uint8] | None = None
         self._image = np.zeros((sc.image_size, sc.image_size, 1), dtype=np.uint8)
         self._next_frame = 0.0
+        self._log_exposure = 0.0
+        self._exposure_gain = 1.0
         self._camera_update()
         return self._observation(), {"time_s": 0.0}
 
@@ -283,6 +301,7 @@ class AerialRecoveryEnv(gym.Env):
         al = [-1.0 if x < -1.0 else 1.0 if x > 1.0 else x for x in al]
         a = np.array(al)
         cp = self.child_params
+        self._wind = tuple(self.air.step().tolist())
         if self.action_mode == "ctbr":
             br = cp.max_body_rate
             self._advance(0.5 * (al[0] + 1.0) * cp.max_thrust,
@@ -292,6 +311,8 @@ class AerialRecoveryEnv(gym.Env):
         self.t = (self.steps + 1) * self.control_dt
         self.steps += 1
         self.ms = self.mother.state(self.t)
+        if self.air.mother_moves:
+            self.ms = self.ms.shifted(self.air.offset, self.air.offset_rate, self.air.offset_acc)
         if not self.world.captured:
             self._set_mother(self.ms)
         self.radio.update(self.t, self.ms.position, self.ms.velocity)
@@ -326,6 +347,10 @@ class AerialRecoveryEnv(gym.Env):
         ms = self.ms
         pp, zp, vp = ms.platform_position, ms.rotation[:, 2], ms.platform_velocity
         near_dist = sc.platform_size + 1.0
+        air = self.air
+        local_air = air.local
+        xp, yp = ms.rotation[:, 0], ms.rotation[:, 1]
+        half_size = 0.5 * sc.platform_size
         near_height = self._rest_height + 0.4
         ground_height = self._rest_height + 0.4
         if rotor_cmd is not None:
@@ -353,6 +378,20 @@ class AerialRecoveryEnv(gym.Env):
             if captured:
                 continue
             vrx, vry, vrz = vel[0] - wnx, vel[1] - wny, vel[2] - wnz
+            if local_air:
+                tk = k * dt
+                rx = pos[0] - pp[0] - vp[0] * tk
+                ry = pos[1] - pp[1] - vp[1] * tk
+                rz = pos[2] - pp[2] - vp[2] * tk
+                h_over = rx * zp[0] + ry * zp[1] + rz * zp[2]
+                px = rx * xp[0] + ry * xp[1] + rz * xp[2]
+                py = rx * yp[0] + ry * yp[1] + rz * yp[2]
+                # downwash: the air moves down, so the child's air-relative velocity rises
+                vrz += downwash(h_over, math.hypot(px, py), air.wake_speed, air.wake_radius)
+                over = abs(px) <= half_size and abs(py) <= half_size and h_over > -0.2
+                # axial inflow from vertical air motion only: the edgewise flow of forward
+                # flight is in the paper's thrust and rotor-drag model already
+                tz_b *= air.thrust_factor(h_over if over else pos[2], r22 * vrz)
             # rotor drag -m D R^T v_rel in the body frame, then everything to W
             fbx = -dx * (r00 * vrx + r10 * vry + r20 * vrz)
             fby = -dy * (r01 * vrx + r11 * vry + r21 * vrz)
@@ -463,9 +502,10 @@ class AerialRecoveryEnv(gym.Env):
             raise RuntimeError("the camera is off (camera=False)")
         sc = self.scenario
         rng = np.random.default_rng(0) if rng is None else rng
-        blur, angle = motion_blur(self.camera_model.fx, sc.camera_exposure_time,
+        gain = self._exposure_gain
+        blur, angle = motion_blur(self.camera_model.fx, sc.camera_exposure_time * gain,
                                   self.true_omega_b)
-        gray = degrade(self.render_camera(), rng, sc.camera_noise, blur, angle)
+        gray = degrade(self.render_camera(), rng, sc.camera_noise, blur, angle, exposure=gain)
         return gray, self.detector.detect(gray)
 
     def _camera_update(self) -> None:
@@ -475,6 +515,12 @@ class AerialRecoveryEnv(gym.Env):
             return
         self._next_frame += 1.0 / sc.camera_rate_hz
         rng = self._rng_camera
+        if sc.camera_exposure_variation > 0.0:
+            # auto-exposure wander: log gain is Gauss-Markov with a 2 s correlation time
+            a = math.exp(-1.0 / (sc.camera_rate_hz * EXPOSURE_TIME))
+            self._log_exposure = a * self._log_exposure + sc.camera_exposure_variation * \
+                math.sqrt(1.0 - a * a) * float(rng.standard_normal())
+            self._exposure_gain = math.exp(self._log_exposure)
         if sc.camera_dropout > 0.0 and rng.random() < sc.camera_dropout:
             self.tag_seen_last_frame = False
             return

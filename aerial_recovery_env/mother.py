@@ -6,6 +6,9 @@ drawn once per episode from the episode's generator.
 * **hover**: the CoG holds ``mother_position`` with a slow wander, a sum of two sinusoids per
   axis with random frequencies around ``1 / mother_wander_period`` and random phases, and the
   same kind of wander in roll, pitch and yaw about a random heading.
+* **cruise**: straight and level at ``mother_speed`` along ``mother_heading`` from the
+  horizontal point of ``mother_position`` at ``mother_altitude``, altitude and attitude
+  wander on top.
 * **circling**: a coordinated turn about the W origin at ``mother_speed`` on
   ``mother_radius`` at ``mother_altitude``, starting at a random angle. The bank is
   ``atan(v^2 / (g r))`` into the turn (about 9.8 deg at 11.5 m/s on 78 m), the nose along the
@@ -62,6 +65,13 @@ class MotherState:
                    angular_velocity, platform_offset, position + arm,
                    velocity + _cross(angular_velocity, arm))
 
+    def shifted(self, dp: FloatArray, dv: FloatArray, da: FloatArray) -> MotherState:
+        """The same attitude, displaced by ``dp`` (m) moving at ``dv`` (m/s), ``da``."""
+        return MotherState(self.position + dp, self.velocity + dv, self.acceleration + da,
+                           self.rotation, self.quaternion, self.angular_velocity,
+                           self.platform_offset, self.platform_position + dp,
+                           self.platform_velocity + dv)
+
     def point_velocity(self, point_w: FloatArray) -> FloatArray:
         """Velocity (W) of the mother's material point now at ``point_w`` (W)."""
         return self.velocity + _cross(self.angular_velocity, point_w - self.position)
@@ -114,6 +124,9 @@ class MotherTrajectory:
         if self.mode == "circling":
             self.angle0 = float(rng.uniform(0.0, 2.0 * math.pi))
             self.heading0 = 0.0
+        elif self.mode == "cruise":
+            self.angle0 = 0.0
+            self.heading0 = scenario.mother_heading
         else:
             self.angle0 = 0.0
             self.heading0 = float(rng.uniform(-math.pi, math.pi))
@@ -136,6 +149,14 @@ class MotherTrajectory:
             heading = th + sc.mother_direction * math.pi / 2.0
             # a left (anticlockwise) turn banks left: negative roll in FLU
             bank = -sc.mother_direction * math.atan(sc.mother_speed**2 / (GRAVITY * r))
+        elif self.mode == "cruise":
+            ch, sh = math.cos(self.heading0), math.sin(self.heading0)
+            x0, y0, _ = sc.mother_position
+            s = sc.mother_speed * t
+            p = np.array([x0 + s * ch, y0 + s * sh, sc.mother_altitude + dp[2]])
+            v = np.array([sc.mother_speed * ch, sc.mother_speed * sh, dv[2]])
+            a = np.array([0.0, 0.0, da[2]])
+            heading, bank = self.heading0, 0.0
         else:
             p = np.asarray(sc.mother_position, dtype=float) + dp
             v, a = dv, da

@@ -6,8 +6,11 @@
   and gyro errors are white.
 * :class:`RadioLink`: the mother broadcasts its own GPS/IMU position and velocity at
   ``radio_rate_hz``; each message arrives ``radio_latency`` later or is lost with probability
-  ``radio_loss``. The child sees the newest arrived message and its age (now minus the time
-  the mother measured it).
+  ``radio_loss``; faults on top: ``radio_jitter`` (an extra half-normal delay, delivery in
+  order), loss bursts (start at ``radio_burst_rate`` per second, exponential length of mean
+  ``radio_burst_duration``) and one total outage (``radio_outage_start``,
+  ``radio_outage_duration``). The child sees the newest arrived message and its age (now
+  minus the time the mother measured it).
 """
 
 from __future__ import annotations
@@ -116,6 +119,8 @@ class RadioLink:
         self.latest: RadioMessage | None = None
         self.sent = 0
         self.lost = 0
+        self._last_arrival = -math.inf
+        self._burst_end = -math.inf
 
     def update(self, t: float, mother_position: FloatArray, mother_velocity: FloatArray) -> None:
         """Send every message due by time ``t`` and deliver every one arrived by ``t``.
@@ -130,10 +135,27 @@ class RadioLink:
             msg = RadioMessage(t, mother_position + p_err,
                                mother_velocity + sc.mother_velocity_noise * rng.standard_normal(3))
             self.sent += 1
-            if rng.random() < sc.radio_loss:
+            # draws for a fault happen only when it is configured, so the other settings'
+            # episodes stay the same bit for bit
+            lost = rng.random() < sc.radio_loss
+            if sc.radio_burst_rate > 0.0:
+                if t >= self._burst_end and rng.random() < -math.expm1(
+                        -sc.radio_burst_rate * self.period):
+                    self._burst_end = t + float(rng.exponential(sc.radio_burst_duration))
+                lost = lost or t < self._burst_end
+            if sc.radio_outage_duration > 0.0:
+                start = sc.radio_outage_start
+                lost = lost or start <= t < start + sc.radio_outage_duration
+            if lost:
                 self.lost += 1
             else:
-                self._in_flight.append((t + sc.radio_latency, msg))
+                arrival = t + sc.radio_latency
+                if sc.radio_jitter > 0.0:
+                    arrival += abs(float(rng.normal(0.0, sc.radio_jitter)))
+                # one link, one queue: a late message holds back those behind it
+                arrival = max(arrival, self._last_arrival)
+                self._last_arrival = arrival
+                self._in_flight.append((arrival, msg))
             self.next_send += self.period
         while self._in_flight and self._in_flight[0][0] <= t + 1e-12:
             self.latest = self._in_flight.popleft()[1]

@@ -166,8 +166,9 @@ class BulletWorld:
         return body
 
     # --- state -----------------------------------------------------------------------------
-    def new_child(self) -> None:
-        """Replace the child body by a fresh one (same shapes, no new memory).
+    def new_child(self, params: QuadrotorParams | None = None) -> None:
+        """Replace the child body by a fresh one (same shapes, no new memory; ``params``
+        changes its mass and inertia, for domain randomisation).
 
         Bullet keeps contact manifolds and solver warm-start impulses per body pair, and
         ``restoreState`` does not clear all of them; a fresh body does, so an episode never
@@ -175,6 +176,8 @@ class BulletWorld:
         """
         self.release()
         pb.removeBody(self.child, physicsClientId=self.cid)
+        if params is not None:
+            self._child_params = params
         self.child = self._make_child()
 
     def set_child_state(self, position: np.ndarray, quaternion: np.ndarray,

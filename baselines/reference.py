@@ -47,6 +47,23 @@ FloatArray = NDArray[np.float64]
 PHASES = ("takeoff", "approach", "track", "land", "climb")
 
 
+GUST_SETTINGS: dict[str, Any] = {
+    "heave_feedforward": math.inf,
+    "disturbance_bandwidth": 5.0,
+    "hold_error": 0.5,
+    "steady_error": 0.5,
+}
+"""The pipeline's settings for a windy mission (wind or turbulence declared, or a randomised
+one): the operator's choice from the forecast, not from the gusts themselves. The README's
+scenario table gives both settings' scores on the windy scenarios."""
+
+
+def windy(scenario: Any) -> bool:
+    """Whether a scenario declares wind or turbulence (or randomises them)."""
+    return (scenario.turbulence != "none" or scenario.wind_speed > 0.0
+            or any(w != 0.0 for w in scenario.wind_velocity) or scenario.randomize)
+
+
 @dataclass(frozen=True)
 class PolicyConfig:
     """What the policy knows of the vehicle and the mission (static, documented)."""
@@ -92,6 +109,22 @@ class PolicyConfig:
     (the SE(3) controller with drag compensation tracks a 10 m/s circle to under 1 cm), and
     with 0.15 s the child flies 1.7 m ahead of a circling platform and never settles over it
     (measured), so the default is 0; set 0.15 to run the paper's window."""
+    disturbance_bandwidth: float = 0.0
+    """Bandwidth (rad/s) of the observer of unmodelled acceleration that the tracking
+    controller then cancels (0 = off, the paper's pipeline)."""
+    disturbance_limit: float = 3.0
+    """Bound (m/s^2) on each axis of that estimate."""
+    disturbance_freeze_height: float = 0.3
+    """Height (m over the resting height) below which the estimate is held: contact and
+    ground effect (ratio 1.01 at 0.3 m) would enter it."""
+    heave_feedforward: float = 0.0
+    """Time constant (s) splitting the platform's estimated height into a slow part, which
+    the generator plans on, and a fast part (gust-driven heave) fed forward to the tracking
+    controller: the generator's Table 2 weights and jerk-rate bound take about 5 s to work
+    off 0.5 m, too slow to follow a mother heaving in turbulence. 0 = off (the paper)."""
+    vertical_decay: float = 0.5
+    """Time constant (s) with which the predicted platform's vertical rate decays over the
+    horizon (0: the paper's constant-jerk prediction on all three axes)."""
     lead_speed: float = 3.0
     """Platform speed (m/s) above which the circling lead is used."""
     mpc: MPCConfig = field(default_factory=MPCConfig)
@@ -106,6 +139,8 @@ class PolicyConfig:
                   platform_height=sc.platform_height, rest_height=cp.half_extents[2],
                   mass=cp.mass, max_thrust=cp.max_thrust, max_body_rate=cp.max_body_rate,
                   drag=cp.rotor_drag, camera=sc.camera)
+        if windy(sc):
+            kw.update(GUST_SETTINGS)
         kw.update(overrides)
         return cls(**kw)
 
@@ -118,6 +153,8 @@ class StepLog:
     platform_estimate: FloatArray
     reference: Reference
     mpc_solved: bool
+    target: FloatArray | None = None
+    """The desired point the generator chases (first of the window), nav frame."""
 
 
 class PlatformTracker:
@@ -185,6 +222,10 @@ class _Pipeline:
         self.offset = self.cfg.safe_height
         self._steady = 0.0
         self._start_p: FloatArray | None = None
+        self._z_slow: float | None = None
+        self._v_prev: FloatArray | None = None
+        self._d_hat = np.zeros(3)
+        self._a_model_prev = np.zeros(3)
         self._last_thrust = 0.0
         self._holding = False
         self._yaw = 0.0
@@ -219,6 +260,18 @@ class _Pipeline:
         taus = lead + dt * np.arange(1, n + 1)
         a = self.kf.acceleration
         ref_p, ref_v, ref_a = predict_window(est_p, est_v, a, self.kf.jerk, taus)
+        # heave split: the generator plans on the slow part of the platform's height; the
+        # fast part (gust-driven heave) is fed forward to the tracking controller past it
+        z_slow, vz_slow = self._heave_split(est_p[2], est_v[2])
+        if cfg.vertical_decay > 0.0:
+            # height: the mother holds her altitude, so a vertical rate is a disturbance her
+            # autopilot removes; extrapolate it decaying, not with eq 24-26's acceleration
+            # and jerk (in gusts those swing the predicted height by metres over the horizon)
+            tv = cfg.vertical_decay
+            e = np.exp(-taus / tv)
+            ref_p[:, 2] = z_slow + vz_slow * tv * (1.0 - e)
+            ref_v[:, 2] = vz_slow * e
+            ref_a[:, 2] = -vz_slow / tv * e
         ref_p[:, 2] += cfg.rest_height + self._offset_profile(taus - lead)
         if self.phase == "takeoff":
             ref_p[:, :2] = self._start_p[:2]
@@ -231,7 +284,7 @@ class _Pipeline:
             # two GPS fixes' fast errors, so sink at a constant rate relative to the
             # platform instead of chasing a height (the reference starts where the
             # generator is, so only the sink rate is tracked)
-            ref_v[:, 2] = est_v[2] - cfg.final_descent_rate
+            ref_v[:, 2] = vz_slow - cfg.final_descent_rate
             ref_a[:, 2] = 0.0
             ref_p[:, 2] = self.mpc.state[2, 0] + np.cumsum(ref_v[:, 2]) * dt
         out = self.mpc.step(ref_p, ref_v, ref_a, p, v, self._measured_acceleration(r, v))
@@ -240,22 +293,68 @@ class _Pipeline:
             yaw_rate = float((est_v[0] * a[1] - est_v[1] * a[0]) / max(speed**2, 1e-6))
         else:
             yaw_rate = 0.0
-        ref = Reference(out.position, out.velocity, out.acceleration, out.jerk, self._yaw,
-                        yaw_rate)
+        ref_pos, ref_vel = out.position, out.velocity
+        if cfg.heave_feedforward > 0.0:
+            ref_pos = ref_pos + np.array([0.0, 0.0, est_p[2] - z_slow])
+            ref_vel = ref_vel + np.array([0.0, 0.0, est_v[2] - vz_slow])
+        ref = Reference(ref_pos, ref_vel, out.acceleration, out.jerk, self._yaw, yaw_rate)
+        d_hat = self._disturbance(v, r, height)
+        if d_hat is not None:
+            ref = Reference(ref.position, ref.velocity, ref.acceleration - d_hat, ref.jerk,
+                            ref.yaw, ref.yaw_rate)
         cmd = self.controller(p, v, r, ref, dt)
         self._last_thrust = cmd.thrust
-        self.log = StepLog(self.phase, est_p, ref, out.solved)
+        if self.cfg.disturbance_bandwidth > 0.0:
+            self._a_model_prev = self._model_acceleration(r, v, cmd.thrust)
+        self.log = StepLog(self.phase, est_p, ref, out.solved, ref_p[0].copy())
         self.t += dt
         return self._action(cmd.thrust, cmd.body_rate)
+
+    def _disturbance(self, v: FloatArray, r: FloatArray, height: float) -> FloatArray | None:
+        """External acceleration (m/s^2, W) the model does not explain (wind, gusts, the
+        mother's downwash, a mass or drag error): the measured velocity change minus the
+        model's acceleration under the last thrust command, low-passed at
+        ``disturbance_bandwidth``; frozen near the platform, where contact and ground effect
+        would enter it. None when the observer is off."""
+        c = self.cfg
+        if c.disturbance_bandwidth <= 0.0:
+            return None
+        if (self._v_prev is not None and self.phase != "takeoff"
+                and height > c.disturbance_freeze_height):
+            measured = (v - self._v_prev) / self.dt
+            k = min(1.0, c.disturbance_bandwidth * self.dt)
+            self._d_hat += k * (measured - self._a_model_prev - self._d_hat)
+            np.clip(self._d_hat, -c.disturbance_limit, c.disturbance_limit, out=self._d_hat)
+        self._v_prev = v.copy()
+        return self._d_hat
+
+    def _heave_split(self, z: float, vz: float) -> tuple[float, float]:
+        """Slow part of the platform height and rate (first-order low-pass of time constant
+        ``heave_feedforward``; the estimate itself when that is 0)."""
+        tau = self.cfg.heave_feedforward
+        if tau <= 0.0:
+            return z, vz
+        if self._z_slow is None:
+            self._z_slow = z
+        if math.isinf(tau):
+            # all of the platform's vertical motion is fed forward; the generator plans the
+            # height over a fixed datum
+            return self._z_slow, 0.0
+        self._z_slow += self.dt / (tau + self.dt) * (z - self._z_slow)
+        # the rate of the low-passed height itself, so position and rate references agree
+        return self._z_slow, (z - self._z_slow) / tau
 
     def _measured_acceleration(self, r: FloatArray, v: FloatArray) -> FloatArray:
         """The vehicle's acceleration from its attitude and last thrust command (what the
         MPC model starts from when it (re)synchronises); zero on the ground."""
         if self._last_thrust <= 0.0 or self.phase == "takeoff":
             return np.zeros(3)
+        return self._model_acceleration(r, v, self._last_thrust)
+
+    def _model_acceleration(self, r: FloatArray, v: FloatArray, thrust: float) -> FloatArray:
         c = self.cfg
         drag = r @ (np.asarray(c.drag) * (r.T @ v))
-        return self._last_thrust / c.mass * r[:, 2] - np.array([0.0, 0.0, 9.81]) - drag
+        return thrust / c.mass * r[:, 2] - np.array([0.0, 0.0, 9.81]) - drag
 
     def _descent_rate(self, offset: FloatArray | float) -> FloatArray | float:
         c = self.cfg

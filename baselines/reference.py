@@ -48,6 +48,7 @@ PHASES = ("takeoff", "approach", "track", "land", "climb")
 
 
 GUST_SETTINGS: dict[str, Any] = {
+    "vertical_decay": 0.5,
     "heave_feedforward": math.inf,
     "disturbance_bandwidth": 5.0,
     "hold_error": 0.5,
@@ -122,7 +123,7 @@ class PolicyConfig:
     the generator plans on, and a fast part (gust-driven heave) fed forward to the tracking
     controller: the generator's Table 2 weights and jerk-rate bound take about 5 s to work
     off 0.5 m, too slow to follow a mother heaving in turbulence. 0 = off (the paper)."""
-    vertical_decay: float = 0.5
+    vertical_decay: float = 0.0
     """Time constant (s) with which the predicted platform's vertical rate decays over the
     horizon (0: the paper's constant-jerk prediction on all three axes)."""
     lead_speed: float = 3.0

@@ -114,13 +114,20 @@ def test_tiny_training_saves_loads_resumes_evaluates(tmp_path, algo, observation
         overrides["camera"] = False
     if algo == "sac":
         overrides["time_limit"] = 0.6
+    # the shipped configuration, with updates small enough to happen in a few hundred steps
+    cfg = json.loads(default_config_path(algo, observation).read_text())
+    cfg["hyperparameters"].update({"n_steps": 64, "batch_size": 32} if algo == "ppo" else
+                                  {"learning_starts": 32, "batch_size": 32})
+    cfg_path = tmp_path / "config.json"
+    cfg_path.write_text(json.dumps(cfg))
     common = dict(algo=algo, scenario="hover-terminal", observation=observation, envs=1,
                   seed=0, out=str(out), eval_freq=64, eval_episodes=1, checkpoint_freq=128,
-                  progress=False, overrides=overrides, device="cpu")
+                  progress=False, overrides=overrides, device="cpu", config=str(cfg_path))
     rec = train(TrainSettings(timesteps=128, **common))
     assert rec["timesteps"] >= 128
     for name in ("best_model.zip", "final_model.zip", "final_model.vecnormalize.pkl",
-                 "agent.json", "evaluations.csv", "checkpoints/model_128.zip"):
+                 "agent.json", "evaluations.csv", "checkpoints/model_128.zip",
+                 "learning_curve.png"):
         assert (out / name).is_file(), name
     assert list((out / "tb").rglob("events.out.tfevents*"))
     rows = (out / "evaluations.csv").read_text().splitlines()
@@ -129,6 +136,14 @@ def test_tiny_training_saves_loads_resumes_evaluates(tmp_path, algo, observation
     rec2 = train(TrainSettings(timesteps=256, resume=str(out / "checkpoints/model_128.zip"),
                                **common))
     assert rec2["timesteps"] >= 256
+    # the resumed run trained: its weights moved from the checkpoint's
+    from agents.factory import algo_class
+
+    before = algo_class(algo).load(out / "checkpoints/model_128.zip", device="cpu")
+    after = algo_class(algo).load(out / "final_model.zip", device="cpu")
+    moved = [not np.array_equal(a.detach().numpy(), b.detach().numpy())
+             for a, b in zip(before.policy.parameters(), after.policy.parameters())]
+    assert any(moved)
     # evaluate through the same harness as the reference, from the saved files
     spec = PolicySpec.parse(str(out / "final_model.zip"))
     res = evaluate(spec, "hover-terminal", observation, 1, 2000, overrides)

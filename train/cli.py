@@ -10,6 +10,7 @@
         [--residual] [--timesteps N] [--envs K] [--seed S] [--out DIR] [--config FILE]
         [--resume CKPT.zip] [--curriculum] [--eval-freq N] [--eval-episodes N]
         [--checkpoint-freq N] [--device auto|cpu|cuda] [--set KEY=VALUE ...]
+    aerial-recovery curve RUN_DIR [--out PNG]
     aerial-recovery compare --policy P [--policy P ...] [--scenario NAME] [--episodes N]
         [--seed S] [--jobs J] [--set KEY=VALUE ...] [--out DIR]
 
@@ -187,6 +188,22 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_curve(args: argparse.Namespace) -> int:
+    from .plots import plot_learning_curve
+
+    run = Path(args.run)
+    csv_path = run / "evaluations.csv"
+    if not csv_path.is_file():
+        raise CLIError(f"{csv_path} does not exist (is {run} a training folder?)")
+    try:
+        out = plot_learning_curve(csv_path, Path(args.out) if args.out else
+                                  run / "learning_curve.png", args.title or str(run))
+    except (ValueError, KeyError) as e:
+        raise CLIError(f"{csv_path}: {e}") from None
+    print(f"wrote {out}")
+    return 0
+
+
 def cmd_compare(args: argparse.Namespace) -> int:
     import json
 
@@ -273,6 +290,12 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     tr.add_argument("--quiet", action="store_true", help="no progress bar")
     tr.set_defaults(func=cmd_train)
+
+    cv = sub.add_parser("curve", help="plot a training run's learning curve")
+    cv.add_argument("run", help="the training folder (holds evaluations.csv)")
+    cv.add_argument("--out", default=None, help="PNG path (default RUN/learning_curve.png)")
+    cv.add_argument("--title", default=None)
+    cv.set_defaults(func=cmd_curve)
 
     cp = sub.add_parser("compare", help="several policies on the same seeded episodes")
     cp.add_argument("--policy", action="append", required=True)

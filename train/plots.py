@@ -102,3 +102,44 @@ def write_video(frames: list, path: Path, fps: int) -> Path:
     ani.save(str(gif), writer=animation.PillowWriter(fps=fps))
     plt.close(fig)
     return gif
+
+
+def plot_learning_curve(csv_path: Path, out: Path, title: str = "") -> Path:
+    """Success rate and mean return of the periodic evaluations against training steps
+    (``evaluations.csv`` of a training run) as a PNG; curriculum stage changes are marked."""
+    import csv
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = list(csv.DictReader(open(csv_path)))
+    if not rows:
+        raise ValueError(f"{csv_path} has no evaluations")
+    steps = np.array([float(r["timesteps"]) for r in rows])
+    success = np.array([float(r["success_rate"]) for r in rows])
+    ret = np.array([float(r["mean_reward"]) for r in rows])
+    stage = np.array([int(r["stage"]) for r in rows])
+    minutes = np.array([float(r["wall_time_s"]) for r in rows]) / 60.0
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.plot(steps, 100 * success, "o-", color="tab:blue", label="success rate")
+    ax.set_xlabel("agent steps (4 control steps each by default)")
+    ax.set_ylabel("success rate (%)", color="tab:blue")
+    ax.set_ylim(-5, 105)
+    ax2 = ax.twinx()
+    ax2.plot(steps, ret, "s--", color="tab:gray", ms=3, label="mean return")
+    ax2.set_ylabel("mean return", color="tab:gray")
+    for k in range(1, len(stage)):
+        if stage[k] != stage[k - 1]:
+            ax.axvline(steps[k], color="tab:red", lw=0.8)
+    top = ax.secondary_xaxis("top", functions=(lambda s: np.interp(s, steps, minutes),
+                                               lambda m: np.interp(m, minutes, steps)))
+    top.set_xlabel("wall time (min)")
+    ax.set_title(title, fontsize=9)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out

@@ -402,4 +402,9 @@ def train(settings: TrainSettings) -> dict[str, Any]:
             tr._eval_env.close()
     tr.record["final_evaluation"] = row
     (tr.out / AGENT_FILE).write_text(json.dumps(tr.meta(), indent=2))
+    from .plots import plot_learning_curve
+
+    plot_learning_curve(tr.out / "evaluations.csv", tr.out / "learning_curve.png",
+                        f"{settings.algo} {settings.observation} on {settings.scenario}"
+                        f"{' (residual)' if settings.residual else ''}")
     return tr.record

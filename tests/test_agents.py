@@ -226,3 +226,18 @@ def test_compare_prints_one_table(tmp_path, capsys):
     assert "reference[se3_drag]" in text and "| hover |" in text
     data = json.loads((out / "comparison.json").read_text())
     assert [d["policy"] for d in data] == ["reference[se3_drag]", "hover"]
+
+
+@pytest.mark.parametrize("name,scenario", [("ppo-hover-terminal", "hover-terminal"),
+                                           ("ppo-residual-circling-terminal",
+                                            "circling-terminal")])
+def test_shipped_agents_load_and_fly(name, scenario):
+    folder = Path(__file__).parent.parent / "agents" / "trained" / name
+    meta = json.loads((folder / "agent.json").read_text())
+    assert "train" in meta["command"] and meta["settings"]["seed"] == 1
+    assert meta["record"]["best"]["timesteps"] > 0
+    env = _env(scenario=scenario, time_limit=3.0)
+    policy = load_policy(folder / "best_model.zip", env)
+    res = run_episode(env, policy, 2000)
+    assert res.outcome in ("captured", "timeout", "hard_landing", "crashed_platform")
+    env.close()

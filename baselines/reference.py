@@ -55,8 +55,9 @@ GUST_SETTINGS: dict[str, Any] = {
     "steady_error": 0.5,
 }
 """The pipeline's settings for a windy mission (wind or turbulence declared, or a randomised
-one): the operator's choice from the forecast, not from the gusts themselves. The README's
-scenario table gives both settings' scores on the windy scenarios."""
+one): the operator's choice from the forecast, not from the gusts themselves. Measured on
+``circling-gusty``: 19 of 50 landings with these (seeds 2000-2049), 1 of 20 with the paper's
+(seeds 2000-2019); see the README's scenario suite."""
 
 
 def windy(scenario: Any) -> bool:

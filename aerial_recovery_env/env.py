@@ -377,13 +377,15 @@ class AerialRecoveryEnv(gym.Env):
             tz_b, tqx, tqy, tqz = quad.actuate(thrust, rates, wb, dt)
             if captured:
                 continue
+            # the child relative to the platform centre (coasting over the control step),
+            # for the air near the platform and for the contact checks below
+            tk = k * dt
+            rx = pos[0] - pp[0] - vp[0] * tk
+            ry = pos[1] - pp[1] - vp[1] * tk
+            rz = pos[2] - pp[2] - vp[2] * tk
+            h_over = rx * zp[0] + ry * zp[1] + rz * zp[2]
             vrx, vry, vrz = vel[0] - wnx, vel[1] - wny, vel[2] - wnz
             if local_air:
-                tk = k * dt
-                rx = pos[0] - pp[0] - vp[0] * tk
-                ry = pos[1] - pp[1] - vp[1] * tk
-                rz = pos[2] - pp[2] - vp[2] * tk
-                h_over = rx * zp[0] + ry * zp[1] + rz * zp[2]
                 px = rx * xp[0] + ry * xp[1] + rz * xp[2]
                 py = rx * yp[0] + ry * yp[1] + rz * yp[2]
                 # downwash: the air moves down, so the child's air-relative velocity rises
@@ -406,11 +408,6 @@ class AerialRecoveryEnv(gym.Env):
             apply_torque(child, -1, torque, world_frame, physicsClientId=cid)
             step_sim(physicsClientId=cid)
             # contact checks only where contact is possible
-            tk = k * dt
-            rx = pos[0] - pp[0] - vp[0] * tk
-            ry = pos[1] - pp[1] - vp[1] * tk
-            rz = pos[2] - pp[2] - vp[2] * tk
-            h_over = rx * zp[0] + ry * zp[1] + rz * zp[2]
             near_mother = h_over < near_height and rx * rx + ry * ry < near_dist * near_dist
             near_ground = pos[2] < ground_height
             if not self.airborne and pos[2] > self._rest_height + AIRBORNE_HEIGHT:

@@ -147,15 +147,13 @@ class DrydenTurbulence:
         """Draw the initial state from the stationary distribution."""
         rng = self.rng
         self._u = self.sigma[0] * float(rng.standard_normal()) if self.enabled else 0.0
-        self._x = []
-        for phi, _, _ in self._lat:
-            self._x.append(self._stationary_draw(phi))
+        self._x = [self._stationary_draw(phi, chol) for phi, chol, _ in self._lat]
         self.gust = self._output()
 
-    def _stationary_draw(self, phi: FloatArray) -> FloatArray:
+    def _stationary_draw(self, phi: FloatArray, chol: FloatArray) -> FloatArray:
+        """A state drawn from the stationary covariance P = phi P phi^T + Q."""
         if not self.enabled:
             return np.zeros(2)
-        _, chol, _ = self._lat[len(self._x)]
         p = solve_discrete_lyapunov(phi, chol @ chol.T)
         return np.linalg.cholesky(p + 1e-15 * np.eye(2)) @ self.rng.standard_normal(2)
 

@@ -48,8 +48,7 @@ PHASES = ("takeoff", "approach", "track", "land", "climb")
 
 
 GUST_SETTINGS: dict[str, Any] = {
-    "vertical_decay": 0.5,
-    "heave_feedforward": math.inf,
+    "heave_feedforward": True,
     "disturbance_bandwidth": 5.0,
     "hold_error": 0.5,
     "steady_error": 0.5,
@@ -119,14 +118,13 @@ class PolicyConfig:
     disturbance_freeze_height: float = 0.3
     """Height (m over the resting height) below which the estimate is held: contact and
     ground effect (ratio 1.01 at 0.3 m) would enter it."""
-    heave_feedforward: float = 0.0
-    """Time constant (s) splitting the platform's estimated height into a slow part, which
-    the generator plans on, and a fast part (gust-driven heave) fed forward to the tracking
-    controller: the generator's Table 2 weights and jerk-rate bound take about 5 s to work
-    off 0.5 m, too slow to follow a mother heaving in turbulence. 0 = off (the paper)."""
-    vertical_decay: float = 0.0
-    """Time constant (s) with which the predicted platform's vertical rate decays over the
-    horizon (0: the paper's constant-jerk prediction on all three axes)."""
+    heave_feedforward: bool = False
+    """Feed the platform's estimated vertical motion forward to the tracking controller past
+    the generator, which then plans the height over a fixed datum (her first estimated
+    height): the generator's Table 2 weights and jerk-rate bound take about 5 s to work off
+    0.5 m, too slow to follow a mother heaving in turbulence, and eqs 24-26's acceleration
+    and jerk swing her predicted height by metres over the horizon in gusts. False = the
+    paper's prediction and generator on all three axes."""
     lead_speed: float = 3.0
     """Platform speed (m/s) above which the circling lead is used."""
     mpc: MPCConfig = field(default_factory=MPCConfig)
@@ -224,7 +222,7 @@ class _Pipeline:
         self.offset = self.cfg.safe_height
         self._steady = 0.0
         self._start_p: FloatArray | None = None
-        self._z_slow: float | None = None
+        self._datum: float | None = None
         self._v_prev: FloatArray | None = None
         self._d_hat = np.zeros(3)
         self._a_model_prev = np.zeros(3)
@@ -262,18 +260,17 @@ class _Pipeline:
         taus = lead + dt * np.arange(1, n + 1)
         a = self.kf.acceleration
         ref_p, ref_v, ref_a = predict_window(est_p, est_v, a, self.kf.jerk, taus)
-        # heave split: the generator plans on the slow part of the platform's height; the
-        # fast part (gust-driven heave) is fed forward to the tracking controller past it
-        z_slow, vz_slow = self._heave_split(est_p[2], est_v[2])
-        if cfg.vertical_decay > 0.0:
-            # height: the mother holds her altitude, so a vertical rate is a disturbance her
-            # autopilot removes; extrapolate it decaying, not with eq 24-26's acceleration
-            # and jerk (in gusts those swing the predicted height by metres over the horizon)
-            tv = cfg.vertical_decay
-            e = np.exp(-taus / tv)
-            ref_p[:, 2] = z_slow + vz_slow * tv * (1.0 - e)
-            ref_v[:, 2] = vz_slow * e
-            ref_a[:, 2] = -vz_slow / tv * e
+        # the height the generator plans over, and its rate: the platform's (paper), or a
+        # fixed datum whose difference to the platform is fed forward below
+        if cfg.heave_feedforward:
+            if self._datum is None:
+                self._datum = float(est_p[2])
+            z_plan, vz_plan = self._datum, 0.0
+            ref_p[:, 2] = z_plan
+            ref_v[:, 2] = 0.0
+            ref_a[:, 2] = 0.0
+        else:
+            z_plan, vz_plan = est_p[2], est_v[2]
         ref_p[:, 2] += cfg.rest_height + self._offset_profile(taus - lead)
         if self.phase == "takeoff":
             ref_p[:, :2] = self._start_p[:2]
@@ -286,7 +283,7 @@ class _Pipeline:
             # two GPS fixes' fast errors, so sink at a constant rate relative to the
             # platform instead of chasing a height (the reference starts where the
             # generator is, so only the sink rate is tracked)
-            ref_v[:, 2] = vz_slow - cfg.final_descent_rate
+            ref_v[:, 2] = vz_plan - cfg.final_descent_rate
             ref_a[:, 2] = 0.0
             ref_p[:, 2] = self.mpc.state[2, 0] + np.cumsum(ref_v[:, 2]) * dt
         out = self.mpc.step(ref_p, ref_v, ref_a, p, v, self._measured_acceleration(r, v))
@@ -296,9 +293,9 @@ class _Pipeline:
         else:
             yaw_rate = 0.0
         ref_pos, ref_vel = out.position, out.velocity
-        if cfg.heave_feedforward > 0.0:
-            ref_pos = ref_pos + np.array([0.0, 0.0, est_p[2] - z_slow])
-            ref_vel = ref_vel + np.array([0.0, 0.0, est_v[2] - vz_slow])
+        if cfg.heave_feedforward:
+            ref_pos = ref_pos + np.array([0.0, 0.0, est_p[2] - z_plan])
+            ref_vel = ref_vel + np.array([0.0, 0.0, est_v[2]])
         ref = Reference(ref_pos, ref_vel, out.acceleration, out.jerk, self._yaw, yaw_rate)
         d_hat = self._disturbance(v, r, height)
         if d_hat is not None:
@@ -329,22 +326,6 @@ class _Pipeline:
             np.clip(self._d_hat, -c.disturbance_limit, c.disturbance_limit, out=self._d_hat)
         self._v_prev = v.copy()
         return self._d_hat
-
-    def _heave_split(self, z: float, vz: float) -> tuple[float, float]:
-        """Slow part of the platform height and rate (first-order low-pass of time constant
-        ``heave_feedforward``; the estimate itself when that is 0)."""
-        tau = self.cfg.heave_feedforward
-        if tau <= 0.0:
-            return z, vz
-        if self._z_slow is None:
-            self._z_slow = z
-        if math.isinf(tau):
-            # all of the platform's vertical motion is fed forward; the generator plans the
-            # height over a fixed datum
-            return self._z_slow, 0.0
-        self._z_slow += self.dt / (tau + self.dt) * (z - self._z_slow)
-        # the rate of the low-passed height itself, so position and rate references agree
-        return self._z_slow, (z - self._z_slow) / tau
 
     def _measured_acceleration(self, r: FloatArray, v: FloatArray) -> FloatArray:
         """The vehicle's acceleration from its attitude and last thrust command (what the

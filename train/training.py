@@ -38,7 +38,7 @@ import numpy as np
 
 import aerial_recovery_env  # noqa: F401  (registers the environment)
 from aerial_recovery_env import SCENARIOS, make_scenario
-from agents.adapter import AdapterConfig, AgentEnv
+from agents.adapter import Adapter, AdapterConfig, AgentEnv
 from agents.checkpoint import AGENT_FILE, SB3Policy, read_agent_file, stats_path
 from agents.factory import (
     adapter_config,
@@ -287,8 +287,6 @@ class _Trainer:
             self._eval_env = gym.make("AerialRecovery-v0", scenario=name,
                                       observation=s.observation, **{**extra, **self.overrides})
             self._eval_stage = self.stage
-        from agents.adapter import Adapter
-
         policy = SB3Policy(self.model, Adapter(self.adapter, self._eval_env),
                            self.venv.obs_rms, self.venv.clip_obs)
         res = [run_episode(self._eval_env, policy, EVAL_SEED + k)

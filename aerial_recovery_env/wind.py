@@ -57,9 +57,10 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import expm, solve_discrete_lyapunov
 
+from .config import TURBULENCE_LEVELS
+
 FloatArray = NDArray[np.float64]
 
-TURBULENCE_LEVELS = ("none", "light", "moderate", "severe")
 W20_KNOTS = {"none": 0.0, "light": 15.0, "moderate": 30.0, "severe": 45.0}
 """Wind speed at 20 ft (knots) for each intensity, MIL-F-8785C low-altitude model."""
 KNOT = 0.514444

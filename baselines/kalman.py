@@ -36,6 +36,8 @@ class KalmanConfig:
 
     snap_psd: float = 0.05
     """Power spectral density of the white snap driving the jerk (m^2/s^7)."""
+    vertical_snap_psd: float | None = None
+    """The same for the vertical axis alone (None = ``snap_psd``)."""
     bias_psd: float = 1e-3
     """PSD of the random walk of the radio offset (m^2/s)."""
     radio_position_std: float = 0.12
@@ -95,7 +97,7 @@ class PlatformKalmanFilter:
         self.vision_seen = False
         self._dt = -1.0
         self._f = np.eye(N)
-        self._q = np.zeros((N, N))
+        self._q = np.zeros((3, N, N))
 
     def reset(self) -> None:
         self.__init__(self.config)
@@ -113,8 +115,12 @@ class PlatformKalmanFilter:
         if not self.initialised:
             return
         if dt != self._dt:
+            c = self.config
             self._f = transition(dt)
-            self._q = process_noise(dt, self.config.snap_psd, self.config.bias_psd)
+            q = process_noise(dt, c.snap_psd, c.bias_psd)
+            self._q = np.stack([q, q, q])
+            if c.vertical_snap_psd is not None:
+                self._q[2] = process_noise(dt, c.vertical_snap_psd, c.bias_psd)
             self._dt = dt
         f = self._f
         self.x = f @ self.x

@@ -49,14 +49,17 @@ PHASES = ("takeoff", "approach", "track", "land", "climb")
 
 GUST_SETTINGS: dict[str, Any] = {
     "heave_feedforward": True,
-    "disturbance_bandwidth": 5.0,
+    "direct_touchdown": True,
+    "disturbance_bandwidth": 10.0,
+    "disturbance_freeze_height": 0.0,
     "hold_error": 0.5,
     "steady_error": 0.5,
+    "kalman": KalmanConfig(vertical_snap_psd=20.0),
 }
 """The pipeline's settings for a windy mission (wind or turbulence declared, or a randomised
-one): the operator's choice from the forecast, not from the gusts themselves. Measured on
-``circling-gusty``: 19 of 50 landings with these (seeds 2000-2049), 1 of 20 with the paper's
-(seeds 2000-2019); see the README's scenario suite."""
+one): the operator's choice from the forecast, not from the gusts themselves. Tuned on
+``circling-gusty`` seeds 3000-3059 (52 of 60 landings); scored on seeds 2000-2049: 44 of 50
+with these, 1 of 20 (2000-2019) with the paper's; see the README's scenario suite."""
 
 
 def windy(scenario: Any) -> bool:
@@ -116,8 +119,10 @@ class PolicyConfig:
     disturbance_limit: float = 3.0
     """Bound (m/s^2) on each axis of that estimate."""
     disturbance_freeze_height: float = 0.3
-    """Height (m over the resting height) below which the estimate is held: contact and
-    ground effect (ratio 1.01 at 0.3 m) would enter it."""
+    """Height (m over the resting height) below which the estimate is held, so that ground
+    effect (ratio 1.01 at 0.3 m) stays out of it. The gust settings hold it nowhere (0):
+    a vertical gust's thrust change outlasts the last 0.3 m of the descent, and the
+    touchdown is judged at the first contact, before contact forces could enter it."""
     heave_feedforward: bool = False
     """Feed the platform's estimated vertical motion forward to the tracking controller past
     the generator, which then plans the height over a fixed datum (her first estimated
@@ -125,6 +130,17 @@ class PolicyConfig:
     0.5 m, too slow to follow a mother heaving in turbulence, and eqs 24-26's acceleration
     and jerk swing her predicted height by metres over the horizon in gusts. False = the
     paper's prediction and generator on all three axes."""
+    direct_touchdown: bool = False
+    """Below ``blind_height`` in the landing, fly the platform estimate itself instead of the
+    generator: horizontally its position, velocity and acceleration (blended in over
+    ``direct_blend``), vertically the sink rate ``final_descent_rate`` relative to its
+    estimated velocity with no height target. In turbulence the generator's Table 2 weights
+    and jerk-rate bound leave its velocity 0.2-0.5 m/s off the platform's at first contact
+    (measured on ``circling-gusty``), most of the 0.5 m/s touchdown limit; the tracking
+    controller follows the estimate directly at its own bandwidth. False = the generator
+    down to contact (the paper)."""
+    direct_blend: float = 0.3
+    """Seconds over which the horizontal reference moves from the generator to the estimate."""
     lead_speed: float = 3.0
     """Platform speed (m/s) above which the circling lead is used."""
     mpc: MPCConfig = field(default_factory=MPCConfig)
@@ -223,11 +239,12 @@ class _Pipeline:
         self._steady = 0.0
         self._start_p: FloatArray | None = None
         self._datum: float | None = None
-        self._v_prev: FloatArray | None = None
+        self._v_hat: FloatArray | None = None
         self._d_hat = np.zeros(3)
         self._a_model_prev = np.zeros(3)
         self._last_thrust = 0.0
         self._holding = False
+        self._direct_time = 0.0
         self._yaw = 0.0
         self.log: StepLog | None = None
 
@@ -292,11 +309,23 @@ class _Pipeline:
             yaw_rate = float((est_v[0] * a[1] - est_v[1] * a[0]) / max(speed**2, 1e-6))
         else:
             yaw_rate = 0.0
-        ref_pos, ref_vel = out.position, out.velocity
+        ref_pos, ref_vel, ref_acc = out.position, out.velocity, out.acceleration
         if cfg.heave_feedforward:
             ref_pos = ref_pos + np.array([0.0, 0.0, est_p[2] - z_plan])
             ref_vel = ref_vel + np.array([0.0, 0.0, est_v[2]])
-        ref = Reference(ref_pos, ref_vel, out.acceleration, out.jerk, self._yaw, yaw_rate)
+        if cfg.direct_touchdown and self.phase == "land" and height < cfg.blind_height:
+            self._direct_time += dt
+            w = min(1.0, self._direct_time / cfg.direct_blend) if cfg.direct_blend > 0 else 1.0
+            ref_pos, ref_vel, ref_acc = ref_pos.copy(), ref_vel.copy(), ref_acc.copy()
+            ref_pos[:2] += w * (est_p[:2] - ref_pos[:2])
+            ref_vel[:2] += w * (est_v[:2] - ref_vel[:2])
+            ref_acc[:2] += w * (a[:2] - ref_acc[:2])
+            ref_pos[2] = p[2]  # the rate alone: the relative height is not trusted here
+            ref_vel[2] = est_v[2] - cfg.final_descent_rate
+            ref_acc[2] = 0.0
+        else:
+            self._direct_time = 0.0
+        ref = Reference(ref_pos, ref_vel, ref_acc, out.jerk, self._yaw, yaw_rate)
         d_hat = self._disturbance(v, r, height)
         if d_hat is not None:
             ref = Reference(ref.position, ref.velocity, ref.acceleration - d_hat, ref.jerk,
@@ -311,20 +340,30 @@ class _Pipeline:
 
     def _disturbance(self, v: FloatArray, r: FloatArray, height: float) -> FloatArray | None:
         """External acceleration (m/s^2, W) the model does not explain (wind, gusts, the
-        mother's downwash, a mass or drag error): the measured velocity change minus the
-        model's acceleration under the last thrust command, low-passed at
-        ``disturbance_bandwidth``; frozen near the platform, where contact and ground effect
-        would enter it. None when the observer is off."""
+        mother's downwash, a mass or drag error), from a velocity observer per axis::
+
+            v_hat' = a_model + d_hat + 2 w (v - v_hat),   d_hat' = w^2 (v - v_hat)
+
+        (``w = disturbance_bandwidth``, both poles at ``-w``; Euler at the control rate),
+        with ``a_model`` the model's acceleration under the last thrust command. Unlike a
+        low-passed difference of velocities it rolls the navigation velocity's white noise off
+        as 1/s: with 0.05 m/s of noise a step the estimate's noise is 0.03 m/s^2 at w = 5 rad/s
+        and 0.08 at 10, against 0.25 and 0.51 for the first-order low-pass of the velocity
+        difference at the same bandwidth (``tests/test_reference.py``). Held (and the
+        velocity estimate reset) below ``disturbance_freeze_height``. None when off."""
         c = self.cfg
         if c.disturbance_bandwidth <= 0.0:
             return None
-        if (self._v_prev is not None and self.phase != "takeoff"
+        w, dt = c.disturbance_bandwidth, self.dt
+        if (self._v_hat is not None and self.phase != "takeoff"
                 and height > c.disturbance_freeze_height):
-            measured = (v - self._v_prev) / self.dt
-            k = min(1.0, c.disturbance_bandwidth * self.dt)
-            self._d_hat += k * (measured - self._a_model_prev - self._d_hat)
+            self._v_hat += (self._a_model_prev + self._d_hat) * dt
+            e = v - self._v_hat
+            self._v_hat += 2.0 * w * dt * e
+            self._d_hat += w * w * dt * e
             np.clip(self._d_hat, -c.disturbance_limit, c.disturbance_limit, out=self._d_hat)
-        self._v_prev = v.copy()
+        else:
+            self._v_hat = v.copy()
         return self._d_hat
 
     def _measured_acceleration(self, r: FloatArray, v: FloatArray) -> FloatArray:

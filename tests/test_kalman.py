@@ -15,11 +15,15 @@ from baselines.kalman import (
 )
 
 
-def _simulate(rng, cfg, steps, dt, vision_every=3):
-    """A linear-Gaussian world that is exactly the filter's model: white snap drives the
-    jerk, the radio offset random-walks, measurements carry white noise of the stated std."""
-    f, q = transition(dt), process_noise(dt, cfg.snap_psd, cfg.bias_psd)
-    lq = np.linalg.cholesky(q + 1e-18 * np.eye(5))
+def _simulate(rng, cfg, steps, dt, vision_every=3, world=None, per_axis=False):
+    """A linear-Gaussian world that is exactly the filter's model (or ``world``'s): white
+    snap drives the jerk, the radio offset random-walks, measurements carry white noise of
+    the stated std. Returns the NEES per step (summed over the axes, or (steps, 3))."""
+    world = world or cfg
+    f = transition(dt)
+    snaps = [world.snap_psd] * 2 + [world.vertical_snap_psd or world.snap_psd]
+    lqs = [np.linalg.cholesky(process_noise(dt, s, world.bias_psd) + 1e-18 * np.eye(5))
+           for s in snaps]
     x = np.zeros((5, 3))
     x[0] = rng.normal(0, 1.0, 3)
     x[1] = rng.normal(0, 1.0, 3)
@@ -27,7 +31,8 @@ def _simulate(rng, cfg, steps, dt, vision_every=3):
     kf = PlatformKalmanFilter(cfg)
     nees = []
     for k in range(steps):
-        x = f @ x + lq @ rng.standard_normal((5, 3))
+        n = rng.standard_normal((5, 3))
+        x = f @ x + np.column_stack([lqs[i] @ n[:, i] for i in range(3)])
         kf.predict(dt)
         if k % 5 == 0:
             kf.update_radio(x[0] + x[4] + rng.normal(0, cfg.radio_position_std, 3),
@@ -41,7 +46,8 @@ def _simulate(rng, cfg, steps, dt, vision_every=3):
             assert np.allclose(p, p.transpose(0, 2, 1))
             assert np.all(np.linalg.eigvalsh(p) > 0)
             e = x - kf.x
-            nees.append(sum(e[:, i] @ np.linalg.solve(p[i], e[:, i]) for i in range(3)))
+            per = [e[:, i] @ np.linalg.solve(p[i], e[:, i]) for i in range(3)]
+            nees.append(per if per_axis else sum(per))
     return np.array(nees)
 
 
@@ -56,6 +62,26 @@ def test_normalised_estimation_error_within_chi_square_bounds():
     inside = np.mean((avg >= lo) & (avg <= hi))
     assert inside >= 0.9, f"average NEES inside [{lo:.1f}, {hi:.1f}] only {inside:.0%} of steps"
     assert abs(avg.mean() - dof) < 0.15 * dof
+
+
+def test_vertical_snap_psd_fits_a_platform_that_heaves_faster_than_it_turns():
+    """A world whose vertical jerk is driven 400x harder than the horizontal (a mother heaving
+    in turbulence): the filter told so (vertical_snap_psd) is consistent on every axis; the
+    filter with one snap PSD for all three is overconfident on the vertical one only."""
+    world = KalmanConfig(initial_position_std=1.0, initial_velocity_std=1.0,
+                         vertical_snap_psd=20.0)
+    plain = KalmanConfig(initial_position_std=1.0, initial_velocity_std=1.0)
+    runs, steps, dof = 30, 600, 5
+    lo, hi = stats.chi2.ppf([0.005, 0.995], runs * dof) / runs
+    for cfg, z_ok in ((world, True), (plain, False)):
+        rng = np.random.default_rng(1)
+        nees = np.array([_simulate(rng, cfg, steps, 0.01, world=world, per_axis=True)
+                         for _ in range(runs)])
+        avg = nees.mean(axis=0)[100:].mean(axis=0)  # per axis, after the first updates
+        assert lo <= avg[0] <= hi and lo <= avg[1] <= hi, avg
+        assert (lo <= avg[2] <= hi) == z_ok, avg
+        if not z_ok:
+            assert avg[2] > 3 * dof, avg
 
 
 def test_vision_waits_for_the_radio_and_then_pins_the_offset():

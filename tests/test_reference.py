@@ -63,3 +63,60 @@ def test_acceptance_50_episodes(scenario, rate):
     assert s["touchdown_speed_mps"]["p95"] <= 0.5
     if scenario == "circling":
         assert s["episodes_with_saturation_after_grace"] == 0
+
+
+def _observer(bandwidth):
+    from baselines.reference import _Pipeline
+
+    pipe = _Pipeline(PolicyConfig(disturbance_bandwidth=bandwidth, disturbance_limit=10.0),
+                     "se3_drag")
+    pipe.phase = "track"
+    return pipe
+
+
+@pytest.mark.parametrize("bandwidth,noise_max", [(5.0, 0.04), (10.0, 0.1)])
+def test_disturbance_observer_finds_a_push_and_rolls_off_the_velocity_noise(bandwidth,
+                                                                            noise_max):
+    """A constant push the model does not know is found within 10 % in 5/w seconds (a
+    critically damped pair: (1 + w t) exp(-w t) = 4 % there, less one step of start); the
+    navigation velocity's white noise (0.05 m/s a step) leaves under 0.1 m/s^2 in the
+    estimate (measured 0.03 at 5 rad/s, 0.08 at 10), where a low-passed velocity difference
+    of the same bandwidth leaves 0.25-0.51."""
+    rng, dt, eye = np.random.default_rng(0), 0.01, np.eye(3)
+    push = np.array([1.0, -2.0, 0.5])
+    pipe, v = _observer(bandwidth), np.zeros(3)
+    for _ in range(round(5.0 / bandwidth / dt)):
+        v = v + push * dt
+        d = pipe._disturbance(v.copy(), eye, 1.0)
+    np.testing.assert_allclose(d, push, rtol=0.1)
+    pipe, est = _observer(bandwidth), []
+    for _ in range(5000):
+        est.append(pipe._disturbance(0.05 * rng.standard_normal(3), eye, 1.0).copy())
+    assert np.std(est[500:], axis=0).max() < noise_max
+    # held (and the velocity estimate restarted) below the freeze height
+    held = pipe._d_hat.copy()
+    pipe._disturbance(np.full(3, 5.0), eye, pipe.cfg.disturbance_freeze_height - 0.1)
+    np.testing.assert_array_equal(pipe._d_hat, held)
+
+
+def test_direct_touchdown_flies_the_estimate_below_the_blind_height(make_env):
+    """With ``direct_touchdown`` the last part of the descent tracks the platform estimate
+    (horizontally, once blended in) and sinks at the final rate relative to it."""
+    env = make_env(scenario="circling-terminal", camera=False)
+    pol = ReferencePolicy.from_env(env, direct_touchdown=True, direct_blend=0.3)
+    obs, _ = env.reset(seed=4)
+    cfg, checked = pol.config, 0
+    for _ in range(3000):
+        a, _ = pol.predict(obs)
+        pipe = pol.pipeline(0)
+        if pipe._direct_time > cfg.direct_blend:
+            ref, kf = pipe.log.reference, pipe.kf
+            np.testing.assert_allclose(ref.position[:2], kf.position[:2])
+            np.testing.assert_allclose(ref.velocity[:2], kf.velocity[:2])
+            assert ref.velocity[2] == pytest.approx(kf.velocity[2] - cfg.final_descent_rate)
+            checked += 1
+        obs, _, term, trunc, info = env.step(a)
+        if term or trunc:
+            break
+    assert info["outcome"] == "captured", info["outcome"]
+    assert checked > 50

@@ -54,6 +54,12 @@ class KalmanConfig:
     initial_jerk_std: float = 1.0
     initial_bias_std: float = 0.3
 
+    @property
+    def axis_snap_psds(self) -> tuple[float, float, float]:
+        """The snap PSD of the x, y and z axes."""
+        z = self.snap_psd if self.vertical_snap_psd is None else self.vertical_snap_psd
+        return self.snap_psd, self.snap_psd, z
+
 
 def transition(dt: float) -> FloatArray:
     """Constant-jerk transition for ``[p, v, a, j, b]`` over ``dt`` (the paper's eqs 24-26)."""
@@ -117,10 +123,7 @@ class PlatformKalmanFilter:
         if dt != self._dt:
             c = self.config
             self._f = transition(dt)
-            q = process_noise(dt, c.snap_psd, c.bias_psd)
-            self._q = np.stack([q, q, q])
-            if c.vertical_snap_psd is not None:
-                self._q[2] = process_noise(dt, c.vertical_snap_psd, c.bias_psd)
+            self._q = np.stack([process_noise(dt, s, c.bias_psd) for s in c.axis_snap_psds])
             self._dt = dt
         f = self._f
         self.x = f @ self.x

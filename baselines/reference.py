@@ -295,7 +295,8 @@ class _Pipeline:
             ref_a[:, :2] = 0.0
             ref_p[:, 2] = max(ref_p[0, 2], self._start_p[2] + cfg.takeoff_height)
         ref_v[:, 2] += self._offset_rate()
-        if self.phase == "land" and height < cfg.blind_height:
+        blind = self.phase == "land" and height < cfg.blind_height
+        if blind:
             # blind final descent: the tag is out of view and the relative height rests on
             # two GPS fixes' fast errors, so sink at a constant rate relative to the
             # platform instead of chasing a height (the reference starts where the
@@ -313,10 +314,9 @@ class _Pipeline:
         if cfg.heave_feedforward:
             ref_pos = ref_pos + np.array([0.0, 0.0, est_p[2] - z_plan])
             ref_vel = ref_vel + np.array([0.0, 0.0, est_v[2]])
-        if cfg.direct_touchdown and self.phase == "land" and height < cfg.blind_height:
+        if cfg.direct_touchdown and blind:
             self._direct_time += dt
             w = min(1.0, self._direct_time / cfg.direct_blend) if cfg.direct_blend > 0 else 1.0
-            ref_pos, ref_vel, ref_acc = ref_pos.copy(), ref_vel.copy(), ref_acc.copy()
             ref_pos[:2] += w * (est_p[:2] - ref_pos[:2])
             ref_vel[:2] += w * (est_v[:2] - ref_vel[:2])
             ref_acc[:2] += w * (a[:2] - ref_acc[:2])

@@ -21,9 +21,8 @@ def _simulate(rng, cfg, steps, dt, vision_every=3, world=None, per_axis=False):
     the stated std. Returns the NEES per step (summed over the axes, or (steps, 3))."""
     world = world or cfg
     f = transition(dt)
-    snaps = [world.snap_psd] * 2 + [world.vertical_snap_psd or world.snap_psd]
     lqs = [np.linalg.cholesky(process_noise(dt, s, world.bias_psd) + 1e-18 * np.eye(5))
-           for s in snaps]
+           for s in world.axis_snap_psds]
     x = np.zeros((5, 3))
     x[0] = rng.normal(0, 1.0, 3)
     x[1] = rng.normal(0, 1.0, 3)

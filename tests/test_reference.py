@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from aerial_recovery_env import AerialRecoveryEnv
-from baselines.reference import PolicyConfig, ReferencePolicy
+from baselines.reference import PolicyConfig, ReferencePolicy, _Pipeline
 from train.evaluate import PolicySpec, evaluate, summarise
 
 
@@ -66,8 +66,6 @@ def test_acceptance_50_episodes(scenario, rate):
 
 
 def _observer(bandwidth):
-    from baselines.reference import _Pipeline
-
     pipe = _Pipeline(PolicyConfig(disturbance_bandwidth=bandwidth, disturbance_limit=10.0),
                      "se3_drag")
     pipe.phase = "track"

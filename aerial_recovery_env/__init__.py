@@ -15,11 +15,14 @@ from typing import Any
 import gymnasium as gym
 
 from .config import SCENARIOS, QuadrotorParams, Scenario, make_scenario
-from .env import ACTION_MODES, OBSERVATION_MODES, OUTCOMES, AerialRecoveryEnv
+from .env import ACTION_MODES, OBSERVATION_MODES, AerialRecoveryEnv
+from .outcome import OUTCOMES
+from .policy import Policy
+from .truth import Truth
 
 __all__ = [
     "ACTION_MODES", "OBSERVATION_MODES", "OUTCOMES", "SCENARIOS", "AerialRecoveryEnv",
-    "QuadrotorParams", "Scenario", "make_scenario", "make_time_limited",
+    "Policy", "QuadrotorParams", "Scenario", "Truth", "make_scenario", "make_time_limited",
 ]
 __version__ = "0.1.0"
 

@@ -2,7 +2,7 @@
 
 Everything is a frozen dataclass. Each field carries its unit, its allowed range and its source
 in the field metadata, so one validator (:func:`validate`) checks every setting and names the
-offending one. Units are SI (m, s, rad, N, kg, rad/s) as SPEC section 2 asks.
+offending one. Units are SI (m, s, rad, N, kg, rad/s) as the design document asks (``docs/design.md``, "Frames and units").
 
 Scenarios are flat on purpose: every field is a keyword override of
 ``gymnasium.make("AerialRecovery-v0", scenario=NAME, **overrides)``.
@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 GRAVITY = 9.81
-"""Gravitational acceleration (m/s^2), SPEC section 2."""
+"""Gravitational acceleration (m/s^2)."""
 
 
 def _f(default: Any, unit: str, lo: float | None = None, hi: float | None = None,
@@ -29,7 +29,7 @@ def _f(default: Any, unit: str, lo: float | None = None, hi: float | None = None
 
 @dataclass(frozen=True)
 class QuadrotorParams:
-    """The child quadrotor (SPEC section 3).
+    """The child quadrotor (design document, "The child").
 
     Rotors in X configuration, numbered front-left, front-right, rear-right, rear-left (FLU
     body frame). Front-left and rear-right spin clockwise seen from above, so their reaction
@@ -79,7 +79,9 @@ class QuadrotorParams:
         return math.sqrt(self.mass * GRAVITY / (4.0 * self.thrust_coefficient))
 
 
-MOTHER_MODES = ("hover", "circling", "cruise")
+MOTHER_MODES = ["hover", "circling", "cruise"]
+"""Allowed ``mother_mode`` values: the registry of mother motions
+(:func:`aerial_recovery_env.mother.register_mother_motion` appends to it)."""
 TURBULENCE_LEVELS = ("none", "light", "moderate", "severe")
 START_MODES = ("ground", "above_platform")
 CAMERA_RENDERERS = ("planar", "tiny", "egl")
@@ -94,7 +96,7 @@ class Scenario:
     """
 
     name: str = "custom"
-    # --- the mother (SPEC section 4) ---
+    # --- the mother (design document, "The mother") ---
     mother_mode: str = _f("hover", "", choices=MOTHER_MODES,
                           doc="hover, circling, or cruise (straight and level from "
                               "mother_position along mother_heading)")
@@ -163,7 +165,7 @@ class Scenario:
         length=2)
     mother_autopilot_bandwidth: float = _f(1.5, "rad/s", 0.1, 20.0,
                                            "natural frequency of her path-holding loop")
-    # --- own navigation (SPEC section 5) ---
+    # --- own navigation (design document, "Sensors") ---
     nav_position_noise: float = _f(0.05, "m", 0.0, 5.0,
                                    "std of the fast (0.5 s correlated) position error")
     nav_position_bias: float = _f(0.15, "m", 0.0, 10.0, "std of the slow GPS drift, each axis")
@@ -185,7 +187,7 @@ class Scenario:
     mother_gps_noise: float = _f(0.05, "m", 0.0, 5.0, "std of the mother's fast position error")
     mother_gps_bias: float = _f(0.15, "m", 0.0, 10.0, "std of the mother's slow GPS drift")
     mother_velocity_noise: float = _f(0.05, "m/s", 0.0, 2.0, "std of the mother's velocity error")
-    # --- downward camera and tag detector (SPEC section 5) ---
+    # --- downward camera and tag detector (design document, "Sensors") ---
     camera: bool = _f(True, "", choices=(True, False),
                       doc="render the downward camera and run the tag detector")
     camera_rate_hz: float = _f(30.0, "Hz", 1.0, 200.0, "frame rate")

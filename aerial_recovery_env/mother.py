@@ -1,4 +1,4 @@
-"""The mother UAV's prescribed motion (SPEC section 4). Plain NumPy, no PyBullet.
+"""The mother UAV's prescribed motion (design document, "The mother"). Plain NumPy, no PyBullet.
 
 The mother is not pushed by the child: it follows a trajectory that is a function of time,
 drawn once per episode from the episode's generator.
@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .config import GRAVITY, Scenario
+from .config import GRAVITY, MOTHER_MODES, Scenario
 from .rotations import euler_to_quat, euler_to_rot
 
 FloatArray = NDArray[np.float64]
@@ -111,6 +111,88 @@ class _Wander:
         return np.array(val), np.array(rate), np.array(acc)
 
 
+class MotherMotion:
+    """The path of one kind of mother motion (the registry's entries).
+
+    Built once per episode, after the wander has drawn its phases, from the episode's
+    ``scenario`` and generator; :meth:`path` gives at time ``t`` her CoG position, velocity and
+    acceleration (W), heading and bank (rad) and the yaw rate (rad/s) the path itself turns
+    at, given the wander's position, rate and acceleration ``dp, dv, da``.
+    """
+
+    def __init__(self, scenario: Scenario, rng: np.random.Generator) -> None:
+        self.scenario = scenario
+
+    def path(self, t: float, dp: FloatArray, dv: FloatArray, da: FloatArray
+             ) -> tuple[FloatArray, FloatArray, FloatArray, float, float, float]:
+        raise NotImplementedError
+
+
+class HoverMotion(MotherMotion):
+    """Holding ``mother_position`` (with the wander), nose towards a random heading."""
+
+    def __init__(self, scenario: Scenario, rng: np.random.Generator) -> None:
+        super().__init__(scenario, rng)
+        self.heading0 = float(rng.uniform(-math.pi, math.pi))
+
+    def path(self, t, dp, dv, da):
+        p = np.asarray(self.scenario.mother_position, dtype=float) + dp
+        return p, dv, da, self.heading0, 0.0, 0.0
+
+
+class CirclingMotion(MotherMotion):
+    """A banked, coordinated turn at ``mother_speed`` on ``mother_radius`` about the origin,
+    from a random angle; altitude wander only."""
+
+    def __init__(self, scenario: Scenario, rng: np.random.Generator) -> None:
+        super().__init__(scenario, rng)
+        self.angle0 = float(rng.uniform(0.0, 2.0 * math.pi))
+
+    def path(self, t, dp, dv, da):
+        sc = self.scenario
+        omega = sc.mother_direction * sc.mother_speed / sc.mother_radius
+        th = self.angle0 + omega * t
+        ct, st = math.cos(th), math.sin(th)
+        r = sc.mother_radius
+        # keep the horizontal wander small against the circle: altitude wander only
+        p = np.array([r * ct, r * st, sc.mother_altitude + dp[2]])
+        v = np.array([-r * omega * st, r * omega * ct, dv[2]])
+        a = np.array([-r * omega**2 * ct, -r * omega**2 * st, da[2]])
+        heading = th + sc.mother_direction * math.pi / 2.0
+        # a left (anticlockwise) turn banks left: negative roll in FLU
+        bank = -sc.mother_direction * math.atan(sc.mother_speed**2 / (GRAVITY * r))
+        return p, v, a, heading, bank, sc.mother_direction * sc.mother_speed / sc.mother_radius
+
+
+class CruiseMotion(MotherMotion):
+    """Straight and level from ``mother_position`` along ``mother_heading``."""
+
+    def path(self, t, dp, dv, da):
+        sc = self.scenario
+        h = sc.mother_heading
+        ch, sh = math.cos(h), math.sin(h)
+        x0, y0, _ = sc.mother_position
+        s = sc.mother_speed * t
+        p = np.array([x0 + s * ch, y0 + s * sh, sc.mother_altitude + dp[2]])
+        v = np.array([sc.mother_speed * ch, sc.mother_speed * sh, dv[2]])
+        a = np.array([0.0, 0.0, da[2]])
+        return p, v, a, h, 0.0, 0.0
+
+
+MOTHER_MOTIONS: dict[str, type[MotherMotion]] = {
+    "hover": HoverMotion, "circling": CirclingMotion, "cruise": CruiseMotion}
+"""Mother motions by ``Scenario.mother_mode``."""
+
+
+def register_mother_motion(name: str, cls: type[MotherMotion]) -> None:
+    """Make ``mother_mode=name`` fly ``cls`` (and allow it in scenarios)."""
+    if not issubclass(cls, MotherMotion):
+        raise TypeError(f"{cls!r} is not a MotherMotion")
+    MOTHER_MOTIONS[name] = cls
+    if name not in MOTHER_MODES:
+        MOTHER_MODES.append(name)
+
+
 class MotherTrajectory:
     """The mother's motion for one episode, a deterministic function of time."""
 
@@ -121,50 +203,17 @@ class MotherTrajectory:
         self._wander = _Wander(rng, 6, 1.0, scenario.mother_wander_period)
         self._wander.amp[:3] *= scenario.mother_wander_position
         self._wander.amp[3:] *= scenario.mother_wander_attitude
-        if self.mode == "circling":
-            self.angle0 = float(rng.uniform(0.0, 2.0 * math.pi))
-            self.heading0 = 0.0
-        elif self.mode == "cruise":
-            self.angle0 = 0.0
-            self.heading0 = scenario.mother_heading
-        else:
-            self.angle0 = 0.0
-            self.heading0 = float(rng.uniform(-math.pi, math.pi))
-
+        self.motion = MOTHER_MOTIONS[self.mode](scenario, rng)
 
     def state(self, t: float) -> MotherState:
         """Mother state at time ``t`` (s)."""
         sc = self.scenario
         w, w_rate, w_acc = self._wander(t)
-        dp, dv, da = w[:3], w_rate[:3], w_acc[:3]
-        if self.mode == "circling":
-            omega = sc.mother_direction * sc.mother_speed / sc.mother_radius
-            th = self.angle0 + omega * t
-            ct, st = math.cos(th), math.sin(th)
-            r = sc.mother_radius
-            # keep the horizontal wander small against the circle: altitude wander only
-            p = np.array([r * ct, r * st, sc.mother_altitude + dp[2]])
-            v = np.array([-r * omega * st, r * omega * ct, dv[2]])
-            a = np.array([-r * omega**2 * ct, -r * omega**2 * st, da[2]])
-            heading = th + sc.mother_direction * math.pi / 2.0
-            # a left (anticlockwise) turn banks left: negative roll in FLU
-            bank = -sc.mother_direction * math.atan(sc.mother_speed**2 / (GRAVITY * r))
-        elif self.mode == "cruise":
-            ch, sh = math.cos(self.heading0), math.sin(self.heading0)
-            x0, y0, _ = sc.mother_position
-            s = sc.mother_speed * t
-            p = np.array([x0 + s * ch, y0 + s * sh, sc.mother_altitude + dp[2]])
-            v = np.array([sc.mother_speed * ch, sc.mother_speed * sh, dv[2]])
-            a = np.array([0.0, 0.0, da[2]])
-            heading, bank = self.heading0, 0.0
-        else:
-            p = np.asarray(sc.mother_position, dtype=float) + dp
-            v, a = dv, da
-            heading, bank = self.heading0, 0.0
+        p, v, a, heading, bank, path_yaw_rate = self.motion.path(t, w[:3], w_rate[:3],
+                                                                 w_acc[:3])
         att, att_rate = w[3:], w_rate[3:]
         roll, pitch, yaw = bank + att[0], att[1], heading + att[2]
-        yaw_rate = att_rate[2] + (sc.mother_direction * sc.mother_speed / sc.mother_radius
-                                  if self.mode == "circling" else 0.0)
+        yaw_rate = att_rate[2] + path_yaw_rate
         # Z-Y-X Euler rates to the angular velocity in W:
         # omega = yaw' z_W + pitch' (Rz y_W) + roll' x_B, x_B = (cy cp, sy cp, -sp)
         cy, sy = math.cos(yaw), math.sin(yaw)

@@ -1,5 +1,9 @@
 """Observation layouts: named, scaled fields of a flat ``float32`` vector.
 
+The ``state`` layout is made of the registered sensors' fields
+(:data:`aerial_recovery_env.sensors.STATE_LAYOUT`); the ``privileged`` one is here, with
+:func:`privileged_values`, which reads the true state.
+
 A layout lists its fields once (name, size, scale, bound, unit, meaning). :meth:`encode` turns
 SI values into the scaled vector the agent sees (value / scale, clipped to +-bound);
 :meth:`decode` turns a vector back into SI values by name. The reference pipeline uses
@@ -9,6 +13,7 @@ SI values into the scaled vector the agent sees (value / scale, clipped to +-bou
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from gymnasium import spaces
@@ -87,28 +92,6 @@ class ObsLayout:
 NO_MESSAGE_AGE = 10.0
 """Age (s) reported before any radio message (or tag detection) has arrived."""
 
-STATE_FIELDS = [
-    ObsField("position", 3, 100.0, 10.0, "m", "own navigation position p_W (GPS/IMU fusion)"),
-    ObsField("velocity", 3, 10.0, 10.0, "m/s", "own navigation velocity v_W"),
-    ObsField("rotation", 9, 1.0, 1.0, "", "own attitude R_WB, row-major"),
-    ObsField("body_rate", 3, 10.0, 10.0, "rad/s", "own gyro omega_B"),
-    ObsField("mother_relative_position", 3, 10.0, 100.0, "m",
-             "last radio message's mother CoG position minus own position, W"),
-    ObsField("mother_velocity", 3, 10.0, 10.0, "m/s", "last radio message's mother velocity, W"),
-    ObsField("radio_age", 1, 1.0, NO_MESSAGE_AGE, "s",
-             "age of that message (10 before the first one)", nonneg=True),
-    ObsField("last_action", 4, 1.0, 1.0, "", "the previous action, as clipped"),
-    ObsField("tag_detected", 1, 1.0, 1.0, "", "1 if the latest camera frame decoded a tag",
-             nonneg=True),
-    ObsField("tag_position", 3, 10.0, 10.0, "m",
-             "platform centre relative to the CoG from the last detection, body frame"),
-    ObsField("tag_age", 1, 1.0, NO_MESSAGE_AGE, "s",
-             "age of that detection (10 before the first one)", nonneg=True),
-    ObsField("tag_level", 1, 1.0, 2.0, "", "tag used: 0 none yet, 1 outer, 2 inner",
-             nonneg=True),
-]
-"""What the onboard computer has: no ground truth."""
-
 PRIVILEGED_FIELDS = [
     ObsField("platform_relative_position", 3, 10.0, 100.0, "m",
              "true platform centre minus true child CoG, W"),
@@ -122,5 +105,18 @@ PRIVILEGED_FIELDS = [
 ]
 """Ground truth, for debugging and teacher policies only: not available on a real vehicle."""
 
-STATE_LAYOUT = ObsLayout(STATE_FIELDS)
 PRIVILEGED_LAYOUT = ObsLayout(PRIVILEGED_FIELDS)
+
+
+def privileged_values(truth: Any) -> dict[str, Any]:
+    """The privileged observation's SI values from a :class:`~aerial_recovery_env.truth.Truth`."""
+    ms = truth.mother
+    return {
+        "platform_relative_position": ms.platform_position - truth.position,
+        "platform_relative_velocity": ms.platform_velocity - truth.velocity,
+        "rotation": truth.rotation.reshape(-1),
+        "body_rate": truth.body_rate,
+        "platform_normal": ms.rotation[:, 2],
+        "rotor_speed": np.asarray(truth.rotor_speeds),
+        "last_action": truth.action,
+    }

@@ -1,29 +1,36 @@
-"""The child quadrotor's actuation and onboard inner loop. Plain Python/NumPy, no PyBullet.
+"""The child quadrotor's dynamics: actuation, onboard inner loop and force model, in one place.
 
-What is here:
+Plain Python/NumPy, no PyBullet (the simulator module integrates what this module computes).
 
 * rotor geometry and the allocation matrix (collective thrust and body torques from the four
   rotor thrusts) and its inverse, the mixer, with saturation handling that keeps attitude
   authority (roll and pitch first, then collective, yaw last, as PX4's mixer does);
 * the first-order motor lag and rotor saturation;
-* the onboard body-rate PI(D) controller, run at the physics rate;
-* the force model of SPEC section 3 (thrust along body z, rotor drag on the air-relative
-  velocity, gravity) and the rigid-body state derivative of the paper's equation 1, so the
+* the onboard body-rate PI controller, run at the physics rate (:class:`Quadrotor`);
+* the force and torque model (design document, "The child"): thrust along body z, scaled by
+  ground effect and axial inflow; rotor drag ``-m R D R^T v_rel`` on the velocity relative to
+  the air, the mother's downwash included; gravity; the body torque of the rotors
+  (:func:`body_force_w`, :class:`ChildDynamics`); and the rigid-body state derivative of the
+  paper's equation 1 built on the same force function (:func:`state_derivative`), so the
   physics can be tested without the simulator.
 
-The physics hot path (:meth:`Quadrotor.substep`) works on Python floats: at 500 Hz per
-environment, tiny NumPy arrays cost more in call overhead than the arithmetic they do.
+The physics hot path (the function :meth:`ChildDynamics.control_step` returns) works on
+Python floats: at 500 Hz per environment, tiny NumPy arrays cost more in call overhead than
+the arithmetic they do.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .config import GRAVITY, QuadrotorParams
-from .rotations import hat
+from .rotations import hat, quat_to_rot_rows
+from .wind import downwash
 
 FloatArray = NDArray[np.float64]
 
@@ -190,10 +197,128 @@ class Quadrotor:
                 c * (f0 - f1 + f2 - f3))
 
 
+class ChildDynamics:
+    """The child's force and torque model for the physics loop.
+
+    Composes the onboard rate loop and motors (:attr:`actuator`, a :class:`Quadrotor`), the
+    air's effects at the child (wind, the mother's downwash, ground effect and axial inflow,
+    from :class:`~aerial_recovery_env.wind.AirModel`) and :func:`body_force_w`. The simulator
+    calls the function that :meth:`control_step` returns once per physics step with the
+    child's state and applies the force and torque it gives.
+    """
+
+    def __init__(self, params: QuadrotorParams) -> None:
+        self.params = params
+        self.actuator = Quadrotor(params)
+
+    def set_params(self, params: QuadrotorParams) -> None:
+        """A new vehicle (domain randomisation): fresh motors and rate loop."""
+        self.params = params
+        self.actuator = Quadrotor(params)
+
+    @property
+    def rotor_speeds(self) -> list[float]:
+        return self.actuator.rotor_speeds
+
+    def control_step(self, thrust: float, rates: tuple[float, float, float] | None,
+                     rotor_cmd: tuple[float, ...] | None, wind: tuple[float, float, float],
+                     mother: Any, air: Any, platform_size: float, dt: float,
+                     captured: bool) -> Callable[..., tuple | None]:
+        """Set up one control step and return its physics-step function.
+
+        ``thrust`` (N) and ``rates`` (rad/s) for the rate loop, or ``rotor_cmd`` (rad/s) for
+        direct motor commands; ``wind`` (m/s, W) for this control step; ``mother`` the
+        :class:`~aerial_recovery_env.mother.MotherState` at its start (her platform coasts at
+        its velocity over the step). The returned ``substep(k, pos, quat, vel, angw)`` takes
+        physics step ``k``'s child state (PyBullet's tuples: position, quaternion, velocity
+        and angular velocity in W), runs the rate loop and motors for ``dt`` and returns
+        ``(force_w, torque_w, rx, ry, h_over)``: the wrench to apply and the CoG relative to
+        the platform centre (W x, y; height along her normal). While ``captured`` the motors
+        still run but it returns None: nothing is applied.
+        """
+        m = self.params.mass
+        drag_force = (m * self.params.rotor_drag[0], m * self.params.rotor_drag[1],
+                      m * self.params.rotor_drag[2])
+        wnx, wny, wnz = wind
+        weight = m * GRAVITY
+        pp, zp, vp = mother.platform_position, mother.rotation[:, 2], mother.platform_velocity
+        xp, yp = mother.rotation[:, 0], mother.rotation[:, 1]
+        half_size = 0.5 * platform_size
+        local_air = air.local
+        quad = self.actuator
+        if rotor_cmd is not None:
+            quad.command_rotor_speeds(rotor_cmd)
+
+        def substep(k: int, pos: tuple, quat: tuple, vel: tuple, angw: tuple) -> tuple | None:
+            r = quat_to_rot_rows(*quat)
+            r00, r01, r02, r10, r11, r12, r20, r21, r22 = r
+            if rates is not None:
+                wb = (r00 * angw[0] + r10 * angw[1] + r20 * angw[2],
+                      r01 * angw[0] + r11 * angw[1] + r21 * angw[2],
+                      r02 * angw[0] + r12 * angw[1] + r22 * angw[2])
+            else:
+                wb = angw
+            tz_b, tqx, tqy, tqz = quad.actuate(thrust, rates, wb, dt)
+            if captured:
+                return None
+            # the child relative to the platform centre (coasting over the control step),
+            # for the air near the platform and for the contact checks
+            tk = k * dt
+            rx = pos[0] - pp[0] - vp[0] * tk
+            ry = pos[1] - pp[1] - vp[1] * tk
+            rz = pos[2] - pp[2] - vp[2] * tk
+            h_over = rx * zp[0] + ry * zp[1] + rz * zp[2]
+            vrx, vry, vrz = vel[0] - wnx, vel[1] - wny, vel[2] - wnz
+            if local_air:
+                px = rx * xp[0] + ry * xp[1] + rz * xp[2]
+                py = rx * yp[0] + ry * yp[1] + rz * yp[2]
+                # downwash: the air moves down, so the child's air-relative velocity rises
+                vrz += downwash(h_over, math.hypot(px, py), air.wake_speed, air.wake_radius)
+                over = abs(px) <= half_size and abs(py) <= half_size and h_over > -0.2
+                # axial inflow from vertical air motion only: the edgewise flow of forward
+                # flight is in the paper's thrust and rotor-drag model already
+                tz_b *= air.thrust_factor(h_over if over else pos[2], r22 * vrz)
+            force = body_force_w(r, tz_b, (vrx, vry, vrz), drag_force, weight)
+            return force, body_to_world(r, tqx, tqy, tqz), rx, ry, h_over
+
+        return substep
+
+
 def drag_acceleration(r: ArrayLike, v_rel: ArrayLike, drag: ArrayLike) -> FloatArray:
     """Rotor-drag acceleration ``-R D R^T v_rel`` (m/s^2, world) for air-relative ``v_rel``."""
     r = np.asarray(r, dtype=float)
     return -(r @ (np.asarray(drag, dtype=float) * (r.T @ np.asarray(v_rel, dtype=float))))
+
+
+def body_force_w(r: tuple[float, ...], thrust: float, v_rel: tuple[float, float, float],
+                 drag_force: tuple[float, float, float], weight: float
+                 ) -> tuple[float, float, float]:
+    """Total force (N, W) on the child: ``thrust`` (N) along body z, rotor drag
+    ``-R diag(drag_force) R^T v_rel`` and the ``weight`` (N).
+
+    ``r`` is R_WB row by row (9 floats), ``v_rel`` the velocity relative to the air (m/s, W),
+    ``drag_force`` the rotor-drag coefficients times the mass (N s/m, body axes). The one
+    force model: the simulation and :func:`state_derivative` both call it.
+    """
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = r
+    vrx, vry, vrz = v_rel
+    dx, dy, dz = drag_force
+    # rotor drag -m D R^T v_rel in the body frame, then everything to W
+    fbx = -dx * (r00 * vrx + r10 * vry + r20 * vrz)
+    fby = -dy * (r01 * vrx + r11 * vry + r21 * vrz)
+    fbz = thrust - dz * (r02 * vrx + r12 * vry + r22 * vrz)
+    return (r00 * fbx + r01 * fby + r02 * fbz,
+            r10 * fbx + r11 * fby + r12 * fbz,
+            r20 * fbx + r21 * fby + r22 * fbz - weight)
+
+
+def body_to_world(r: tuple[float, ...], x: float, y: float, z: float
+                  ) -> tuple[float, float, float]:
+    """``R @ (x, y, z)`` for R_WB given row by row (9 floats)."""
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = r
+    return (r00 * x + r01 * y + r02 * z,
+            r10 * x + r11 * y + r12 * z,
+            r20 * x + r21 * y + r22 * z)
 
 
 def state_derivative(params: QuadrotorParams, p: ArrayLike, v: ArrayLike, r: ArrayLike,
@@ -203,14 +328,17 @@ def state_derivative(params: QuadrotorParams, p: ArrayLike, v: ArrayLike, r: Arr
 
     Returns ``(p', v', R', omega')`` for position ``p`` (m, W), velocity ``v`` (m/s, W),
     attitude ``R`` (R_WB), body rates ``omega_b`` (rad/s), collective ``thrust`` (N) and body
-    torque (N m). The simulator applies the same forces through PyBullet.
+    torque (N m). The force is :func:`body_force_w`, the one the simulator applies.
     """
     r = np.asarray(r, dtype=float)
     v = np.asarray(v, dtype=float)
     w = np.asarray(omega_b, dtype=float)
     j = np.asarray(params.inertia, dtype=float)
-    v_dot = (np.array([0.0, 0.0, -GRAVITY]) + (thrust / params.mass) * r[:, 2]
-             + drag_acceleration(r, v - np.asarray(wind, dtype=float), params.rotor_drag))
+    v_rel = (v - np.asarray(wind, dtype=float)).tolist()
+    m = params.mass
+    force = body_force_w(tuple(r.reshape(-1).tolist()), float(thrust), tuple(v_rel),
+                         tuple(m * d for d in params.rotor_drag), m * GRAVITY)
+    v_dot = np.asarray(force) / m
     r_dot = r @ hat(w)
     w_dot = (np.asarray(torque_b, dtype=float) - np.cross(w, j * w)) / j
     return v.copy(), v_dot, r_dot, w_dot

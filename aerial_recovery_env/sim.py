@@ -1,4 +1,8 @@
-"""The PyBullet world: the one module that owns a PyBullet client.
+"""The PyBullet world: the one module that owns a PyBullet client and calls PyBullet.
+
+It builds the bodies, integrates the child under the wrench the dynamics module computes
+(:meth:`BulletWorld.advance_child`), reports contacts and poses, holds the electromagnet's
+constraint and renders the downward camera and the chase camera.
 
 Bodies: the ground plane, the child quadrotor (one rigid box, the rotor-disc envelope, with
 the Table 3 mass and inertia) and the mother (airframe as the base; the platform with its rim
@@ -9,7 +13,7 @@ Modelling choices, and why:
 
 * World gravity is zero and the child's weight is applied as part of its force each physics
   step. The mother then floats at the velocity we set, with no gravity to cancel.
-* The mother flies a prescribed trajectory and is not pushed by the child (SPEC section 4):
+* The mother flies a prescribed trajectory and is not pushed by the child (design document, "The mother"):
   her pose and velocity are reset every control step and she coasts at that velocity in
   between (over 10 ms the coast differs from the true turn by about 0.1 mm). Her contact mass
   is 1000 kg rather than Table 3's 5 kg so a touchdown impulse does not move her within a
@@ -21,6 +25,7 @@ Modelling choices, and why:
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -226,6 +231,37 @@ class BulletWorld:
         r = np.array(pb.getMatrixFromQuaternion(st[5], physicsClientId=self.cid)).reshape(3, 3)
         return np.asarray(st[4]), r, np.asarray(st[6]), np.asarray(st[7])
 
+    def advance_child(self, substeps: int,
+                      wrench: Callable[[int, tuple, tuple, tuple, tuple], tuple | None],
+                      after: Callable[[tuple, tuple, tuple], bool]) -> None:
+        """Run ``substeps`` physics steps of the child.
+
+        Each step reads the child's state, asks ``wrench(k, pos, quat, vel, angw)`` for the
+        force and torque (W) to apply (None: apply nothing and do not step, the captured
+        child rides on the constraint), steps the world and calls ``after(out, pos, vel)``
+        with ``wrench``'s answer and the state before the step; True from it stops the
+        loop. (The hot path: PyBullet's functions are bound once per call.)
+        """
+        cid, child = self.cid, self.child
+        get_pose, get_vel = pb.getBasePositionAndOrientation, pb.getBaseVelocity
+        apply_force, apply_torque = pb.applyExternalForce, pb.applyExternalTorque
+        step_sim, world_frame = pb.stepSimulation, pb.WORLD_FRAME
+        for k in range(substeps):
+            pos, quat = get_pose(child, physicsClientId=cid)
+            vel, angw = get_vel(child, physicsClientId=cid)
+            out = wrench(k, pos, quat, vel, angw)
+            if out is None:
+                continue
+            apply_force(child, -1, out[0], pos, world_frame, physicsClientId=cid)
+            apply_torque(child, -1, out[1], world_frame, physicsClientId=cid)
+            step_sim(physicsClientId=cid)
+            if after(out, pos, vel):
+                break
+
+    def contact_kinds(self, with_ground: bool, with_mother: bool) -> set[str]:
+        """The kinds of body the child touches (``ground``, ``platform``, ``airframe``)."""
+        return {c.other for c in self.child_contacts(with_ground, with_mother)}
+
     # --- capture ---------------------------------------------------------------------------
     def capture(self) -> None:
         """Fix the child to the platform where it is now (the electromagnet)."""
@@ -261,6 +297,19 @@ class BulletWorld:
                                 flags=pb.ER_NO_SEGMENTATION_MASK, physicsClientId=self.cid)
         rgba = np.asarray(img[2], dtype=np.uint8).reshape(height, width, 4)
         return rgba[:, :, :3].copy()
+
+    def render_chase(self, position: np.ndarray, rotation: np.ndarray, width: int = 480,
+                     height: int = 360) -> np.ndarray:
+        """A chase-camera RGB frame: 5 m behind the child along its heading, 2.5 m up."""
+        fwd = np.array([rotation[0, 0], rotation[1, 0], 0.0])
+        n = np.linalg.norm(fwd)
+        fwd = fwd / n if n > 1e-6 else np.array([1.0, 0.0, 0.0])
+        eye = position - 5.0 * fwd + np.array([0.0, 0.0, 2.5])
+        view = pb.computeViewMatrix(eye.tolist(), position.tolist(), [0, 0, 1],
+                                    physicsClientId=self.cid)
+        proj = pb.computeProjectionMatrixFOV(60.0, width / height, 0.1, 300.0,
+                                             physicsClientId=self.cid)
+        return self.render(width, height, view, proj)
 
     def num_bodies(self) -> int:
         return pb.getNumBodies(physicsClientId=self.cid)

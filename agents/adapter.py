@@ -31,7 +31,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-from aerial_recovery_env.observation import STATE_LAYOUT
+from aerial_recovery_env.sensors import STATE_LAYOUT
 from baselines.control import CONTROLLERS
 from baselines.reference import PlatformTracker, PolicyConfig, ReferencePolicy
 

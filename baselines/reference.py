@@ -37,7 +37,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from aerial_recovery_env.observation import STATE_LAYOUT, ObsLayout
+from aerial_recovery_env.observation import ObsLayout
+from aerial_recovery_env.sensors import STATE_LAYOUT
 
 from .control import CONTROLLERS, Reference, make_controller
 from .kalman import KalmanConfig, PlatformKalmanFilter, predict_window

@@ -1,0 +1,48 @@
+"""The action interface's scaling, in one place: ``[-1, 1]`` actions to SI and back.
+
+``ctbr``: ``a[0]`` collective thrust, ``-1`` = 0 N to ``+1`` = ``max_thrust``; ``a[1:4]``
+body rates, ``+-1`` = ``+-max_body_rate``. ``motors``: ``-1`` = 0 to ``+1`` =
+``max_rotor_speed``. The environment decodes with it; the reference pipeline, the hover
+command and the learning adapter encode with it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .config import GRAVITY
+
+
+class CtbrScaling:
+    """Collective thrust (N) and body rates (rad/s) to and from a ``ctbr`` action."""
+
+    def __init__(self, max_thrust: float, max_body_rate: Sequence[float]) -> None:
+        self.max_thrust = float(max_thrust)
+        self.max_body_rate = tuple(float(x) for x in max_body_rate)
+        self._rate = np.asarray(self.max_body_rate)
+
+    def decode(self, a: Sequence[float]) -> tuple[float, tuple[float, float, float]]:
+        """Thrust (N) and body rates of a clipped action (Python floats: the hot path)."""
+        br = self.max_body_rate
+        return (0.5 * (a[0] + 1.0) * self.max_thrust,
+                (a[1] * br[0], a[2] * br[1], a[3] * br[2]))
+
+    def encode(self, thrust: float, rates: NDArray[np.float64]) -> NDArray[np.float32]:
+        """The action (clipped to [-1, 1]) that commands ``thrust`` and ``rates``."""
+        a = np.empty(4, dtype=np.float32)
+        a[0] = 2.0 * thrust / self.max_thrust - 1.0
+        a[1:] = rates / self._rate
+        return np.clip(a, -1.0, 1.0)
+
+    def hover(self, mass: float) -> NDArray[np.float32]:
+        """The action that holds ``mass`` (kg) level with zero rates."""
+        return np.array([2.0 * mass * GRAVITY / self.max_thrust - 1.0, 0, 0, 0],
+                        dtype=np.float32)
+
+
+def rotor_speed_commands(a: Sequence[float], max_rotor_speed: float) -> tuple[float, ...]:
+    """Rotor-speed commands (rad/s) of a clipped ``motors`` action."""
+    return tuple(0.5 * (x + 1.0) * max_rotor_speed for x in a)

@@ -1,0 +1,165 @@
+"""The downward camera and the AprilTag detector as one sensor.
+
+At ``camera_rate_hz`` it renders the true scene from the camera's pose (PyBullet's renderer
+through the world, or the planar renderer), degrades the frame (noise, motion blur from the
+body rates over the exposure, auto-exposure wander), runs the detector and holds the newest
+tag fix: the platform centre relative to the CoG in the body frame, stamped with the frame's
+time. Dropped frames (``camera_dropout``) decode nothing. In ``vision`` mode it also keeps the
+frame, downsampled to ``image_size``, for the image observation.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from ..config import QuadrotorParams, Scenario
+from ..geometry import airframe_boxes, platform_boxes
+from ..observation import NO_MESSAGE_AGE, ObsField
+from ..render import PlanarRenderer
+from ..truth import Truth
+from ..vision import (
+    CAMERA_OFFSET_B,
+    R_BC,
+    CameraModel,
+    TagDetection,
+    TagDetector,
+    TagFix,
+    TagLayout,
+    degrade,
+    motion_blur,
+    nested_tag_image,
+)
+from .base import Sensor
+
+EXPOSURE_TIME = 2.0
+"""Correlation time (s) of the auto-exposure wander (``camera_exposure_variation``)."""
+
+
+class CameraSensor(Sensor):
+    """Renders, degrades and decodes the downward camera's frames."""
+
+    name = "camera"
+    stream = "camera"
+    FIELDS = (
+        ObsField("tag_detected", 1, 1.0, 1.0, "", "1 if the latest camera frame decoded a tag",
+                 nonneg=True),
+        ObsField("tag_position", 3, 10.0, 10.0, "m",
+                 "platform centre relative to the CoG from the last detection, body frame"),
+        ObsField("tag_age", 1, 1.0, NO_MESSAGE_AGE, "s",
+                 "age of that detection (10 before the first one)", nonneg=True),
+        ObsField("tag_level", 1, 1.0, 2.0, "", "tag used: 0 none yet, 1 outer, 2 inner",
+                 nonneg=True),
+    )
+
+    def attach(self, scenario: Scenario, child: QuadrotorParams, world: Any,
+               observation: str) -> None:
+        sc = scenario
+        self.world = world
+        self.keep_image = observation == "vision"
+        self.camera_model = CameraModel(sc.camera_resolution, sc.camera_resolution,
+                                        sc.camera_fov)
+        self.tag_layout = TagLayout(sc.platform_size)
+        self.detector: TagDetector | None = None
+        self._planar: PlanarRenderer | None = None
+        if sc.camera:
+            # built once: the detector and the renderer are reused across steps and resets
+            self.detector = TagDetector(self.tag_layout, self.camera_model)
+            if sc.camera_renderer == "planar":
+                self._planar = PlanarRenderer(self.camera_model.matrix, sc.camera_resolution,
+                                              sc.camera_resolution, airframe_boxes(),
+                                              platform_boxes(sc), sc.platform_size,
+                                              nested_tag_image())
+            self._projection = self.camera_model.projection_matrix()
+        self.scenario = sc
+        self.image = np.zeros((sc.image_size, sc.image_size, 1), dtype=np.uint8)
+
+    def reset(self, scenario: Scenario, rng: np.random.Generator, truth: Truth) -> None:
+        sc = self.scenario = scenario
+        self.rng = rng
+        self.t = 0.0
+        self.truth = truth
+        self.tag_fix: TagFix | None = None
+        self.tag_seen_last_frame = False
+        self.frames = 0
+        self.last_gray: NDArray[np.uint8] | None = None
+        self.image = np.zeros((sc.image_size, sc.image_size, 1), dtype=np.uint8)
+        self._next_frame = 0.0
+        self._log_exposure = 0.0
+        self.exposure_gain = 1.0
+
+    # ------------------------------------------------------------------------------------
+    def render_camera(self) -> NDArray[np.uint8]:
+        """The full-resolution grayscale image of the true scene now, before noise and blur
+        (H, W) uint8."""
+        p, r = self.truth.position, self.truth.rotation
+        p_wc = p + r @ CAMERA_OFFSET_B
+        r_wc = r @ R_BC
+        if self._planar is not None:
+            p_wp, r_wp, _, _ = self.world.platform_pose()
+            # the mother's CoG pose follows from the platform link's (fixed offset along z)
+            return self._planar.render(p_wc, r_wc, p_wp - self.scenario.platform_height
+                                       * r_wp[:, 2], r_wp, p_wp, r_wp)
+        n = self.scenario.camera_resolution
+        view = self.camera_model.view_matrix(p, r)
+        rgb = self.world.render(n, n, view, self._projection)
+        return cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+
+    def grab_frame(self, rng: np.random.Generator | None = None
+                   ) -> tuple[NDArray[np.uint8], list[TagDetection]]:
+        """One frame of the true scene now, with the configured noise and motion blur, and
+        the detector's tags in it. Changes no state (``rng`` defaults to a fixed-seed
+        generator); :meth:`sense` calls it at the camera rate."""
+        if self.detector is None:
+            raise RuntimeError("the camera is off (camera=False)")
+        sc = self.scenario
+        rng = np.random.default_rng(0) if rng is None else rng
+        gain = self.exposure_gain
+        blur, angle = motion_blur(self.camera_model.fx, sc.camera_exposure_time * gain,
+                                  self.truth.body_rate)
+        gray = degrade(self.render_camera(), rng, sc.camera_noise, blur, angle, exposure=gain)
+        return gray, self.detector.detect(gray)
+
+    def sense(self, truth: Truth) -> None:
+        """Take a frame if one is due: render, degrade, detect, and hold the newest fix."""
+        self.truth = truth
+        self.t = truth.time
+        sc = self.scenario
+        if not sc.camera or self.t + 1e-9 < self._next_frame:
+            return
+        self._next_frame += 1.0 / sc.camera_rate_hz
+        rng = self.rng
+        if sc.camera_exposure_variation > 0.0:
+            # auto-exposure wander: log gain is Gauss-Markov with a 2 s correlation time
+            a = math.exp(-1.0 / (sc.camera_rate_hz * EXPOSURE_TIME))
+            self._log_exposure = a * self._log_exposure + sc.camera_exposure_variation * \
+                math.sqrt(1.0 - a * a) * float(rng.standard_normal())
+            self.exposure_gain = math.exp(self._log_exposure)
+        if sc.camera_dropout > 0.0 and rng.random() < sc.camera_dropout:
+            self.tag_seen_last_frame = False
+            return
+        gray, detections = self.grab_frame(rng)
+        self.last_gray = gray
+        self.frames += 1
+        best = TagDetector.best(detections)
+        self.tag_seen_last_frame = best is not None
+        if best is not None:
+            self.tag_fix = TagFix(self.t, best.level, best.position_b)
+        if self.keep_image:
+            n = sc.image_size
+            small = cv2.resize(gray, (n, n), interpolation=cv2.INTER_AREA)
+            self.image = small.reshape(n, n, 1)
+
+    def contribute(self, out: dict[str, Any]) -> None:
+        fix = self.tag_fix
+        if fix is None:
+            out.update(tag_detected=0.0, tag_position=np.zeros(3), tag_age=NO_MESSAGE_AGE,
+                       tag_level=0.0)
+        else:
+            out.update(tag_detected=float(self.tag_seen_last_frame),
+                       tag_position=fix.position_b, tag_age=self.t - fix.stamp,
+                       tag_level=float(fix.level))

@@ -30,9 +30,11 @@ class CtbrScaling:
         return (0.5 * (a[0] + 1.0) * self.max_thrust,
                 (a[1] * br[0], a[2] * br[1], a[3] * br[2]))
 
-    def encode(self, thrust: float, rates: NDArray[np.float64]) -> NDArray[np.float32]:
-        """The action (clipped to [-1, 1]) that commands ``thrust`` and ``rates``."""
-        a = np.empty(4, dtype=np.float32)
+    def encode(self, thrust: float, rates: NDArray[np.float64],
+               dtype: type = np.float32) -> NDArray:
+        """The action (clipped to [-1, 1]) that commands ``thrust`` and ``rates`` (``dtype``
+        float32 as a policy returns it, or float64 for a script that wants no rounding)."""
+        a = np.empty(4, dtype=dtype)
         a[0] = 2.0 * thrust / self.max_thrust - 1.0
         a[1:] = rates / self._rate
         return np.clip(a, -1.0, 1.0)

@@ -2,7 +2,8 @@
 
 Everything is a frozen dataclass. Each field carries its unit, its allowed range and its source
 in the field metadata, so one validator (:func:`validate`) checks every setting and names the
-offending one. Units are SI (m, s, rad, N, kg, rad/s) as the design document asks (``docs/design.md``, "Frames and units").
+offending one. Units are SI (m, s, rad, N, kg, rad/s) as the design document asks
+(``docs/design.md``, "Frames and units").
 
 Scenarios are flat on purpose: every field is a keyword override of
 ``gymnasium.make("AerialRecovery-v0", scenario=NAME, **overrides)``.

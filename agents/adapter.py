@@ -33,7 +33,9 @@ from numpy.typing import NDArray
 
 from aerial_recovery_env.sensors import STATE_LAYOUT
 from baselines.control import CONTROLLERS
-from baselines.reference import PlatformTracker, PolicyConfig, ReferencePolicy
+from baselines.reference import ReferencePolicy
+from baselines.settings import PolicyConfig
+from baselines.tracker import PlatformTracker
 
 ESTIMATE_SCALE = 5.0
 """Scale (m, m/s) of the platform-estimate features."""

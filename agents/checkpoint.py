@@ -23,7 +23,6 @@ import numpy as np
 
 from .adapter import Adapter, AdapterConfig
 
-ALGORITHMS = ("PPO", "SAC")
 AGENT_FILE = "agent.json"
 
 
@@ -42,7 +41,7 @@ def _algorithm_of(path: Path) -> Any:
         return sb3.PPO
     if "replay_buffer_class" in data and "target_entropy" in data:
         return sb3.SAC
-    raise ValueError(f"{path}: unknown algorithm; supported: {', '.join(ALGORITHMS)}")
+    raise ValueError(f"{path}: unknown algorithm; supported: PPO, SAC")
 
 
 def stats_path(path: Path) -> Path | None:

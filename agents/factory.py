@@ -24,7 +24,16 @@ from .adapter import AdapterConfig
 CONFIG_FORMAT = "aerial-recovery-agent"
 CONFIG_VERSION = 1
 CONFIG_DIR = Path(__file__).parent / "configs"
-ALGOS = ("ppo", "sac")
+ALGORITHMS: dict[str, str] = {"ppo": "stable_baselines3:PPO", "sac": "stable_baselines3:SAC"}
+"""Learning algorithms by config/CLI name: ``module:Class`` of an SB3-compatible class."""
+
+
+def register_algorithm(name: str, class_path: str) -> None:
+    """Make ``name`` an algorithm choice (``class_path`` as ``module:Class``; a config for it
+    goes in ``agents/configs/{name}-{observation}.json``)."""
+    if ":" not in class_path:
+        raise ValueError(f"class_path must read 'module:Class', got {class_path!r}")
+    ALGORITHMS[name] = class_path
 OBSERVATIONS = ("state", "vision")
 ACTIVATIONS = ("tanh", "relu", "elu")
 _KEYS = {"format", "version", "algo", "observation", "adapter", "residual_adapter",
@@ -32,8 +41,8 @@ _KEYS = {"format", "version", "algo", "observation", "adapter", "residual_adapte
 
 
 def default_config_path(algo: str, observation: str) -> Path:
-    if algo not in ALGOS:
-        raise ValueError(f"unknown algorithm {algo!r}; choose one of {', '.join(ALGOS)}")
+    if algo not in ALGORITHMS:
+        raise ValueError(f"unknown algorithm {algo!r}; choose one of {', '.join(ALGORITHMS)}")
     if observation not in OBSERVATIONS:
         raise ValueError(f"unknown observation {observation!r}; choose one of "
                          f"{', '.join(OBSERVATIONS)}")
@@ -62,8 +71,8 @@ def check_config(cfg: Any, where: str = "agent config") -> dict[str, Any]:
     unknown = sorted(set(cfg) - _KEYS)
     if unknown:
         raise ValueError(f"{where}: unknown key(s) {', '.join(unknown)}")
-    if cfg.get("algo") not in ALGOS:
-        raise ValueError(f"{where}: algo must be one of {', '.join(ALGOS)}")
+    if cfg.get("algo") not in ALGORITHMS:
+        raise ValueError(f"{where}: algo must be one of {', '.join(ALGORITHMS)}")
     if cfg.get("observation") not in OBSERVATIONS:
         raise ValueError(f"{where}: observation must be one of {', '.join(OBSERVATIONS)}")
     AdapterConfig.from_dict(cfg.get("adapter", {}))
@@ -82,9 +91,13 @@ def adapter_config(cfg: dict[str, Any], residual: bool) -> AdapterConfig:
 
 
 def algo_class(name: str) -> Any:
-    import stable_baselines3 as sb3
+    """The algorithm class registered as ``name``."""
+    import importlib
 
-    return {"ppo": sb3.PPO, "sac": sb3.SAC}[name]
+    if name not in ALGORITHMS:
+        raise ValueError(f"unknown algorithm {name!r}; choose one of {', '.join(ALGORITHMS)}")
+    module, _, cls = ALGORITHMS[name].partition(":")
+    return getattr(importlib.import_module(module), cls)
 
 
 def small_cnn_extractor() -> Any:

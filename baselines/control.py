@@ -5,7 +5,7 @@ Each takes the child's navigation state and a reference ``(p, v, a, j, psi, psi_
 and returns the collective thrust (N) and body rates (rad/s) of the environment's ``ctbr``
 interface.
 
-**SE(3) with drag** (SPEC section 6)::
+**SE(3) with drag** (design document, "Tracking controller")::
 
     a_des = -K_pos (p - p_ref) - K_vel (v - v_ref) + a_ref - a_rd + g z_W
     a_rd  = -R_ref D R_ref^T v_ref
@@ -29,13 +29,17 @@ PX4 with its own gains; we keep Table 2's position and velocity gains and use
 
 from __future__ import annotations
 
+import copy
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from aerial_recovery_env.config import GRAVITY
+from aerial_recovery_env.quadrotor import drag_acceleration
 
 FloatArray = NDArray[np.float64]
 Z_W = np.array([0.0, 0.0, 1.0])
@@ -128,7 +132,7 @@ class SE3Controller:
     def __call__(self, p: FloatArray, v: FloatArray, r: FloatArray, ref: Reference,
                  dt: float = 0.01) -> Command:
         r_ref, _ = flat_attitude(ref.acceleration, ref.velocity, ref.yaw, self.drag)
-        a_rd = -(r_ref @ (np.asarray(self.drag) * (r_ref.T @ ref.velocity)))
+        a_rd = drag_acceleration(r_ref, ref.velocity, self.drag)
         a_des = (-self._kp * (p - ref.position) - self._kv * (v - ref.velocity)
                  + ref.acceleration - a_rd + GRAVITY * Z_W)
         z_des = _unit(a_des)
@@ -188,15 +192,36 @@ class CascadedPID:
         return Command(max(thrust, 0.0), -np.asarray(g.att_p) * e_r)
 
 
-def make_controller(name: str, mass: float, drag: tuple[float, float, float]):
-    """``se3_drag`` (default), ``se3`` or ``pid``."""
-    if name == "se3_drag":
-        return SE3Controller(mass, drag)
-    if name == "se3":
-        return SE3Controller(mass, (0.0, 0.0, 0.0))
-    if name == "pid":
-        return CascadedPID(mass)
-    raise ValueError(f"unknown controller {name!r}; choose one of se3_drag, se3, pid")
+Controller = Any
+"""A tracking controller: ``reset()`` and ``__call__(p, v, r, ref, dt) -> Command``."""
+
+CONTROLLERS: dict[str, Callable[[float, tuple[float, float, float]], Controller]] = {
+    "se3_drag": lambda mass, drag: SE3Controller(mass, drag),
+    "se3": lambda mass, drag: SE3Controller(mass, (0.0, 0.0, 0.0)),
+    "pid": lambda mass, drag: CascadedPID(mass),
+}
+"""Controller factories by name: ``factory(mass, drag) -> controller`` for the vehicle's
+nominal mass (kg) and rotor drag (1/s)."""
 
 
-CONTROLLERS = ("se3_drag", "se3", "pid")
+def register_controller(name: str,
+                        factory: Callable[[float, tuple[float, float, float]], Controller]
+                        ) -> None:
+    """Make ``name`` a controller choice (of the reference policy and the CLI)."""
+    CONTROLLERS[name] = factory
+
+
+def make_controller(controller: str | Controller, mass: float,
+                    drag: tuple[float, float, float]) -> Controller:
+    """A controller by registry name, or a copy of a controller instance (each pipeline
+    keeps its own state)."""
+    if isinstance(controller, str):
+        if controller not in CONTROLLERS:
+            raise ValueError(f"unknown controller {controller!r}; choose one of "
+                             f"{', '.join(CONTROLLERS)}")
+        return CONTROLLERS[controller](mass, drag)
+    if not (callable(controller) and hasattr(controller, "reset")):
+        raise TypeError(f"a controller must be a name in {', '.join(CONTROLLERS)} or an "
+                        f"object with reset() and __call__(p, v, r, ref, dt); got "
+                        f"{controller!r}")
+    return copy.deepcopy(controller)

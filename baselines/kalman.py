@@ -6,8 +6,8 @@ radio-link position from the child's own navigation frame. The three axes are in
 share one model, so the filter runs them side by side (state (5, 3), covariance (3, 5, 5)).
 
 Why the offset state: the radio position is the mother's GPS, the child's position is its own
-GPS, and each drifts by some 0.15 m (SPEC section 5); the difference is a slowly varying bias
-the paper does not model. The tag, seen from the child, measures the platform directly in the
+GPS, and each drifts by some 0.15 m (design document, "Sensors"); the difference is a
+slowly varying bias the paper does not model. The tag, seen from the child, measures the platform directly in the
 child's navigation frame (its own position plus the camera's relative vector), which is the
 frame the controller flies in. So the filter estimates the platform in that frame: vision
 measures ``p``, the radio measures ``p + b``. Before the tag is seen ``b`` keeps its prior and

@@ -74,12 +74,12 @@ def test_table5_mpc_generator_on_the_circle():
     assert max(t5["mpc"]["mae"][:2]) < 0.2 and max(t5["tracking"]["mae"][:2]) < 0.25
 
 
-def test_tables_attitude_gain_is_unstable_here(monkeypatch):
+def test_tables_attitude_gain_is_unstable_here():
     """Why K_R differs from Table 2 (see baselines/control.py): with K_R = 1 the child
-    cannot follow the circle and crashes or ends far off."""
-    import train.reproduce as rep
+    cannot follow the circle and crashes or ends far off. (A controller instance goes in
+    where a registry name would.)"""
+    from train.reproduce import track_circle
 
     slow = SE3Controller(1.0, DRAG, SE3Gains(k_r=(1.0, 1.0, 1.0)))
-    monkeypatch.setattr(rep, "make_controller", lambda *a: slow)
-    r = rep.track_circle("se3_drag", seconds=20.0)
+    r = track_circle(slow, seconds=20.0)
     assert r["crashed"] or np.mean(r["mae"][:2]) > 1.0

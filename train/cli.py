@@ -28,8 +28,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from aerial_recovery_env import SCENARIOS, make_scenario
-from aerial_recovery_env.env import OBSERVATION_MODES
+from aerial_recovery_env import OBSERVATION_MODES, SCENARIOS, make_scenario
+from agents.factory import ALGORITHMS
 from baselines.control import CONTROLLERS
 
 
@@ -268,7 +268,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp.set_defaults(func=cmd_reproduce)
 
     tr = sub.add_parser("train", help="train a PPO or SAC agent")
-    tr.add_argument("--algo", required=True, choices=("ppo", "sac"))
+    tr.add_argument("--algo", required=True, choices=tuple(ALGORITHMS))
     tr.add_argument("--scenario", default="hover-terminal")
     tr.add_argument("--observation", default="state", choices=("state", "vision"))
     tr.add_argument("--residual", action="store_true",

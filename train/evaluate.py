@@ -27,6 +27,7 @@ import gymnasium as gym
 import numpy as np
 
 import aerial_recovery_env  # noqa: F401  (registers the environment)
+from aerial_recovery_env.policy import DiagnosablePolicy, Policy, PolicyDiagnostics
 from baselines.control import CONTROLLERS
 from baselines.reference import ReferencePolicy
 
@@ -100,7 +101,7 @@ class Trace:
     frames: list[Any] = field(default_factory=list)
 
 
-def make_policy(spec: PolicySpec, env: gym.Env) -> Any:
+def make_policy(spec: PolicySpec, env: gym.Env) -> Policy:
     """An object with SB3's ``predict`` for ``spec`` on ``env``."""
     if spec.kind == "reference":
         return ReferencePolicy.from_env(env, controller=spec.controller)
@@ -148,8 +149,10 @@ def make_env(scenario: str, observation: str, overrides: dict[str, Any],
                     render_mode="rgb_array" if render else None, **overrides)
 
 
-def run_episode(env: gym.Env, policy: Any, seed: int, trace: Trace | None = None,
+def run_episode(env: gym.Env, policy: Policy, seed: int, trace: Trace | None = None,
                 video_every: int = 0) -> EpisodeResult:
+    """One seeded episode; the metrics come from the environment's truth snapshot and the
+    policy's :class:`~aerial_recovery_env.policy.PolicyDiagnostics` (if it has any)."""
     u = env.unwrapped
     obs, _ = env.reset(seed=seed)
     if hasattr(policy, "reset"):
@@ -165,61 +168,58 @@ def run_episode(env: gym.Env, policy: Any, seed: int, trace: Trace | None = None
         obs, r, term, trunc, info = env.step(action)
         total += float(r)
         k += 1
-        rotors = u.quad.rotor_speeds
-        if u.t > SATURATION_GRACE_S:
+        truth = u.truth()
+        rotors = truth.rotor_speeds
+        if truth.time > SATURATION_GRACE_S:
             steps_after += 1
             top = max(rotors)
             max_rotor = max(max_rotor, top)
             saturated += top >= SATURATION_LEVEL * limit
         if trace is not None:
-            _record(trace, u, policy)
+            _record(trace, u, truth, policy)
             if video_every and k % video_every == 0:
                 trace.frames.append(env.render())
         if term or trunc:
             break
-    attempts = _attempts(policy)
+    diag = diagnostics(policy)
+    attempts = diag.attempts
     success = bool(info.get("is_success", False))
     if trace is not None:
         trace.max_rotor_speed = max_rotor
+    t_end = float(u.truth().time)
     return EpisodeResult(
         seed=seed, outcome=str(info.get("outcome", "timeout")), success=success,
-        first_attempt=success and attempts <= 1, attempts=attempts, time_s=float(u.t),
-        time_to_land_s=float(u.t) if success else math.nan,
+        first_attempt=success and attempts <= 1, attempts=attempts, time_s=t_end,
+        time_to_land_s=t_end if success else math.nan,
         landing_error_m=float(info.get("landing_error_m", math.nan)),
         touchdown_speed_mps=float(info.get("touchdown_speed_mps", math.nan)),
         max_rotor_speed=max_rotor,
         saturated_fraction=saturated / steps_after if steps_after else 0.0,
-        mpc_failures=_mpc_failures(policy), reward=total)
+        mpc_failures=diag.solver_failures, reward=total)
 
 
-def _attempts(policy: Any) -> int:
-    if isinstance(policy, ReferencePolicy) and policy._pipes:
-        return policy.pipeline(0).attempts
-    return 1
+def diagnostics(policy: Policy) -> PolicyDiagnostics:
+    """The policy's own report of its episode, or the defaults for one without any."""
+    if isinstance(policy, DiagnosablePolicy):
+        return policy.diagnostics()
+    return PolicyDiagnostics()
 
 
-def _mpc_failures(policy: Any) -> int:
-    if isinstance(policy, ReferencePolicy) and policy._pipes:
-        return policy.pipeline(0).mpc.failures
-    return 0
-
-
-def _record(trace: Trace, u: Any, policy: Any) -> None:
-    ms = u.ms
-    trace.t.append(u.t)
-    trace.child.append(u.true_p.tolist())
+def _record(trace: Trace, u: Any, truth: Any, policy: Policy) -> None:
+    ms = truth.mother
+    trace.t.append(truth.time)
+    trace.child.append(truth.position.tolist())
     trace.platform.append(ms.platform_position.tolist())
-    trace.child_v.append(u.true_v.tolist())
+    trace.child_v.append(truth.velocity.tolist())
     trace.platform_v.append(ms.platform_velocity.tolist())
-    trace.rotors.append(list(u.quad.rotor_speeds))
-    log = policy.pipeline(0).log if isinstance(policy, ReferencePolicy) and policy._pipes \
-        else None
-    if log is not None:
+    trace.rotors.append(list(truth.rotor_speeds))
+    diag = diagnostics(policy)
+    if diag.reference_position is not None:
         # the reference is flown in the child's navigation frame; shift it by the
         # navigation error so it is drawn in the true frame beside the child
-        nav_err = u.nav_solution.position - u.true_p
-        trace.reference.append((log.reference.position - nav_err).tolist())
-        trace.phase.append(log.phase)
+        nav_err = u.sensors["navigation"].solution.position - truth.position
+        trace.reference.append((diag.reference_position - nav_err).tolist())
+        trace.phase.append(diag.phase)
     else:
         trace.reference.append([math.nan] * 3)
         trace.phase.append("")

@@ -1,4 +1,4 @@
-"""The paper's experiments (SPEC section 7) beside the paper's numbers.
+"""The paper's experiments (design document, "The paper's results") beside its numbers.
 
 * ``table4``: the 10 m/s circle ``x = 10 sin t, y = 10 cos t`` at 5 m tracked by ``pid``,
   ``se3`` and ``se3_drag`` from the simulator's true state (the paper's Table 4 isolates the
@@ -62,16 +62,10 @@ def _circle_env(seconds: float) -> AerialRecoveryEnv:
     return env
 
 
-def _act(env: AerialRecoveryEnv, cmd: Any) -> np.ndarray:
-    cp = env.child_params
-    a = np.concatenate([[2.0 * cmd.thrust / cp.max_thrust - 1.0],
-                        cmd.body_rate / np.asarray(cp.max_body_rate)])
-    return np.clip(a, -1.0, 1.0)
-
-
-def track_circle(controller: str, seconds: float = 30.0, settle: float = 5.0,
+def track_circle(controller: Any, seconds: float = 30.0, settle: float = 5.0,
                  through_mpc: bool = False) -> dict[str, Any]:
-    """MAE and E_max (x, y, z) of tracking the Table 4 circle; with ``through_mpc`` also the
+    """MAE and E_max (x, y, z) of tracking the Table 4 circle by ``controller`` (a name in
+    :data:`~baselines.control.CONTROLLERS` or an instance); with ``through_mpc`` also the
     MPC generator's own error. ``crashed`` is True if the run ended early."""
     env = _circle_env(seconds)
     ctrl = make_controller(controller, env.child_params.mass, DRAG)
@@ -83,23 +77,26 @@ def track_circle(controller: str, seconds: float = 30.0, settle: float = 5.0,
     err_track, err_mpc = [], []
     crashed = False
     for _ in range(int(seconds * env.scenario.control_hz)):
-        t = env.t
+        truth = env.truth()
+        t = truth.time
         ref = circle(t)
         if mpc is not None:
             window = [circle(t + x) for x in taus]
             out = mpc.step(np.array([w.position for w in window]),
                            np.array([w.velocity for w in window]),
                            np.array([w.acceleration for w in window]),
-                           env.true_p, env.true_v, np.zeros(3))
+                           truth.position, truth.velocity, np.zeros(3))
             ref = Reference(out.position, out.velocity, out.acceleration, out.jerk, 0.0, 0.0)
-            if env.t + 0.01 > settle:
+            if t + 0.01 > settle:
                 err_mpc.append(np.abs(out.position - circle(t + 0.01).position))
-        _, _, term, _, _ = env.step(_act(env, ctrl(env.true_p, env.true_v, env.true_r, ref)))
+        cmd = ctrl(truth.position, truth.velocity, truth.rotation, ref)
+        _, _, term, _, _ = env.step(env.scaling.encode(cmd.thrust, cmd.body_rate, np.float64))
         if term:
             crashed = True
             break
-        if env.t > settle:
-            err_track.append(np.abs(env.true_p - circle(env.t).position))
+        truth = env.truth()
+        if truth.time > settle:
+            err_track.append(np.abs(truth.position - circle(truth.time).position))
     env.close()
     e = np.array(err_track) if err_track else np.full((1, 3), math.nan)
     res = {"mae": e.mean(axis=0).tolist(), "emax": e.max(axis=0).tolist(), "crashed": crashed}

@@ -1,0 +1,192 @@
+"""The gust settings' pieces: each a feature the pipeline composes, off in the paper's.
+
+A feature sees each step through :class:`StepContext` and may act at four points of the
+pipeline's step (every hook is optional):
+
+* ``plan(ctx, ref_p, ref_v, ref_a)``: the height the generator plans over; returns
+  ``(z_plan, vz_plan)`` or None to keep the platform's;
+* ``shape(ctx, position, velocity, acceleration)``: the generator's output before tracking;
+  returns the three arrays;
+* ``correct(ctx, reference)``: the tracking controller's reference; returns one;
+* ``after(ctx, command)``: the command that went out.
+
+:func:`features_for` builds the list a :class:`~baselines.settings.PolicyConfig` asks for,
+in the order they act: :class:`HeaveFeedforward`, :class:`DirectTouchdown`,
+:class:`DisturbanceObserver`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from aerial_recovery_env.config import GRAVITY
+from aerial_recovery_env.quadrotor import drag_acceleration
+
+from .control import Command, Reference
+from .settings import PolicyConfig
+
+FloatArray = NDArray[np.float64]
+
+
+def model_acceleration(r: FloatArray, v: FloatArray, thrust: float, mass: float,
+                       drag: tuple[float, float, float]) -> FloatArray:
+    """The nominal model's acceleration (m/s^2, W) under ``thrust`` (N) at attitude ``r``
+    and velocity ``v``: thrust, gravity and rotor drag in still air."""
+    return (thrust / mass * r[:, 2] - np.array([0.0, 0.0, GRAVITY])
+            + drag_acceleration(r, v, drag))
+
+
+@dataclass
+class StepContext:
+    """What a feature may read of the pipeline's step (nav frame, SI)."""
+
+    p: FloatArray
+    v: FloatArray
+    r: FloatArray
+    est_p: FloatArray
+    """Platform position estimate."""
+    est_v: FloatArray
+    est_a: FloatArray
+    height: float
+    """Own height over the platform (m over the resting height)."""
+    phase: str
+    blind: bool
+    """Landing below the blind height."""
+    z_plan: float = 0.0
+    """The height the generator planned over this step."""
+
+
+class Feature:
+    """Base class: every hook leaves the step as it is."""
+
+    def reset(self) -> None:
+        pass
+
+    def plan(self, ctx: StepContext, ref_p: FloatArray, ref_v: FloatArray,
+             ref_a: FloatArray) -> tuple[float, float] | None:
+        return None
+
+    def shape(self, ctx: StepContext, pos: FloatArray, vel: FloatArray, acc: FloatArray
+              ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        return pos, vel, acc
+
+    def correct(self, ctx: StepContext, ref: Reference) -> Reference:
+        return ref
+
+    def after(self, ctx: StepContext, cmd: Command) -> None:
+        pass
+
+
+class HeaveFeedforward(Feature):
+    """Feed the platform's estimated vertical motion forward to the tracking controller past
+    the generator, which plans the height over a fixed datum (her first estimated height);
+    see :attr:`PolicyConfig.heave_feedforward` for why."""
+
+    def __init__(self, cfg: PolicyConfig) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        self.datum: float | None = None
+
+    def plan(self, ctx, ref_p, ref_v, ref_a):
+        if self.datum is None:
+            self.datum = float(ctx.est_p[2])
+        ref_p[:, 2] = self.datum
+        ref_v[:, 2] = 0.0
+        ref_a[:, 2] = 0.0
+        return self.datum, 0.0
+
+    def shape(self, ctx, pos, vel, acc):
+        pos = pos + np.array([0.0, 0.0, ctx.est_p[2] - ctx.z_plan])
+        vel = vel + np.array([0.0, 0.0, ctx.est_v[2]])
+        return pos, vel, acc
+
+
+class DirectTouchdown(Feature):
+    """Below the blind height in the landing, fly the platform estimate instead of the
+    generator (:attr:`PolicyConfig.direct_touchdown`)."""
+
+    def __init__(self, cfg: PolicyConfig) -> None:
+        self.blend = cfg.direct_blend
+        self.sink = cfg.final_descent_rate
+        self.dt = 1.0 / cfg.control_hz
+        self.reset()
+
+    def reset(self) -> None:
+        self.time = 0.0
+
+    def shape(self, ctx, pos, vel, acc):
+        if not ctx.blind:
+            self.time = 0.0
+            return pos, vel, acc
+        self.time += self.dt
+        w = min(1.0, self.time / self.blend) if self.blend > 0 else 1.0
+        est_p, est_v, a = ctx.est_p, ctx.est_v, ctx.est_a
+        pos[:2] += w * (est_p[:2] - pos[:2])
+        vel[:2] += w * (est_v[:2] - vel[:2])
+        acc[:2] += w * (a[:2] - acc[:2])
+        pos[2] = ctx.p[2]  # the rate alone: the relative height is not trusted here
+        vel[2] = est_v[2] - self.sink
+        acc[2] = 0.0
+        return pos, vel, acc
+
+
+class DisturbanceObserver(Feature):
+    """External acceleration (m/s^2, W) the model does not explain (wind, gusts, the
+    mother's downwash, a mass or drag error), from a velocity observer per axis::
+
+        v_hat' = a_model + d_hat + 2 w (v - v_hat),   d_hat' = w^2 (v - v_hat)
+
+    (``w = disturbance_bandwidth``, both poles at ``-w``; Euler at the control rate), with
+    ``a_model`` the model's acceleration under the last thrust command; the estimate is taken
+    off the tracking controller's reference acceleration. Unlike a low-passed difference of
+    velocities it rolls the navigation velocity's white noise off as 1/s: with 0.05 m/s of
+    noise a step the estimate's noise is 0.03 m/s^2 at w = 5 rad/s and 0.08 at 10, against
+    0.25 and 0.51 for the first-order low-pass of the velocity difference at the same
+    bandwidth (``tests/test_reference.py``). Held (and the velocity estimate reset) below
+    ``disturbance_freeze_height`` and during take-off."""
+
+    def __init__(self, cfg: PolicyConfig) -> None:
+        self.w = cfg.disturbance_bandwidth
+        self.limit = cfg.disturbance_limit
+        self.freeze_height = cfg.disturbance_freeze_height
+        self.mass, self.drag = cfg.mass, cfg.drag
+        self.dt = 1.0 / cfg.control_hz
+        self.reset()
+
+    def reset(self) -> None:
+        self.v_hat: FloatArray | None = None
+        self.d_hat = np.zeros(3)
+        self._a_model_prev = np.zeros(3)
+
+    def correct(self, ctx, ref):
+        w, dt, v = self.w, self.dt, ctx.v
+        if self.v_hat is not None and ctx.phase != "takeoff" and ctx.height > self.freeze_height:
+            self.v_hat += (self._a_model_prev + self.d_hat) * dt
+            e = v - self.v_hat
+            self.v_hat += 2.0 * w * dt * e
+            self.d_hat += w * w * dt * e
+            np.clip(self.d_hat, -self.limit, self.limit, out=self.d_hat)
+        else:
+            self.v_hat = v.copy()
+        return Reference(ref.position, ref.velocity, ref.acceleration - self.d_hat, ref.jerk,
+                         ref.yaw, ref.yaw_rate)
+
+    def after(self, ctx, cmd):
+        self._a_model_prev = model_acceleration(ctx.r, ctx.v, cmd.thrust, self.mass, self.drag)
+
+
+def features_for(cfg: PolicyConfig) -> list[Feature]:
+    """The features ``cfg`` switches on, in the order they act."""
+    out: list[Any] = []
+    if cfg.heave_feedforward:
+        out.append(HeaveFeedforward(cfg))
+    if cfg.direct_touchdown:
+        out.append(DirectTouchdown(cfg))
+    if cfg.disturbance_bandwidth > 0.0:
+        out.append(DisturbanceObserver(cfg))
+    return out

@@ -1,0 +1,109 @@
+"""The landing state machine (paper Fig 6) and the height offset it commands.
+
+``takeoff`` (climb to ``takeoff_height`` over the start) -> ``approach`` (radio only, to the
+point at the safe height over the platform) -> ``track`` (tag acquired; hold the safe height)
+-> ``land`` (given by the machine itself once the horizontal error and relative speed have
+stayed small for ``steady_time``; descend at ``descent_rate``, then ``final_descent_rate``
+below ``final_height``, while tracking) -> touchdown and capture end the episode. Tag lost
+during the descent (no fix for ``tag_timeout`` while still above ``blind_height``) or drifted
+off -> ``climb`` back to the safe height -> ``track`` -> ``land`` again (the second landing).
+The descent pauses (``holding``) while the horizontal error exceeds ``hold_error``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .settings import PolicyConfig
+
+FloatArray = NDArray[np.float64]
+PHASES = ("takeoff", "approach", "track", "land", "climb")
+
+
+class Mission:
+    """Phase, landing attempts and the height offset over the platform."""
+
+    def __init__(self, cfg: PolicyConfig) -> None:
+        self.cfg = cfg
+        self.dt = 1.0 / cfg.control_hz
+        self.reset()
+
+    def reset(self) -> None:
+        self.phase = "takeoff"
+        self.attempts = 0
+        self.offset = self.cfg.safe_height
+        """Height (m) of the reference over the platform's resting height."""
+        self.holding = False
+        self._steady = 0.0
+
+    def start(self, p: FloatArray) -> None:
+        """The first observation: already flying (the ``*-terminal`` starts) skips take-off."""
+        if p[2] > self.cfg.takeoff_height:
+            self.phase = "approach"
+
+    def advance(self, p: FloatArray, start_p: FloatArray, rel_xy: float, height: float,
+                since_fix: float, rel_speed: float) -> None:
+        """One control step of the machine: own position ``p`` (and where it started), the
+        estimated horizontal distance to the platform, the height over it (m over the
+        resting height), seconds since the last tag fix and the relative speed."""
+        cfg, dt = self.cfg, self.dt
+        fix_fresh = since_fix < cfg.tag_timeout
+        if self.phase == "takeoff":
+            if p[2] >= start_p[2] + 0.8 * cfg.takeoff_height:
+                self.phase = "approach"
+        elif self.phase == "approach":
+            if (fix_fresh or not cfg.camera) and rel_xy < cfg.acquire_distance:
+                self.phase = "track"
+                self._steady = 0.0
+        elif self.phase in ("track", "climb"):
+            self.offset = min(cfg.safe_height, self.offset + cfg.descent_rate * dt)
+            if self.phase == "climb" and self.offset >= cfg.safe_height - 1e-9 and fix_fresh:
+                self.phase = "track"
+            if self.phase == "track":
+                steady = rel_xy < cfg.steady_error and rel_speed < cfg.steady_speed
+                steady = steady and (fix_fresh or not cfg.camera)
+                self._steady = self._steady + dt if steady else 0.0
+                if self._steady >= cfg.steady_time:
+                    self.phase = "land"
+                    self.attempts += 1
+        elif self.phase == "land":
+            # descend while centred; hold the height while the horizontal error is large
+            # (below the blind height the descent is committed)
+            if rel_xy < cfg.hold_error or height < cfg.blind_height:
+                self.offset = max(cfg.touchdown_target,
+                                  self.offset - float(self.descent_rate(self.offset)) * dt)
+            lost = cfg.camera and not fix_fresh and height > cfg.blind_height
+            if lost or rel_xy > 2.0 * cfg.steady_error + 0.3:
+                self.phase = "climb"
+                self._steady = 0.0
+        self.holding = (self.phase == "land" and rel_xy >= cfg.hold_error
+                        and height >= cfg.blind_height)
+
+    def descent_rate(self, offset: FloatArray | float) -> FloatArray | float:
+        c = self.cfg
+        return np.where(np.asarray(offset) > c.final_height, c.descent_rate,
+                        c.final_descent_rate)
+
+    def offset_profile(self, taus: FloatArray) -> FloatArray:
+        """Height offset over the horizon (m above the resting height)."""
+        c = self.cfg
+        if self.phase != "land" or self.holding:
+            return np.full_like(taus, self.offset)
+        # two-rate descent: fast to final_height, then slow, down to touchdown_target
+        fast = max(0.0, self.offset - c.final_height)
+        t_fast = fast / c.descent_rate
+        prof = np.where(taus < t_fast, self.offset - c.descent_rate * taus,
+                        min(self.offset, c.final_height)
+                        - c.final_descent_rate * (taus - t_fast))
+        return np.maximum(prof, c.touchdown_target)
+
+    def offset_rate(self) -> float:
+        """Rate of change (m/s) of the offset now."""
+        if self.phase == "land" and not self.holding and self.offset > self.cfg.touchdown_target:
+            return -float(self.descent_rate(self.offset))
+        return 0.0
+
+    def blind(self, height: float) -> bool:
+        """In the landing below the height where the tag stays in view."""
+        return self.phase == "land" and height < self.cfg.blind_height

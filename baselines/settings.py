@@ -1,0 +1,138 @@
+"""The reference pipeline's settings: what it knows of the vehicle and the mission, its
+gains and thresholds, and the named presets (the paper's, and the gust settings).
+
+:meth:`PolicyConfig.from_env` reads only the environment's documented static configuration
+(rates, safe height, platform offset, the child's nominal mass, thrust, rate limits and drag)
+and picks the preset from what the scenario declares: :data:`PRESETS` ``"gust"`` when it
+declares wind or turbulence or randomises (:func:`windy`), else ``"paper"``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from .kalman import KalmanConfig
+from .mpc import MPCConfig
+
+GUST_SETTINGS: dict[str, Any] = {
+    "heave_feedforward": True,
+    "direct_touchdown": True,
+    "disturbance_bandwidth": 10.0,
+    "disturbance_freeze_height": 0.0,
+    "hold_error": 0.5,
+    "steady_error": 0.5,
+    "kalman": KalmanConfig(vertical_snap_psd=20.0),
+}
+"""The pipeline's settings for a windy mission (wind or turbulence declared, or a randomised
+one): the operator's choice from the forecast, not from the gusts themselves. Tuned on
+``circling-gusty`` seeds 3000-3059 (52 of 60 landings); scored on seeds 2000-2049: 44 of 50
+with these, 1 of 20 (2000-2019) with the paper's; see the README's scenario suite."""
+
+
+PRESETS: dict[str, dict[str, Any]] = {"paper": {}, "gust": GUST_SETTINGS}
+"""Named settings over :class:`PolicyConfig`'s defaults (which are the paper's pipeline)."""
+
+
+def windy(scenario: Any) -> bool:
+    """Whether a scenario declares wind or turbulence (or randomises them)."""
+    return (scenario.turbulence != "none" or scenario.wind_speed > 0.0
+            or any(w != 0.0 for w in scenario.wind_velocity) or scenario.randomize)
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    """What the policy knows of the vehicle and the mission (static, documented)."""
+
+    control_hz: float = 100.0
+    safe_height: float = 2.5
+    platform_height: float = 0.30
+    """Landing surface above the mother's CoG (m)."""
+    rest_height: float = 0.05
+    """Child CoG above the surface when landed (m)."""
+    mass: float = 1.0
+    max_thrust: float = 48.4
+    max_body_rate: tuple[float, float, float] = (6.0, 6.0, 3.0)
+    drag: tuple[float, float, float] = (0.45, 0.35, 0.0)
+    camera: bool = True
+    # --- state machine ---
+    takeoff_height: float = 1.5
+    acquire_distance: float = 3.0
+    """Horizontal distance (m, estimated) within which a fresh tag fix starts tracking."""
+    steady_error: float = 0.3
+    steady_speed: float = 0.5
+    steady_time: float = 1.5
+    descent_rate: float = 0.4
+    """Descent of the reference relative to the platform (m/s) during landing ..."""
+    final_descent_rate: float = 0.2
+    """... and below ``final_height`` (m over the resting height), for a soft touchdown."""
+    final_height: float = 1.2
+    touchdown_target: float = -0.15
+    """Final reference height of the CoG relative to its resting height (m): below the
+    surface, so the descent ends in contact."""
+    hold_error: float = 0.3
+    """Horizontal error (m) above which the descent pauses."""
+    tag_timeout: float = 0.4
+    """Seconds without a tag fix that abort a landing ..."""
+    blind_height: float = 0.6
+    """... unless the child is already this low (m over the surface): the camera's view is
+    then too small for the tag, and the descent completes at ``final_descent_rate`` relative
+    to the platform's estimated velocity, without a height target."""
+    lead_hover: float = 0.0
+    lead_circling: float = 0.0
+    """Start of the MPC's reference window in the future (s). The paper uses 0 s hovering
+    and 0.15 s circling, to cancel the lag of its Gazebo/PX4 loop. Our loop has almost none
+    (the SE(3) controller with drag compensation tracks a 10 m/s circle to under 1 cm), and
+    with 0.15 s the child flies 1.7 m ahead of a circling platform and never settles over it
+    (measured), so the default is 0; set 0.15 to run the paper's window."""
+    disturbance_bandwidth: float = 0.0
+    """Bandwidth (rad/s) of the observer of unmodelled acceleration that the tracking
+    controller then cancels (0 = off, the paper's pipeline)."""
+    disturbance_limit: float = 3.0
+    """Bound (m/s^2) on each axis of that estimate."""
+    disturbance_freeze_height: float = 0.3
+    """Height (m over the resting height) below which the estimate is held, so that ground
+    effect (ratio 1.01 at 0.3 m) stays out of it. The gust settings hold it nowhere (0):
+    a vertical gust's thrust change outlasts the last 0.3 m of the descent, and the
+    touchdown is judged at the first contact, before contact forces could enter it."""
+    heave_feedforward: bool = False
+    """Feed the platform's estimated vertical motion forward to the tracking controller past
+    the generator, which then plans the height over a fixed datum (her first estimated
+    height): the generator's Table 2 weights and jerk-rate bound take about 5 s to work off
+    0.5 m, too slow to follow a mother heaving in turbulence, and eqs 24-26's acceleration
+    and jerk swing her predicted height by metres over the horizon in gusts. False = the
+    paper's prediction and generator on all three axes."""
+    direct_touchdown: bool = False
+    """Below ``blind_height`` in the landing, fly the platform estimate itself instead of the
+    generator: horizontally its position, velocity and acceleration (blended in over
+    ``direct_blend``), vertically the sink rate ``final_descent_rate`` relative to its
+    estimated velocity with no height target. In turbulence the generator's Table 2 weights
+    and jerk-rate bound leave its velocity 0.2-0.5 m/s off the platform's at first contact
+    (measured on ``circling-gusty``), most of the 0.5 m/s touchdown limit; the tracking
+    controller follows the estimate directly at its own bandwidth. False = the generator
+    down to contact (the paper)."""
+    direct_blend: float = 0.3
+    """Seconds over which the horizontal reference moves from the generator to the estimate."""
+    lead_speed: float = 3.0
+    """Platform speed (m/s) above which the circling lead is used."""
+    mpc: MPCConfig = field(default_factory=MPCConfig)
+    kalman: KalmanConfig = field(default_factory=KalmanConfig)
+
+    @classmethod
+    def from_env(cls, env: Any, preset: str | None = None, **overrides: Any) -> PolicyConfig:
+        """From an environment's static configuration (its scenario and child parameters),
+        with the ``preset`` its scenario calls for (or the one named), then ``overrides``."""
+        u = env.unwrapped
+        sc, cp = u.scenario, u.child_params
+        kw = dict(control_hz=float(sc.control_hz), safe_height=sc.safe_height,
+                  platform_height=sc.platform_height, rest_height=cp.half_extents[2],
+                  mass=cp.mass, max_thrust=cp.max_thrust, max_body_rate=cp.max_body_rate,
+                  drag=cp.rotor_drag, camera=sc.camera)
+        if preset is None:
+            preset = "gust" if windy(sc) else "paper"
+        if preset not in PRESETS:
+            raise ValueError(f"unknown reference preset {preset!r}; choose one of "
+                             f"{', '.join(PRESETS)}")
+        kw.update(PRESETS[preset])
+        kw.update(overrides)
+        return cls(**kw)

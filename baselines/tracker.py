@@ -1,0 +1,63 @@
+"""Step 1 of the pipeline, shared with learned agents: the Kalman filter on the platform,
+fed with what is new in each decoded ``state`` observation.
+
+Radio message -> update with the platform position (mother position plus the platform's
+height above her CoG) and velocity, at the message's age; tag fix -> update with own
+position + R tag_position, at the fix's age. Stale repeats are recognised by their age.
+The prediction over a horizon is :func:`baselines.kalman.predict_window`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .kalman import PlatformKalmanFilter
+from .settings import PolicyConfig
+
+FloatArray = NDArray[np.float64]
+
+
+class PlatformTracker:
+    """Step 1 of the pipeline: the Kalman filter fed with each new radio message and tag fix
+    of a decoded ``state`` observation (stale repeats are recognised by their age).
+
+    Shared by the reference pipeline and by learned agents that take the estimate as
+    observation features (``use_tags=False`` feeds the radio only).
+    """
+
+    def __init__(self, cfg: PolicyConfig, use_tags: bool = True) -> None:
+        self.cfg = cfg
+        self.dt = 1.0 / cfg.control_hz
+        self.use_tags = use_tags
+        self.kf = PlatformKalmanFilter(cfg.kalman)
+        self.reset()
+
+    def reset(self) -> None:
+        self.kf.reset()
+        self._last_radio_age = math.inf
+        self._last_tag_age = math.inf
+        self.last_fix_time = -math.inf
+
+    def step(self, o: dict[str, FloatArray], t: float) -> bool:
+        """Predict one control step, then update with what is new in ``o`` (at time ``t``).
+        Returns whether a fresh tag fix was used."""
+        dt, kf = self.dt, self.kf
+        p = o["position"]
+        kf.predict(dt)
+        age = float(o["radio_age"][0])
+        if age < self._last_radio_age + 0.5 * dt and age < 9.0:
+            up = np.array([0.0, 0.0, self.cfg.platform_height])
+            kf.update_radio(p + o["mother_relative_position"] + up, o["mother_velocity"], age)
+        self._last_radio_age = age
+        tag_age = float(o["tag_age"][0])
+        fresh_fix = (self.use_tags and tag_age < self._last_tag_age + 0.5 * dt
+                     and o["tag_level"][0] > 0)
+        if fresh_fix:
+            rel = o["rotation"].reshape(3, 3) @ o["tag_position"]
+            kf.update_vision(p + rel, tag_age, float(np.linalg.norm(rel)))
+            self.last_fix_time = t - tag_age
+        self._last_tag_age = tag_age
+        return fresh_fix

@@ -120,3 +120,14 @@ def privileged_values(truth: Any) -> dict[str, Any]:
         "rotor_speed": np.asarray(truth.rotor_speeds),
         "last_action": truth.action,
     }
+
+
+def _main() -> None:
+    """Print the observation tables (the README's are these)."""
+    from .sensors import STATE_LAYOUT
+
+    print("state:\n" + STATE_LAYOUT.table() + "\n\nprivileged:\n" + PRIVILEGED_LAYOUT.table())
+
+
+if __name__ == "__main__":
+    _main()

@@ -14,10 +14,11 @@ Modelling choices, and why:
 * World gravity is zero and the child's weight is applied as part of its force each physics
   step. The mother then floats at the velocity we set, with no gravity to cancel.
 * The mother flies a prescribed trajectory and is not pushed by the child (design
-  document, "The mother"): her pose and velocity are reset every control step and she coasts at that velocity in
-  between (over 10 ms the coast differs from the true turn by about 0.1 mm). Her contact mass
-  is 1000 kg rather than Table 3's 5 kg so a touchdown impulse does not move her within a
-  control step; Table 3's mass plays no role in a prescribed motion.
+  document, "The mother"): her pose and velocity are reset every control step and she
+  coasts at that velocity in between (over 10 ms the coast differs from the true turn by
+  about 0.1 mm). Her contact mass is 1000 kg rather than Table 3's 5 kg so a touchdown
+  impulse does not move her within a control step; Table 3's mass plays no role in a
+  prescribed motion.
 * Contact between the child and the ground, platform or airframe is PyBullet's own.
   Capture (the electromagnet) is a fixed constraint created by :meth:`BulletWorld.capture`.
 """

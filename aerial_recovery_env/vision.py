@@ -1,7 +1,9 @@
 """Vision: the nested AprilTag on the platform, the downward camera and the tag detector.
 
-No PyBullet here: :class:`DownwardCamera` makes the view and projection matrices and turns a
-rendered RGB frame into the camera's grayscale image; the simulator module renders.
+No PyBullet here: :class:`CameraModel` makes the view and projection matrices, and
+:func:`degrade` and :func:`motion_blur` turn a rendered frame into the camera's grayscale
+image; the simulator module renders and :class:`~aerial_recovery_env.sensors.CameraSensor`
+runs the camera at its rate.
 
 **Tag layout** (paper Fig 9): the platform floor carries one texture, a ``tag36h11`` tag of
 id :data:`OUTER_ID` whose 10 x 10 cells (6 x 6 data, a black border ring, a white quiet
@@ -12,8 +14,8 @@ outer tag's black square is 1.6 m and the inner one's 0.32 m; both are centred o
 platform frame origin. The texture is drawn from OpenCV's copy of the tag36h11 code table at
 first use and cached on disk (nothing is downloaded).
 
-**Camera** (SPEC section 5): pinhole, rigidly fixed under the body, optical axis along
-``-z_B``, image top towards the nose. Camera frame C (OpenCV): x right, y down, z forward, so
+**Camera** (``docs/design.md``, "Sensors"): pinhole, rigidly fixed under the body, optical
+axis along ``-z_B``, image top towards the nose. Camera frame C (OpenCV): x right, y down, z forward, so
 ``R_BC = [[0, -1, 0], [-1, 0, 0], [0, 0, -1]]``.
 
 **Detection**: ``pupil-apriltags`` (the AprilTag 3 library) finds the tags in the

@@ -85,7 +85,9 @@ class SB3Policy:
         if self.adapter is not None:
             self.adapter.reset()
 
-    def _normalise(self, obs: Any) -> Any:
+    def normalise(self, obs: Any) -> Any:
+        """The observation as the model saw it in training (the saved VecNormalize
+        statistics applied; unchanged without them)."""
         if self.obs_rms is None:
             return obs
         if isinstance(obs, dict):
@@ -100,7 +102,7 @@ class SB3Policy:
     def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
         if self.adapter is None:
-            return self.model.predict(self._normalise(observation), state=state,
+            return self.model.predict(self.normalise(observation), state=state,
                                       episode_start=episode_start, deterministic=deterministic)
         if episode_start is not None and bool(np.atleast_1d(episode_start)[0]):
             self.reset()
@@ -109,7 +111,7 @@ class SB3Policy:
         decide = self._k % ad.config.action_repeat == 0
         agent_action = None
         if decide:
-            agent_action, _ = self.model.predict(self._normalise(feats),
+            agent_action, _ = self.model.predict(self.normalise(feats),
                                                  deterministic=deterministic)
         self._k += 1
         return ad.action(agent_action, decide=decide), None

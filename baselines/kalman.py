@@ -7,8 +7,9 @@ share one model, so the filter runs them side by side (state (5, 3), covariance 
 
 Why the offset state: the radio position is the mother's GPS, the child's position is its own
 GPS, and each drifts by some 0.15 m (design document, "Sensors"); the difference is a
-slowly varying bias the paper does not model. The tag, seen from the child, measures the platform directly in the
-child's navigation frame (its own position plus the camera's relative vector), which is the
+slowly varying bias the paper does not model. The tag, seen from the child, measures the
+platform directly in the child's navigation frame (its own position plus the camera's
+relative vector), which is the
 frame the controller flies in. So the filter estimates the platform in that frame: vision
 measures ``p``, the radio measures ``p + b``. Before the tag is seen ``b`` keeps its prior and
 the radio carries ``p``; once the tag is seen ``b`` becomes observable and the radio's drift

@@ -54,6 +54,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="scenario override, e.g. camera=False (repeatable)")
+    ap.add_argument("--json", action="store_true",
+                    help="print one JSON object of the raw figures instead of the table")
     args = ap.parse_args()
     extra = {}
     for item in args.set:
@@ -64,6 +66,13 @@ def main() -> None:
                 extra[key] = float(value) if "." in value else int(value)
             except ValueError:
                 pass
+    if args.json:
+        import json
+
+        print(json.dumps({name: run(name, args.observation, args.steps, args.repeats,
+                                    args.seed, extra)
+                          for name in args.scenarios.split(",")}))
+        return
     label = args.observation + ("" if not args.set else " " + ",".join(args.set))
     print(f"{'scenario':20s} {'obs / settings':24s} {'ctrl/phys Hz':>12s} {'steps/s':>9s} "
           f"{'RTF':>7s} {'RTF min-max':>14s}")

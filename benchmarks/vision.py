@@ -33,7 +33,7 @@ def main() -> None:
         env = AerialRecoveryEnv(scenario="circling", camera_renderer=renderer,
                                 camera_resolution=args.resolution)
         env.reset(seed=0)
-        ms = env.ms
+        ms = env.truth().mother
         t_r, t_d, found = [], [], []
         for h, off, e in poses:
             p = ms.platform_position + ms.rotation @ np.array([off[0], off[1], h])
@@ -41,7 +41,7 @@ def main() -> None:
             t0 = time.perf_counter()
             img = env.render_camera()
             t1 = time.perf_counter()
-            dets = env.detector.detect(img)
+            dets = env.sensors["camera"].detector.detect(img)
             t2 = time.perf_counter()
             t_r.append(1e3 * (t1 - t0))
             t_d.append(1e3 * (t2 - t1))

@@ -166,7 +166,7 @@ def test_evaluation_replays_the_training_wrapper(tmp_path):
     got = run_episode(raw, policy, 5)
     total = 0.0
     while True:
-        a, _ = policy.model.predict(policy._normalise(obs_w), deterministic=True)
+        a, _ = policy.model.predict(policy.normalise(obs_w), deterministic=True)
         obs_w, r, term, trunc, info = wrapped.step(a)
         total += r
         if term or trunc:

@@ -16,7 +16,7 @@ def _drop(env, offset_p, vz, seed=1, steps=300, fraction=0.8):
     down at ``vz`` (m/s) relative to it, in the attitude of steady flight at the platform's
     velocity, with ``fraction`` of that flight's thrust; run to the end."""
     env.reset(seed=seed)
-    ms = env.ms
+    ms = env.truth().mother
     r = ms.rotation
     heading = np.arctan2(r[1, 0], r[0, 0])
     v = ms.platform_velocity + r[:, 2] * vz
@@ -84,7 +84,7 @@ def test_speed_limit_is_the_setting(make_env):
 def test_hitting_the_airframe_is_a_crash(make_env):
     env = make_env(scenario="hover")
     env.reset(seed=0)
-    ms = env.ms
+    ms = env.truth().mother
     # beside the fuselage, below the platform, flying into the wing's leading edge
     p = ms.position + ms.rotation @ np.array([0.0, 1.5, -0.05])
     env.set_child_state(p, ms.velocity + ms.rotation @ np.array([0.0, -1.0, 0.0]))

@@ -107,11 +107,11 @@ def _drift(make_env, wind_dir: float, axis: int, drag: float) -> None:
         env.step(a)
     v_exp = w * (1.0 - math.exp(-drag * t_end))
     x_exp = w * (t_end - (1.0 - math.exp(-drag * t_end)) / drag)
-    assert env.true_v[axis] == pytest.approx(v_exp, rel=0.02)
-    assert env.true_p[axis] - p0[axis] == pytest.approx(x_exp, rel=0.02)
-    assert abs(env.true_p[2] - p0[2]) < 0.05
+    assert env.truth().velocity[axis] == pytest.approx(v_exp, rel=0.02)
+    assert env.truth().position[axis] - p0[axis] == pytest.approx(x_exp, rel=0.02)
+    assert abs(env.truth().position[2] - p0[2]) < 0.05
     other = 1 - axis
-    assert abs(env.true_p[other] - p0[other]) < 0.02
+    assert abs(env.truth().position[other] - p0[other]) < 0.02
 
 
 def test_steady_wind_drifts_an_uncontrolled_child_along_x(make_env):
@@ -199,11 +199,11 @@ def _vertical_after(make_env, height: float, seconds: float, **kw) -> float:
     env = make_env(scenario="hover", camera=False, mother_wander_position=0.0,
                    mother_wander_attitude=0.0, **kw)
     env.reset(seed=0)
-    ms = env.ms
+    ms = env.truth().mother
     env.set_child_state(ms.platform_position + np.array([0.0, 0.0, height]))
     for _ in range(int(seconds * 100)):
         env.step(env.hover_action)
-    return float(env.true_v[2])
+    return float(env.truth().velocity[2])
 
 
 def test_downwash_pushes_a_child_down_only_with_the_inflow_model(make_env):
@@ -234,8 +234,8 @@ def test_gusts_move_the_mother_only_with_her_response(make_env):
     for _ in range(2000):
         for env in (still, moved, ref):
             env.step(env.hover_action)
-        dev.append(moved.ms.position - still.ms.position)
-        np.testing.assert_array_equal(still.ms.position, ref.ms.position)
+        dev.append(moved.truth().mother.position - still.truth().mother.position)
+        np.testing.assert_array_equal(still.truth().mother.position, ref.truth().mother.position)
     dev = np.array(dev)
     assert 0.02 < np.abs(dev[:, 2]).max() < 2.0
     assert np.abs(dev).max() > 0.05
@@ -255,7 +255,9 @@ def test_disturbed_episodes_replay_bit_for_bit(make_env, scenario):
         for _ in range(150):
             a = np.clip(env.hover_action + 0.05 * rng.standard_normal(4), -1, 1)
             obs, r, term, trunc, info = env.step(a)
-            traj.append(np.append(obs, [r, env.t, *env.true_p, *env.ms.position]))
+            truth = env.truth()
+            traj.append(np.append(obs, [r, truth.time, *truth.position,
+                                        *truth.mother.position]))
             if term or trunc:
                 break
         runs.append(np.concatenate([np.ravel(x) for x in traj]))
@@ -303,7 +305,7 @@ def test_keyword_overrides_reach_the_episode(make_env):
                    turbulence="light", radio_latency=0.2, radio_loss=0.5)
     env.reset(seed=0)
     np.testing.assert_allclose(env.air.steady, [-6.0, 0.0, 0.0], atol=1e-9)
-    assert env.air.turbulence.enabled and env.radio.sc.radio_latency == 0.2
+    assert env.air.turbulence.enabled and env.sensors["radio"].sc.radio_latency == 0.2
     for _ in range(1000):
         env.step(env.hover_action)
-    assert env.radio.lost / env.radio.sent == pytest.approx(0.5, abs=0.12)
+    assert env.sensors["radio"].lost / env.sensors["radio"].sent == pytest.approx(0.5, abs=0.12)

@@ -123,7 +123,7 @@ def test_bad_actions_raise(make_env):
         env.step(np.zeros(3))
     # finite values outside the box are clipped, not rejected
     env.step(np.array([5.0, -5.0, 0.0, 0.0]))
-    np.testing.assert_array_equal(env.prev_action, [1.0, -1.0, 0.0, 0.0])
+    np.testing.assert_array_equal(env.truth().action, [1.0, -1.0, 0.0, 0.0])
 
 
 @pytest.mark.parametrize("kwargs,match", [
@@ -150,8 +150,8 @@ def test_overrides_reach_the_scenario(make_env):
     assert (sc.mother_speed, sc.mother_radius, sc.mother_altitude) == (15.0, 100.0, 12.0)
     assert sc.substeps == 20 and env.max_episode_steps == 1500
     env.reset(seed=0)
-    assert env.true_p[:2] == pytest.approx([1.0, 2.0])
-    assert np.linalg.norm(env.ms.velocity) == pytest.approx(15.0)
+    assert env.truth().position[:2] == pytest.approx([1.0, 2.0])
+    assert np.linalg.norm(env.truth().mother.velocity) == pytest.approx(15.0)
 
 
 def test_crash_into_ground_is_terminated(make_env):
@@ -170,7 +170,7 @@ def test_crash_into_ground_is_terminated(make_env):
 def test_leaving_the_arena_is_terminated(make_env):
     env = make_env(scenario="hover-terminal")
     env.reset(seed=0)
-    env.set_child_state(env.ms.platform_position + [19.9, 0, 3], [20.0, 0, 0])
+    env.set_child_state(env.truth().mother.platform_position + [19.9, 0, 3], [20.0, 0, 0])
     _, _, term, trunc, info = env.step(env.hover_action)
     assert term and info["outcome"] == "out_of_bounds"
 
@@ -178,12 +178,12 @@ def test_leaving_the_arena_is_terminated(make_env):
 def test_take_off_from_ground_is_not_a_crash(make_env):
     env = make_env(scenario="hover")
     env.reset(seed=0)
-    assert env.true_p[2] == pytest.approx(env.child_params.half_extents[2], abs=1e-6)
+    assert env.truth().position[2] == pytest.approx(env.child_params.half_extents[2], abs=1e-6)
     a = hover_thrust_action(env, 1.3)
     for _ in range(200):
         _, _, term, _, _ = env.step(a)
         assert not term
-    assert env.true_p[2] > 2.0
+    assert env.truth().position[2] > 2.0
 
 
 @settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -249,10 +249,10 @@ def test_environments_side_by_side_do_not_interfere():
     solo.close()
     a = AerialRecoveryEnv(scenario="circling-terminal")
     b = AerialRecoveryEnv(scenario="hover-terminal")
-    a.reset(seed=3)
+    o_a, _ = a.reset(seed=3)
     b.reset(seed=4)
     rng = np.random.default_rng(123)
-    out = [a._observation()]
+    out = [o_a]
     for _ in range(80):
         act = a.hover_action + 0.1 * rng.standard_normal(4).astype(np.float32)
         out.append(a.step(act)[0])

@@ -23,9 +23,9 @@ def test_hover_thrust_holds_height_within_1cm_for_5s(make_env):
     z = []
     for _ in range(500):
         env.step(a)
-        z.append(env.true_p[2])
+        z.append(env.truth().position[2])
     assert np.max(np.abs(np.asarray(z) - 5.0)) < 0.01
-    assert np.max(np.abs(env.true_p[:2])) < 0.01
+    assert np.max(np.abs(env.truth().position[:2])) < 0.01
 
 
 def test_free_fall_matches_g(make_env):
@@ -37,11 +37,12 @@ def test_free_fall_matches_g(make_env):
         env.step(off)
     t = env.t
     assert abs(t - 1.0) < 1e-9
-    assert env.true_v[2] == pytest.approx(-GRAVITY * t, rel=1e-6)
+    assert env.truth().velocity[2] == pytest.approx(-GRAVITY * t, rel=1e-6)
     # PyBullet integrates semi-implicitly (velocity first), so after n steps of dt the drop
     # is g dt^2 n (n + 1) / 2: the continuous g t^2 / 2 plus g t dt / 2 (1 cm here)
     n, dt = 500, env.physics_dt
-    assert env.true_p[2] == pytest.approx(40.0 - GRAVITY * dt * dt * n * (n + 1) / 2, abs=1e-6)
+    z_expected = 40.0 - GRAVITY * dt * dt * n * (n + 1) / 2
+    assert env.truth().position[2] == pytest.approx(z_expected, abs=1e-6)
 
 
 @pytest.mark.parametrize("axis", [0, 1])
@@ -53,11 +54,11 @@ def test_level_flight_drag_matches_Dv(make_env, axis):
     env.set_child_state([0.0, 0.0, 20.0], v0)
     a = hover_thrust_action(env)
     env.step(a)
-    v1 = env.true_v.copy()
+    v1 = env.truth().velocity.copy()
     env.step(a)
-    decel = -(env.true_v[axis] - v1[axis]) / env.control_dt
+    decel = -(env.truth().velocity[axis] - v1[axis]) / env.control_dt
     d = env.child_params.rotor_drag[axis]
-    expected = d * 0.5 * (v1[axis] + env.true_v[axis])
+    expected = d * 0.5 * (v1[axis] + env.truth().velocity[axis])
     assert decel == pytest.approx(expected, rel=0.02)
     assert expected == pytest.approx(d * 10.0, rel=0.02)
 
@@ -72,7 +73,7 @@ def test_body_rate_step_settles_within_0_15_s(make_env):
     rates = []
     for _ in range(40):
         env.step(a)
-        rates.append(env.true_omega_b[0])
+        rates.append(env.truth().body_rate[0])
     rates = np.asarray(rates)
     settled = np.abs(rates - 1.0) <= 0.05
     first = int(np.argmax(settled))
@@ -130,4 +131,4 @@ def test_mother_motion_in_simulator_follows_trajectory(make_env):
     for _ in range(50):
         env.step(env.hover_action)
     pos, _ = pb.getBasePositionAndOrientation(env.world.mother, physicsClientId=env.world.cid)
-    np.testing.assert_allclose(pos, env.ms.position, atol=1e-9)
+    np.testing.assert_allclose(pos, env.truth().mother.position, atol=1e-9)

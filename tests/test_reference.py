@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 
 from aerial_recovery_env import AerialRecoveryEnv
-from baselines.reference import PolicyConfig, ReferencePolicy, _Pipeline
+from baselines.control import Reference
+from baselines.gust import DirectTouchdown, DisturbanceObserver, StepContext
+from baselines.reference import PolicyConfig, ReferencePolicy
 from train.evaluate import PolicySpec, evaluate, summarise
 
 
@@ -66,10 +68,16 @@ def test_acceptance_50_episodes(scenario, rate):
 
 
 def _observer(bandwidth):
-    pipe = _Pipeline(PolicyConfig(disturbance_bandwidth=bandwidth, disturbance_limit=10.0),
-                     "se3_drag")
-    pipe.phase = "track"
-    return pipe
+    return DisturbanceObserver(PolicyConfig(disturbance_bandwidth=bandwidth,
+                                            disturbance_limit=10.0))
+
+
+def _observe(obs, v, height):
+    """One step of the observer alone (the pipeline's gust feature, tracking phase)."""
+    z = np.zeros(3)
+    ctx = StepContext(z, v, np.eye(3), z, z, z, height, "track", False)
+    obs.correct(ctx, Reference(z, z, z, z))
+    return obs.d_hat
 
 
 @pytest.mark.parametrize("bandwidth,noise_max", [(5.0, 0.04), (10.0, 0.1)])
@@ -80,21 +88,21 @@ def test_disturbance_observer_finds_a_push_and_rolls_off_the_velocity_noise(band
     navigation velocity's white noise (0.05 m/s a step) leaves under 0.1 m/s^2 in the
     estimate (measured 0.03 at 5 rad/s, 0.08 at 10), where a low-passed velocity difference
     of the same bandwidth leaves 0.25-0.51."""
-    rng, dt, eye = np.random.default_rng(0), 0.01, np.eye(3)
+    rng, dt = np.random.default_rng(0), 0.01
     push = np.array([1.0, -2.0, 0.5])
-    pipe, v = _observer(bandwidth), np.zeros(3)
+    obs, v = _observer(bandwidth), np.zeros(3)
     for _ in range(round(5.0 / bandwidth / dt)):
         v = v + push * dt
-        d = pipe._disturbance(v.copy(), eye, 1.0)
+        d = _observe(obs, v.copy(), 1.0)
     np.testing.assert_allclose(d, push, rtol=0.1)
-    pipe, est = _observer(bandwidth), []
+    obs, est = _observer(bandwidth), []
     for _ in range(5000):
-        est.append(pipe._disturbance(0.05 * rng.standard_normal(3), eye, 1.0).copy())
+        est.append(_observe(obs, 0.05 * rng.standard_normal(3), 1.0).copy())
     assert np.std(est[500:], axis=0).max() < noise_max
     # held (and the velocity estimate restarted) below the freeze height
-    held = pipe._d_hat.copy()
-    pipe._disturbance(np.full(3, 5.0), eye, pipe.cfg.disturbance_freeze_height - 0.1)
-    np.testing.assert_array_equal(pipe._d_hat, held)
+    held = obs.d_hat.copy()
+    _observe(obs, np.full(3, 5.0), obs.freeze_height - 0.1)
+    np.testing.assert_array_equal(obs.d_hat, held)
 
 
 def test_direct_touchdown_flies_the_estimate_below_the_blind_height(make_env):
@@ -107,7 +115,8 @@ def test_direct_touchdown_flies_the_estimate_below_the_blind_height(make_env):
     for _ in range(3000):
         a, _ = pol.predict(obs)
         pipe = pol.pipeline(0)
-        if pipe._direct_time > cfg.direct_blend:
+        direct = next(f for f in pipe.features if isinstance(f, DirectTouchdown))
+        if direct.time > cfg.direct_blend:
             ref, kf = pipe.log.reference, pipe.kf
             np.testing.assert_allclose(ref.position[:2], kf.position[:2])
             np.testing.assert_allclose(ref.velocity[:2], kf.velocity[:2])

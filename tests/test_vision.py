@@ -20,10 +20,10 @@ from aerial_recovery_env.vision import INNER_ID, OUTER_ID, nested_tag_image, tag
 def _place(env, height, offset=(0.0, 0.0), euler=(0.0, 0.0, 0.0)):
     """Child CoG ``height`` m above the platform centre (+ horizontal ``offset`` in W), with
     attitude ``euler`` relative to the platform's."""
-    ms = env.ms
+    ms = env.truth().mother
     p = ms.platform_position + ms.rotation @ np.array([offset[0], offset[1], height])
     env.set_child_state(p, ms.velocity, ms.rotation @ euler_to_rot(*euler))
-    truth_b = env.true_r.T @ (ms.platform_position - env.true_p)
+    truth_b = env.truth().rotation.T @ (ms.platform_position - env.truth().position)
     return truth_b
 
 
@@ -104,7 +104,7 @@ def test_tag_fields_and_ageing_in_the_state_observation(make_env):
     tag = env.layout.decode(obs)
     assert tag["tag_detected"][0] == 1.0 and tag["tag_level"][0] in (1.0, 2.0)
     assert tag["tag_age"][0] == 0.0
-    truth = env.true_r.T @ (env.ms.platform_position - env.true_p)
+    truth = env.truth().rotation.T @ (env.truth().mother.platform_position - env.truth().position)
     assert np.linalg.norm(tag["tag_position"] - truth) < 0.1
     ages = []
     for _ in range(6):
@@ -121,7 +121,8 @@ def test_dropped_frames_give_no_fix(make_env):
     for _ in range(20):
         obs, *_ = env.step(env.hover_action)
     d = env.layout.decode(obs)
-    assert d["tag_detected"][0] == 0.0 and d["tag_age"][0] == 10.0 and env.frames == 0
+    assert d["tag_detected"][0] == 0.0 and d["tag_age"][0] == 10.0
+    assert env.sensors["camera"].frames == 0
 
 
 def test_camera_off_reports_no_tag(make_env):

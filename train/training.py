@@ -305,6 +305,12 @@ class _Trainer:
                 "touchdown_speed_mps": med([r.touchdown_speed_mps for r in ok]),
                 "outcomes": ";".join(sorted({r.outcome for r in res}))}
 
+    def close(self) -> None:
+        """Close the training and evaluation environments."""
+        self.venv.close()
+        if self._eval_env is not None:
+            self._eval_env.close()
+
     def on_eval(self) -> dict[str, Any]:
         row = self.evaluate()
         path = self.out / "evaluations.csv"
@@ -395,9 +401,7 @@ def train(settings: TrainSettings) -> dict[str, Any]:
     finally:
         if bar is not None:
             bar.close()
-        tr.venv.close()
-        if tr._eval_env is not None:
-            tr._eval_env.close()
+        tr.close()
     tr.record["final_evaluation"] = row
     (tr.out / AGENT_FILE).write_text(json.dumps(tr.meta(), indent=2))
     from .plots import plot_learning_curve

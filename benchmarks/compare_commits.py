@@ -1,0 +1,82 @@
+"""Environment throughput of two commits side by side, interleaved, in one run.
+
+    python benchmarks/compare_commits.py BASE [HEAD] [--rounds 5] [--steps 2000]
+                                         [--scenarios hover-terminal,circling-terminal,hover]
+
+Checks both commits out as temporary git worktrees and runs this checkout's
+``benchmarks/env_throughput.py`` against each (``PYTHONPATH`` set to the worktree, so the
+package under test is the commit's), alternating BASE, HEAD, BASE, HEAD, ... for
+``--rounds`` rounds, so machine-load drift falls on both alike. Prints, per scenario, the
+median steps per second of each and the ratio HEAD / BASE with its min-max over rounds.
+HEAD defaults to the working tree as it is (uncommitted changes included).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+BENCH = ROOT / "benchmarks" / "env_throughput.py"
+
+
+def _worktree(commit: str, where: Path) -> Path:
+    path = where / commit.replace("/", "_")
+    subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(path), commit],
+                   check=True, capture_output=True)
+    return path
+
+
+def _run(tree: Path, args: argparse.Namespace) -> dict:
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    out = subprocess.run([sys.executable, str(BENCH), "--json", "--repeats", "1",
+                          "--steps", str(args.steps), "--scenarios", args.scenarios],
+                         env=env, cwd=tree, check=True, capture_output=True, text=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("base")
+    ap.add_argument("head", nargs="?", default=None, help="commit (default: the working tree)")
+    ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--steps", type=int, default=2000)
+    ap.add_argument("--scenarios", default="hover-terminal,circling-terminal,hover")
+    args = ap.parse_args()
+    if args.rounds < 1 or args.steps < 1:
+        ap.error("--rounds and --steps must be at least 1")
+    with tempfile.TemporaryDirectory() as tmp:
+        trees = {"base": _worktree(args.base, Path(tmp))}
+        trees["head"] = ROOT if args.head is None else _worktree(args.head, Path(tmp))
+        sps: dict[str, dict[str, list[float]]] = {"base": {}, "head": {}}
+        try:
+            for _ in range(args.rounds):
+                for side in ("base", "head"):
+                    for name, r in _run(trees[side], args).items():
+                        sps[side].setdefault(name, []).extend(r["sps"])
+        finally:
+            for tree in trees.values():
+                if tree != ROOT:
+                    subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force",
+                                    str(tree)], capture_output=True)
+    head_label = args.head or "working tree"
+    print(f"base {args.base}, head {head_label}: {args.rounds} interleaved rounds of "
+          f"{args.steps} steps")
+    print(f"{'scenario':20s} {'base steps/s':>13s} {'head steps/s':>13s} {'ratio':>6s} "
+          f"{'ratio min-max':>14s}")
+    for name in sps["base"]:
+        b, h = sps["base"][name], sps["head"][name]
+        ratios = [y / x for x, y in zip(b, h)]
+        print(f"{name:20s} {statistics.median(b):13.0f} {statistics.median(h):13.0f} "
+              f"{statistics.median(h) / statistics.median(b):6.3f} "
+              f"{min(ratios):6.3f}-{max(ratios):<6.3f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,94 @@
+"""The code's structure, checked: who may import whom, where PyBullet is called, private
+attributes, file lengths, citations, and the README's generated observation table."""
+
+from __future__ import annotations
+
+import ast
+import re
+from pathlib import Path
+
+import pytest
+
+from aerial_recovery_env.observation import PRIVILEGED_LAYOUT
+from aerial_recovery_env.sensors import STATE_LAYOUT
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("aerial_recovery_env", "baselines", "agents", "train")
+"""In dependency order: each may import only those before it."""
+
+LONG_FILES = {
+    "train/training.py": "the trainer, its callbacks and curriculum share one settings object "
+                         "and one checkpoint layout; split, each half would import the other",
+}
+"""Files allowed over MAX_LINES, and why."""
+MAX_LINES = 400
+
+
+def _sources(*roots: str) -> list[Path]:
+    return sorted(p for r in roots for p in (ROOT / r).rglob("*.py"))
+
+
+def _imports(path: Path) -> set[str]:
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            out |= {a.name.split(".")[0] for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            out.add(node.module.split(".")[0])
+    return out
+
+
+@pytest.mark.parametrize("index,package", list(enumerate(PACKAGES)))
+def test_dependencies_point_one_way(index, package):
+    later = set(PACKAGES[index + 1:])
+    bad = {str(p.relative_to(ROOT)): sorted(_imports(p) & later) for p in _sources(package)}
+    assert not {k: v for k, v in bad.items() if v}
+
+
+def test_pybullet_is_called_only_in_sim():
+    users = [str(p.relative_to(ROOT)) for p in _sources(*PACKAGES, "benchmarks")
+             if "pybullet" in _imports(p)]
+    assert users == ["aerial_recovery_env/sim.py"]
+
+
+def test_no_private_attribute_of_another_object_is_read_outside_its_module():
+    """``x._name`` with ``x`` not ``self``/``cls`` (private state of someone else)."""
+    hits = []
+    for p in _sources(*PACKAGES, "benchmarks", "tests"):
+        for node in ast.walk(ast.parse(p.read_text())):
+            if (isinstance(node, ast.Attribute) and node.attr.startswith("_")
+                    and not node.attr.startswith("__")
+                    and not (isinstance(node.value, ast.Name)
+                             and node.value.id in ("self", "cls"))):
+                hits.append(f"{p.relative_to(ROOT)}:{node.lineno} {ast.unparse(node)}")
+    assert not hits
+
+
+def test_files_stay_short_or_say_why():
+    long = {str(p.relative_to(ROOT)): len(p.read_text().splitlines())
+            for p in _sources(*PACKAGES, "benchmarks", "tests")}
+    over = {k: n for k, n in long.items() if n > MAX_LINES and k not in LONG_FILES}
+    assert not over, f"over {MAX_LINES} lines without a reason in LONG_FILES: {over}"
+
+
+def test_code_cites_only_documents_in_the_repository():
+    cited = []
+    for p in _sources(*PACKAGES, "benchmarks", "tests"):
+        if re.search(r"\bSPEC\b", p.read_text()):
+            cited.append(str(p.relative_to(ROOT)))
+    assert not cited
+    assert (ROOT / "docs" / "design.md").is_file()
+
+
+def _readme_table(after: str) -> str:
+    text = (ROOT / "README.md").read_text()
+    start = text.index(after)
+    block = text[start:].split("\n\n")[1]
+    return block.strip()
+
+
+def test_readme_observation_tables_are_the_layouts():
+    """The README's tables are generated (``python -m aerial_recovery_env.observation``);
+    this fails when a field changes and the README was not regenerated."""
+    assert _readme_table("<!-- state-table -->") == STATE_LAYOUT.table()
+    assert _readme_table("<!-- privileged-table -->") == PRIVILEGED_LAYOUT.table()

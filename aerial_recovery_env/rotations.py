@@ -2,8 +2,8 @@
 
 Conventions (``docs/design.md``, "Frames and units"): quaternions are scalar-last
 ``(x, y, z, w)`` as PyBullet and SciPy use; ``R_AB`` maps vectors in frame B to frame A,
-so ``v_A = R_AB @ v_B``. Euler angles are the aerospace Z-Y-X sequence (yaw ``psi`` about z, then pitch ``theta`` about the new y,
-then roll ``phi`` about the new x), in radians.
+so ``v_A = R_AB @ v_B``. Euler angles are the aerospace Z-Y-X sequence (yaw ``psi`` about
+z, then pitch ``theta`` about the new y, then roll ``phi`` about the new x), in radians.
 """
 
 from __future__ import annotations

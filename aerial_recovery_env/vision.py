@@ -15,8 +15,8 @@ platform frame origin. The texture is drawn from OpenCV's copy of the tag36h11 c
 first use and cached on disk (nothing is downloaded).
 
 **Camera** (``docs/design.md``, "Sensors"): pinhole, rigidly fixed under the body, optical
-axis along ``-z_B``, image top towards the nose. Camera frame C (OpenCV): x right, y down, z forward, so
-``R_BC = [[0, -1, 0], [-1, 0, 0], [0, 0, -1]]``.
+axis along ``-z_B``, image top towards the nose. Camera frame C (OpenCV): x right, y down,
+z forward, so ``R_BC = [[0, -1, 0], [-1, 0, 0], [0, 0, -1]]``.
 
 **Detection**: ``pupil-apriltags`` (the AprilTag 3 library) finds the tags in the
 full-resolution image; the pose of each comes from its four corners through OpenCV's

@@ -93,18 +93,28 @@ class _Wander:
         self.phase = rng.uniform(0.0, 2.0 * math.pi, size=(channels, terms))
         # split the amplitude so the sum's peak is about ``amplitude``
         self.amp = amplitude / terms * rng.uniform(0.7, 1.3, size=(channels, terms))
+        self._terms: list[list[tuple[float, ...]]] | None = None
 
     def __call__(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
         # plain floats: a dozen sines are cheaper than NumPy's per-call overhead
+        if self._terms is None:
+            # per term: amplitude, frequency, amplitude x frequency (x frequency), taken
+            # from the arrays as they stand at the first call (the owner scales ``amp``)
+            self._terms = [[(am, fr, ph, am * fr, am * fr * fr)
+                            for am, fr, ph in zip(amps, freqs, phases)]
+                           for amps, freqs, phases in zip(self.amp.tolist(),
+                                                          self.freq.tolist(),
+                                                          self.phase.tolist())]
         val, rate, acc = [], [], []
-        for amps, freqs, phases in zip(self.amp.tolist(), self.freq.tolist(),
-                                       self.phase.tolist()):
+        sin, cos = math.sin, math.cos
+        for terms in self._terms:
             v = r = a = 0.0
-            for am, fr, ph in zip(amps, freqs, phases):
-                s, c = math.sin(fr * t + ph), math.cos(fr * t + ph)
+            for am, fr, ph, amfr, amfr2 in terms:
+                x = fr * t + ph
+                s = sin(x)
                 v += am * s
-                r += am * fr * c
-                a -= am * fr * fr * s
+                r += amfr * cos(x)
+                a -= amfr2 * s
             val.append(v)
             rate.append(r)
             acc.append(a)

@@ -10,7 +10,7 @@ Plain Python/NumPy, no PyBullet (the simulator module integrates what this modul
 * the force and torque model (design document, "The child"): thrust along body z, scaled by
   ground effect and axial inflow; rotor drag ``-m R D R^T v_rel`` on the velocity relative to
   the air, the mother's downwash included; gravity; the body torque of the rotors
-  (:func:`body_force_w`, :class:`ChildDynamics`); and the rigid-body state derivative of the
+  (:func:`body_wrench_w`, :class:`ChildDynamics`); and the rigid-body state derivative of the
   paper's equation 1 built on the same force function (:func:`state_derivative`), so the
   physics can be tested without the simulator.
 
@@ -124,6 +124,9 @@ class Quadrotor:
         self._f_min = params.thrust_coefficient * params.min_rotor_speed**2
         self._f_max = params.max_rotor_thrust
         self._jx, self._jy, self._jz = params.inertia
+        self._kp, self._ki = params.rate_kp, params.rate_ki
+        self._ilim = params.rate_integral_limit
+        self._tau = params.motor_time_constant
         self.rotor_speeds = [0.0, 0.0, 0.0, 0.0]
         self.rotor_commands = [0.0, 0.0, 0.0, 0.0]
         self._integral = [0.0, 0.0, 0.0]
@@ -150,8 +153,7 @@ class Quadrotor:
         new rotor speeds are returned.
         """
         if rate_des is not None:
-            p = self.params
-            kp, ki, lim = p.rate_kp, p.rate_ki, p.rate_integral_limit
+            kp, ki, lim = self._kp, self._ki, self._ilim
             wx, wy, wz = omega_b
             ex, ey, ez = rate_des[0] - wx, rate_des[1] - wy, rate_des[2] - wz
             ix, iy, iz = self._integral
@@ -168,7 +170,7 @@ class Quadrotor:
             self.rotor_commands = [math.sqrt(f[0] / kf), math.sqrt(f[1] / kf),
                                    math.sqrt(f[2] / kf), math.sqrt(f[3] / kf)]
         if dt != self._lag_dt:
-            self._lag_alpha = 1.0 - math.exp(-dt / self.params.motor_time_constant)
+            self._lag_alpha = 1.0 - math.exp(-dt / self._tau)
             self._lag_dt = dt
         al = self._lag_alpha
         c0, c1, c2, c3 = self.rotor_commands
@@ -202,7 +204,7 @@ class ChildDynamics:
 
     Composes the onboard rate loop and motors (:attr:`actuator`, a :class:`Quadrotor`), the
     air's effects at the child (wind, the mother's downwash, ground effect and axial inflow,
-    from :class:`~aerial_recovery_env.wind.AirModel`) and :func:`body_force_w`. The simulator
+    from :class:`~aerial_recovery_env.wind.AirModel`) and :func:`body_wrench_w`. The simulator
     calls the function that :meth:`control_step` returns once per physics step with the
     child's state and applies the force and torque it gives.
     """
@@ -278,8 +280,9 @@ class ChildDynamics:
                 # axial inflow from vertical air motion only: the edgewise flow of forward
                 # flight is in the paper's thrust and rotor-drag model already
                 tz_b *= air.thrust_factor(h_over if over else pos[2], r22 * vrz)
-            force = body_force_w(r, tz_b, (vrx, vry, vrz), drag_force, weight)
-            return force, body_to_world(r, tqx, tqy, tqz), rx, ry, h_over
+            force, torque = body_wrench_w(r, tz_b, (tqx, tqy, tqz), (vrx, vry, vrz),
+                                          drag_force, weight)
+            return force, torque, rx, ry, h_over
 
         return substep
 
@@ -290,12 +293,13 @@ def drag_acceleration(r: ArrayLike, v_rel: ArrayLike, drag: ArrayLike) -> FloatA
     return -(r @ (np.asarray(drag, dtype=float) * (r.T @ np.asarray(v_rel, dtype=float))))
 
 
-def body_force_w(r: tuple[float, ...], thrust: float, v_rel: tuple[float, float, float],
-                 drag_force: tuple[float, float, float], weight: float
-                 ) -> tuple[float, float, float]:
-    """Total force (N, W) on the child: ``thrust`` (N) along body z, rotor drag
-    ``-R diag(drag_force) R^T v_rel`` and the ``weight`` (N).
+def body_wrench_w(r: tuple[float, ...], thrust: float, torque_b: tuple[float, float, float],
+                  v_rel: tuple[float, float, float], drag_force: tuple[float, float, float],
+                  weight: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """Total force (N) and torque (N m) on the child, both in W.
 
+    The force is ``thrust`` (N) along body z, the rotor drag ``-R diag(drag_force) R^T v_rel``
+    and the ``weight`` (N); the torque is the rotors' ``torque_b`` (N m, body) turned to W.
     ``r`` is R_WB row by row (9 floats), ``v_rel`` the velocity relative to the air (m/s, W),
     ``drag_force`` the rotor-drag coefficients times the mass (N s/m, body axes). The one
     force model: the simulation and :func:`state_derivative` both call it.
@@ -303,22 +307,17 @@ def body_force_w(r: tuple[float, ...], thrust: float, v_rel: tuple[float, float,
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = r
     vrx, vry, vrz = v_rel
     dx, dy, dz = drag_force
+    tqx, tqy, tqz = torque_b
     # rotor drag -m D R^T v_rel in the body frame, then everything to W
     fbx = -dx * (r00 * vrx + r10 * vry + r20 * vrz)
     fby = -dy * (r01 * vrx + r11 * vry + r21 * vrz)
     fbz = thrust - dz * (r02 * vrx + r12 * vry + r22 * vrz)
-    return (r00 * fbx + r01 * fby + r02 * fbz,
-            r10 * fbx + r11 * fby + r12 * fbz,
-            r20 * fbx + r21 * fby + r22 * fbz - weight)
-
-
-def body_to_world(r: tuple[float, ...], x: float, y: float, z: float
-                  ) -> tuple[float, float, float]:
-    """``R @ (x, y, z)`` for R_WB given row by row (9 floats)."""
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = r
-    return (r00 * x + r01 * y + r02 * z,
-            r10 * x + r11 * y + r12 * z,
-            r20 * x + r21 * y + r22 * z)
+    return ((r00 * fbx + r01 * fby + r02 * fbz,
+             r10 * fbx + r11 * fby + r12 * fbz,
+             r20 * fbx + r21 * fby + r22 * fbz - weight),
+            (r00 * tqx + r01 * tqy + r02 * tqz,
+             r10 * tqx + r11 * tqy + r12 * tqz,
+             r20 * tqx + r21 * tqy + r22 * tqz))
 
 
 def state_derivative(params: QuadrotorParams, p: ArrayLike, v: ArrayLike, r: ArrayLike,
@@ -328,7 +327,7 @@ def state_derivative(params: QuadrotorParams, p: ArrayLike, v: ArrayLike, r: Arr
 
     Returns ``(p', v', R', omega')`` for position ``p`` (m, W), velocity ``v`` (m/s, W),
     attitude ``R`` (R_WB), body rates ``omega_b`` (rad/s), collective ``thrust`` (N) and body
-    torque (N m). The force is :func:`body_force_w`, the one the simulator applies.
+    torque (N m). The force is :func:`body_wrench_w`'s, the one the simulator applies.
     """
     r = np.asarray(r, dtype=float)
     v = np.asarray(v, dtype=float)
@@ -336,8 +335,9 @@ def state_derivative(params: QuadrotorParams, p: ArrayLike, v: ArrayLike, r: Arr
     j = np.asarray(params.inertia, dtype=float)
     v_rel = (v - np.asarray(wind, dtype=float)).tolist()
     m = params.mass
-    force = body_force_w(tuple(r.reshape(-1).tolist()), float(thrust), tuple(v_rel),
-                         tuple(m * d for d in params.rotor_drag), m * GRAVITY)
+    force, _ = body_wrench_w(tuple(r.reshape(-1).tolist()), float(thrust), (0.0, 0.0, 0.0),
+                             tuple(v_rel), tuple(m * d for d in params.rotor_drag),
+                             m * GRAVITY)
     v_dot = np.asarray(force) / m
     r_dot = r @ hat(w)
     w_dot = (np.asarray(torque_b, dtype=float) - np.cross(w, j * w)) / j

@@ -8,7 +8,7 @@ observation modes ``state`` and ``vision`` carry none of it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -18,9 +18,12 @@ from .mother import MotherState
 FloatArray = NDArray[np.float64]
 
 
-@dataclass(frozen=True)
-class Truth:
-    """The true state of the child, the mother and the episode (W frame, SI)."""
+class Truth(NamedTuple):
+    """The true state of the child, the mother and the episode (W frame, SI).
+
+    Immutable (a named tuple: one is made every step, so it must be cheap); its arrays are
+    the environment's own and are replaced, never changed, by the next step.
+    """
 
     time: float
     """Simulated time (s) since the reset."""

@@ -2,6 +2,7 @@
 
     python benchmarks/compare_commits.py BASE [HEAD] [--rounds 5] [--steps 2000]
                                          [--scenarios hover-terminal,circling-terminal,hover]
+                                         [--set camera=False]
 
 Checks both commits out as temporary git worktrees and runs this checkout's
 ``benchmarks/env_throughput.py`` against each (``PYTHONPATH`` set to the worktree, so the
@@ -35,8 +36,9 @@ def _worktree(commit: str, where: Path) -> Path:
 
 def _run(tree: Path, args: argparse.Namespace) -> dict:
     env = dict(os.environ, PYTHONPATH=str(tree))
+    extra = [x for item in args.set for x in ("--set", item)]
     out = subprocess.run([sys.executable, str(BENCH), "--json", "--repeats", "1",
-                          "--steps", str(args.steps), "--scenarios", args.scenarios],
+                          "--steps", str(args.steps), "--scenarios", args.scenarios, *extra],
                          env=env, cwd=tree, check=True, capture_output=True, text=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -48,6 +50,8 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--scenarios", default="hover-terminal,circling-terminal,hover")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="scenario override passed on, e.g. camera=False (repeatable)")
     args = ap.parse_args()
     if args.rounds < 1 or args.steps < 1:
         ap.error("--rounds and --steps must be at least 1")
@@ -67,7 +71,7 @@ def main() -> None:
                                     str(tree)], capture_output=True)
     head_label = args.head or "working tree"
     print(f"base {args.base}, head {head_label}: {args.rounds} interleaved rounds of "
-          f"{args.steps} steps")
+          f"{args.steps} steps {' '.join(args.set)}")
     print(f"{'scenario':20s} {'base steps/s':>13s} {'head steps/s':>13s} {'ratio':>6s} "
           f"{'ratio min-max':>14s}")
     for name in sps["base"]:

@@ -106,10 +106,6 @@ def _mix_scalar(a: float, c: float, f_min: float, f_max: float, thrust: float,
             f_min if f3 < f_min else f_max if f3 > f_max else f3)
 
 
-def _clamp(x: float, lim: float) -> float:
-    return -lim if x < -lim else lim if x > lim else x
-
-
 class Quadrotor:
     """Motor states and the onboard rate loop of one child quadrotor.
 
@@ -157,8 +153,11 @@ class Quadrotor:
             wx, wy, wz = omega_b
             ex, ey, ez = rate_des[0] - wx, rate_des[1] - wy, rate_des[2] - wz
             ix, iy, iz = self._integral
-            ix, iy, iz = _clamp(ix + ex * dt, lim), _clamp(iy + ey * dt, lim), _clamp(
-                iz + ez * dt, lim)
+            # the integrator, clamped to +-lim (inline: this runs 500 times a second)
+            ix, iy, iz = ix + ex * dt, iy + ey * dt, iz + ez * dt
+            ix = -lim if ix < -lim else lim if ix > lim else ix
+            iy = -lim if iy < -lim else lim if iy > lim else iy
+            iz = -lim if iz < -lim else lim if iz > lim else iz
             self._integral = [ix, iy, iz]
             jx, jy, jz = self._jx, self._jy, self._jz
             # gyroscopic term omega x (J omega)
@@ -166,9 +165,9 @@ class Quadrotor:
             ty = jy * (kp[1] * ey + ki[1] * iy) + (jx - jz) * wz * wx
             tz = jz * (kp[2] * ez + ki[2] * iz) + (jy - jx) * wx * wy
             f = _mix_scalar(self._a, self._c, self._f_min, self._f_max, thrust, tx, ty, tz)
-            kf = self._kf
-            self.rotor_commands = [math.sqrt(f[0] / kf), math.sqrt(f[1] / kf),
-                                   math.sqrt(f[2] / kf), math.sqrt(f[3] / kf)]
+            kf, sqrt = self._kf, math.sqrt
+            self.rotor_commands = [sqrt(f[0] / kf), sqrt(f[1] / kf), sqrt(f[2] / kf),
+                                   sqrt(f[3] / kf)]
         if dt != self._lag_dt:
             self._lag_alpha = 1.0 - math.exp(-dt / self._tau)
             self._lag_dt = dt
@@ -180,23 +179,19 @@ class Quadrotor:
         w2 += al * (c2 - w2)
         w3 += al * (c3 - w3)
         self.rotor_speeds = [w0, w1, w2, w3]
-        return self.wrench()
-
-    def command_rotor_speeds(self, speeds: tuple[float, ...]) -> None:
-        """Direct rotor-speed commands (rad/s), clipped to the rotor's range."""
-        lo, hi = self.params.min_rotor_speed, self.params.max_rotor_speed
-        self.rotor_commands = [min(max(float(s), lo), hi) for s in speeds]
-
-    def wrench(self) -> tuple[float, float, float, float]:
-        """Collective thrust (N) and body torque (N m) of the current rotor speeds."""
+        # the collective thrust and body torque of the new speeds
         kf = self._kf
-        w0, w1, w2, w3 = self.rotor_speeds
         f0, f1, f2, f3 = kf * w0 * w0, kf * w1 * w1, kf * w2 * w2, kf * w3 * w3
         a, c = self._a, self._c
         return (f0 + f1 + f2 + f3,
                 a * (f0 - f1 - f2 + f3),
                 a * (-f0 - f1 + f2 + f3),
                 c * (f0 - f1 + f2 - f3))
+
+    def command_rotor_speeds(self, speeds: tuple[float, ...]) -> None:
+        """Direct rotor-speed commands (rad/s), clipped to the rotor's range."""
+        lo, hi = self.params.min_rotor_speed, self.params.max_rotor_speed
+        self.rotor_commands = [min(max(float(s), lo), hi) for s in speeds]
 
 
 class ChildDynamics:

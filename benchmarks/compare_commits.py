@@ -2,13 +2,14 @@
 
     python benchmarks/compare_commits.py BASE [HEAD] [--rounds 5] [--steps 2000]
                                          [--scenarios hover-terminal,circling-terminal,hover]
-                                         [--set camera=False]
+                                         [--set camera=False] [--cpu 1]
 
 Checks both commits out as temporary git worktrees and runs this checkout's
 ``benchmarks/env_throughput.py`` against each (``PYTHONPATH`` set to the worktree, so the
 package under test is the commit's), alternating BASE, HEAD, BASE, HEAD, ... for
 ``--rounds`` rounds, so machine-load drift falls on both alike. Prints, per scenario, the
-median steps per second of each and the ratio HEAD / BASE with its min-max over rounds.
+median steps per second of each, the ratio of the medians, and the median and min-max of
+the per-round ratios (each round's HEAD over the BASE run just before it).
 HEAD defaults to the working tree as it is (uncommitted changes included).
 """
 
@@ -37,7 +38,8 @@ def _worktree(commit: str, where: Path) -> Path:
 def _run(tree: Path, args: argparse.Namespace) -> dict:
     env = dict(os.environ, PYTHONPATH=str(tree))
     extra = [x for item in args.set for x in ("--set", item)]
-    out = subprocess.run([sys.executable, str(BENCH), "--json", "--repeats", "1",
+    pin = ["taskset", "-c", str(args.cpu)] if args.cpu is not None else []
+    out = subprocess.run([*pin, sys.executable, str(BENCH), "--json", "--repeats", "1",
                           "--steps", str(args.steps), "--scenarios", args.scenarios, *extra],
                          env=env, cwd=tree, check=True, capture_output=True, text=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
@@ -50,6 +52,8 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--scenarios", default="hover-terminal,circling-terminal,hover")
+    ap.add_argument("--cpu", type=int, default=None,
+                    help="pin every run to this core (taskset), as the README's figures are")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="scenario override passed on, e.g. camera=False (repeatable)")
     args = ap.parse_args()
@@ -73,13 +77,13 @@ def main() -> None:
     print(f"base {args.base}, head {head_label}: {args.rounds} interleaved rounds of "
           f"{args.steps} steps {' '.join(args.set)}")
     print(f"{'scenario':20s} {'base steps/s':>13s} {'head steps/s':>13s} {'ratio':>6s} "
-          f"{'ratio min-max':>14s}")
+          f"{'paired':>7s} {'paired min-max':>15s}")
     for name in sps["base"]:
         b, h = sps["base"][name], sps["head"][name]
         ratios = [y / x for x, y in zip(b, h)]
         print(f"{name:20s} {statistics.median(b):13.0f} {statistics.median(h):13.0f} "
               f"{statistics.median(h) / statistics.median(b):6.3f} "
-              f"{min(ratios):6.3f}-{max(ratios):<6.3f}")
+              f"{statistics.median(ratios):7.3f} {min(ratios):7.3f}-{max(ratios):<7.3f}")
 
 
 if __name__ == "__main__":

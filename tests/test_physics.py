@@ -132,3 +132,69 @@ def test_mother_motion_in_simulator_follows_trajectory(make_env):
         env.step(env.hover_action)
     pos, _ = pb.getBasePositionAndOrientation(env.world.mother, physicsClientId=env.world.cid)
     np.testing.assert_allclose(pos, env.truth().mother.position, atol=1e-9)
+
+
+def _random_state(rng, platform):
+    p = platform + np.array([*rng.uniform(-1.5, 1.5, 2), rng.uniform(0.3, 3.0)])
+    v = rng.normal(0.0, 3.0, 3)
+    angles = rng.uniform(-0.5, 0.5, 3)
+    c, s = np.cos(angles), np.sin(angles)
+    rx = np.array([[1, 0, 0], [0, c[0], -s[0]], [0, s[0], c[0]]])
+    ry = np.array([[c[1], 0, s[1]], [0, 1, 0], [-s[1], 0, c[1]]])
+    rz = np.array([[c[2], -s[2], 0], [s[2], c[2], 0], [0, 0, 1]])
+    return p, v, rz @ ry @ rx, rng.normal(0.0, 1.0, 3)
+
+
+@pytest.mark.parametrize("air", ["paper", "extended"])
+def test_simulated_acceleration_is_the_models_at_random_states(make_env, air):
+    """One physics step from random states (position near the platform, velocity, attitude,
+    body rates, rotor speeds, command): the simulator's change of velocity over the step is
+    the force model's acceleration. ``paper``: the documented rigid-body model
+    (``state_derivative``, with the thrust and torque the rate loop and motors give).
+    ``extended``: wind, downwash, ground effect and inflow on, against the dynamics
+    module's own wrench (the one function the simulation applies)."""
+    import copy
+
+    from aerial_recovery_env.quadrotor import state_derivative
+
+    kw = {} if air == "paper" else dict(wind_speed=4.0, wake_speed=1.2, ground_effect=True,
+                                        inflow_thrust_gain=0.4)
+    env = make_env(scenario="circling-terminal", camera=False, **kw)
+    env.reset(seed=0)
+    rng = np.random.default_rng(42)
+    dt, cp = env.physics_dt, env.child_params
+    for _ in range(25):
+        mother = env.truth().mother
+        p, v, r, w = _random_state(rng, mother.platform_position)
+        env.set_child_state(p, v, r, w)
+        env.dynamics.actuator.rotor_speeds = list(rng.uniform(300.0, 900.0, 4))
+        thrust = float(rng.uniform(5.0, 30.0))
+        rates = tuple(rng.uniform(-2.0, 2.0, 3))
+        wind = env.truth().wind
+        model = copy.deepcopy(env.dynamics)
+        pos, quat, vel, angw = env.world.child_state()
+        args = (thrust, rates, None, wind, mother, env.air, env.scenario.platform_size, dt,
+                False)
+        force, torque, *_ = model.control_step(*args)(0, pos, quat, vel, angw)
+        env.world.advance_child(1, env.dynamics.control_step(*args), lambda *a: True)
+        _, _, vel1, angw1 = env.world.child_state()
+        acc_sim = (np.asarray(vel1) - np.asarray(vel)) / dt
+        np.testing.assert_allclose(acc_sim, np.asarray(force) / cp.mass, rtol=1e-9, atol=1e-9)
+        if air == "paper":
+            # the same from the documented equations, with the rate loop's thrust and torque
+            t_b, *tau_b = _wrench(cp, model.actuator.rotor_speeds)
+            _, v_dot, _, w_dot = state_derivative(cp, p, v, r, r.T @ w, t_b, tau_b, wind)
+            np.testing.assert_allclose(acc_sim, v_dot, rtol=1e-9, atol=1e-9)
+            np.testing.assert_allclose(r.T @ np.asarray(torque), tau_b, rtol=1e-9, atol=1e-12)
+            # angular: Euler's equation, integrated by Bullet (with its own gyroscopic
+            # treatment, hence the looser match)
+            alpha_sim = r.T @ (np.asarray(angw1) - np.asarray(angw)) / dt
+            np.testing.assert_allclose(alpha_sim, w_dot, rtol=0.02, atol=0.05)
+
+
+def _wrench(cp, speeds):
+    """Collective thrust and body torque of rotor speeds, from the allocation matrix."""
+    from aerial_recovery_env.quadrotor import allocation_matrix
+
+    f = cp.thrust_coefficient * np.asarray(speeds) ** 2
+    return allocation_matrix(cp) @ f

@@ -90,15 +90,19 @@ def _mix_scalar(a: float, c: float, f_min: float, f_max: float, thrust: float,
     y = tz / (4.0 * c) if c > 0.0 else 0.0  # +y on FL, RR; -y on FR, RL
     f0, f1, f2, f3 = base + p0, base + p1, base + p2, base + p3
     if y != 0.0:
-        # largest share k in [0, 1] of the yaw part that keeps every rotor in bounds
-        k = 1.0
-        for f, s in ((f0, y), (f1, -y), (f2, y), (f3, -y)):
-            if s > 0.0 and f + s > f_max:
-                k = min(k, max(0.0, (f_max - f) / s))
-            elif s < 0.0 and f + s < f_min:
-                k = min(k, max(0.0, (f_min - f) / s))
-        y *= k
-        f0, f1, f2, f3 = f0 + y, f1 - y, f2 + y, f3 - y
+        g0, g1, g2, g3 = f0 + y, f1 - y, f2 + y, f3 - y
+        if (g0 > f_max or g1 > f_max or g2 > f_max or g3 > f_max
+                or g0 < f_min or g1 < f_min or g2 < f_min or g3 < f_min):
+            # largest share k in [0, 1] of the yaw part that keeps every rotor in bounds
+            k = 1.0
+            for f, s in ((f0, y), (f1, -y), (f2, y), (f3, -y)):
+                if s > 0.0 and f + s > f_max:
+                    k = min(k, max(0.0, (f_max - f) / s))
+                elif s < 0.0 and f + s < f_min:
+                    k = min(k, max(0.0, (f_min - f) / s))
+            y *= k
+            g0, g1, g2, g3 = f0 + y, f1 - y, f2 + y, f3 - y
+        f0, f1, f2, f3 = g0, g1, g2, g3
     # rounding can leave a rotor a hair outside its range
     return (f_min if f0 < f_min else f_max if f0 > f_max else f0,
             f_min if f1 < f_min else f_max if f1 > f_max else f1,
@@ -149,9 +153,9 @@ class Quadrotor:
         new rotor speeds are returned.
         """
         if rate_des is not None:
-            kp, ki, lim = self._kp, self._ki, self._ilim
             wx, wy, wz = omega_b
             ex, ey, ez = rate_des[0] - wx, rate_des[1] - wy, rate_des[2] - wz
+            lim = self._ilim
             ix, iy, iz = self._integral
             # the integrator, clamped to +-lim (inline: this runs 500 times a second)
             ix, iy, iz = ix + ex * dt, iy + ey * dt, iz + ez * dt
@@ -160,19 +164,23 @@ class Quadrotor:
             iz = -lim if iz < -lim else lim if iz > lim else iz
             self._integral = [ix, iy, iz]
             jx, jy, jz = self._jx, self._jy, self._jz
+            kpx, kpy, kpz = self._kp
+            kix, kiy, kiz = self._ki
             # gyroscopic term omega x (J omega)
-            tx = jx * (kp[0] * ex + ki[0] * ix) + (jz - jy) * wy * wz
-            ty = jy * (kp[1] * ey + ki[1] * iy) + (jx - jz) * wz * wx
-            tz = jz * (kp[2] * ez + ki[2] * iz) + (jy - jx) * wx * wy
+            tx = jx * (kpx * ex + kix * ix) + (jz - jy) * wy * wz
+            ty = jy * (kpy * ey + kiy * iy) + (jx - jz) * wz * wx
+            tz = jz * (kpz * ez + kiz * iz) + (jy - jx) * wx * wy
             f = _mix_scalar(self._a, self._c, self._f_min, self._f_max, thrust, tx, ty, tz)
             kf, sqrt = self._kf, math.sqrt
-            self.rotor_commands = [sqrt(f[0] / kf), sqrt(f[1] / kf), sqrt(f[2] / kf),
-                                   sqrt(f[3] / kf)]
+            c0, c1, c2, c3 = (sqrt(f[0] / kf), sqrt(f[1] / kf), sqrt(f[2] / kf),
+                              sqrt(f[3] / kf))
+            self.rotor_commands = [c0, c1, c2, c3]
+        else:
+            c0, c1, c2, c3 = self.rotor_commands
         if dt != self._lag_dt:
             self._lag_alpha = 1.0 - math.exp(-dt / self._tau)
             self._lag_dt = dt
         al = self._lag_alpha
-        c0, c1, c2, c3 = self.rotor_commands
         w0, w1, w2, w3 = self.rotor_speeds
         w0 += al * (c0 - w0)
         w1 += al * (c1 - w1)

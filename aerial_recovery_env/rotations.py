@@ -30,7 +30,8 @@ def vee(m: ArrayLike) -> FloatArray:
 
 def quat_to_rot(q: ArrayLike) -> FloatArray:
     """Rotation matrix of a unit quaternion ``(x, y, z, w)``; shape (3, 3)."""
-    return np.array(quat_to_rot_rows(*np.asarray(q, dtype=float))).reshape(3, 3)
+    # Python floats in (the same IEEE arithmetic as NumPy scalars, several times faster)
+    return np.array(quat_to_rot_rows(*np.asarray(q, dtype=float).tolist())).reshape(3, 3)
 
 
 def quat_to_rot_rows(x: float, y: float, z: float, w: float) -> tuple[float, ...]:

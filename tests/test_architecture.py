@@ -16,11 +16,8 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("aerial_recovery_env", "baselines", "agents", "train")
 """In dependency order: each may import only those before it."""
 
-LONG_FILES = {
-    "train/training.py": "the trainer, its callbacks and curriculum share one settings object "
-                         "and one checkpoint layout; split, each half would import the other",
-}
-"""Files allowed over MAX_LINES, and why."""
+LONG_FILES: dict[str, str] = {}
+"""Files allowed over MAX_LINES, and why (none at present)."""
 MAX_LINES = 400
 
 
@@ -85,6 +82,16 @@ def _readme_table(after: str) -> str:
     start = text.index(after)
     block = text[start:].split("\n\n")[1]
     return block.strip()
+
+
+def test_ruff_is_clean():
+    import subprocess
+    import sys
+
+    pytest.importorskip("ruff")
+    out = subprocess.run([sys.executable, "-m", "ruff", "check", str(ROOT)],
+                         capture_output=True, text=True)
+    assert out.returncode == 0, out.stdout[-3000:]
 
 
 def test_readme_observation_tables_are_the_layouts():

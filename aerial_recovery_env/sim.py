@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 import pybullet as pb
@@ -41,16 +40,6 @@ MOTHER_CONTACT_MASS = 1000.0
 
 TAG_LINK = 1
 PLATFORM_LINK = 0
-
-
-@dataclass(frozen=True)
-class Contact:
-    """One contact of the child with something else."""
-
-    other: str
-    """``ground``, ``platform`` or ``airframe``."""
-    position: tuple[float, float, float]
-    """Contact point on the child (m, W)."""
 
 
 class BulletWorld:
@@ -210,19 +199,6 @@ class BulletWorld:
         vel, ang = pb.getBaseVelocity(self.child, physicsClientId=cid)
         return pos, quat, vel, ang
 
-    def child_contacts(self, with_ground: bool, with_mother: bool) -> list[Contact]:
-        """Contacts of the child after the last step (asked only where one is possible)."""
-        out: list[Contact] = []
-        cid = self.cid
-        if with_mother:
-            for c in pb.getContactPoints(self.child, self.mother, physicsClientId=cid):
-                kind = "platform" if c[4] == PLATFORM_LINK else "airframe"
-                out.append(Contact(kind, c[5]))
-        if with_ground:
-            for c in pb.getContactPoints(self.child, self.ground, physicsClientId=cid):
-                out.append(Contact("ground", c[5]))
-        return out
-
     def platform_pose(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Platform frame now, from the simulator: origin (m, W), R_WP, velocity of the
         origin (m/s, W) and angular velocity (rad/s, W). Exact within a control step, where
@@ -260,8 +236,16 @@ class BulletWorld:
                 break
 
     def contact_kinds(self, with_ground: bool, with_mother: bool) -> set[str]:
-        """The kinds of body the child touches (``ground``, ``platform``, ``airframe``)."""
-        return {c.other for c in self.child_contacts(with_ground, with_mother)}
+        """The kinds of body the child touches (``ground``, ``platform``, ``airframe``),
+        asked only where one is possible (on the ground this runs every physics step)."""
+        kinds: set[str] = set()
+        cid = self.cid
+        if with_mother:
+            for c in pb.getContactPoints(self.child, self.mother, physicsClientId=cid):
+                kinds.add("platform" if c[4] == PLATFORM_LINK else "airframe")
+        if with_ground and pb.getContactPoints(self.child, self.ground, physicsClientId=cid):
+            kinds.add("ground")
+        return kinds
 
     # --- capture ---------------------------------------------------------------------------
     def capture(self) -> None:

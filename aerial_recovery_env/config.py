@@ -86,6 +86,7 @@ MOTHER_MODES = ["hover", "circling", "cruise"]
 TURBULENCE_LEVELS = ("none", "light", "moderate", "severe")
 START_MODES = ("ground", "above_platform")
 CAMERA_RENDERERS = ("planar", "tiny", "egl")
+CAPTURE_RULES = ("lenient", "strict")
 
 
 @dataclass(frozen=True)
@@ -140,6 +141,11 @@ class Scenario:
                                "capture tolerance of the CoG height over its resting height")
     touchdown_speed_limit: float = _f(0.5, "m/s", 0.05, 5.0,
                                       "largest relative speed at first contact for a capture")
+    capture_rule: str = _f("lenient", "", choices=CAPTURE_RULES,
+                           doc="lenient: judged at the first contact, CoG height window; "
+                               "strict: the whole airframe inside the rim on the floor, every "
+                               "contact under the speed limit, settled before the magnet "
+                               "holds (see aerial_recovery_env.outcome)")
     max_separation: float = _f(150.0, "m", 5.0, 5000.0,
                                "horizontal distance from the platform beyond which the child "
                                "is out of bounds")

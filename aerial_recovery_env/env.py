@@ -150,7 +150,8 @@ class AerialRecoveryEnv(gym.Env):
         self._rest_height = self.child_params.half_extents[2]
         self.scaling = CtbrScaling(self.child_params.max_thrust, self.child_params.max_body_rate)
         self.hover_action = self.scaling.hover(self.child_params.mass)
-        self.judge = TouchdownJudge(sc, self._rest_height, self.physics_dt)
+        self.judge = TouchdownJudge(sc, self._rest_height, self.physics_dt,
+                                    self.child_params.half_extents)
         self.reward_model = Reward(self._rest_height)
         self._wind = (0.0, 0.0, 0.0)
         self._max_steps = sc.max_episode_steps
@@ -332,6 +333,8 @@ class AerialRecoveryEnv(gym.Env):
                 judge.airborne = True
             if near_mother or near_ground:
                 self._judge_contacts(near_ground, near_mother, vel)
+            elif judge.touching:
+                judge.contact_lost()
             return judge.failed
 
         world.advance_child(sc.substeps, substep, after)
@@ -339,6 +342,8 @@ class AerialRecoveryEnv(gym.Env):
     def _judge_contacts(self, near_ground: bool, near_mother: bool,
                         vel_before: tuple[float, float, float]) -> None:
         kinds = self.world.contact_kinds(near_ground, near_mother)
+        if self.judge.touching and "platform" not in kinds:
+            self.judge.contact_lost()
         if not kinds or not self.judge.contacts(kinds):
             return
         pos, quat, _, _ = self.world.child_state()

@@ -13,6 +13,17 @@ rule is testable on numbers. The rules (design document, section "Outcomes"):
   ``capture_height`` of its resting height and the tilt under :data:`MAX_CAPTURE_TILT`, the
   electromagnet holds the child: ``captured``; in contact for :data:`PLATFORM_CONTACT_TIMEOUT`
   without that, ``crashed_platform``;
+* ``capture_rule="strict"`` (:meth:`TouchdownJudge.platform_contact`): the lenient rules
+  admit a child resting on the 0.08 m rim (its CoG 0.135 m over the floor is inside the
+  0.1 m window) and judge only the first contact's speed. Under the strict rule every
+  contact onset (bounces included) must be under the speed limit (the reported touchdown
+  speed is the fastest of them); a platform contact while the airframe's footprint (the
+  rotor-disc envelope, tilted) crosses the rim's inner edge is a rotor strike on the rim,
+  ``crashed_platform``; the magnet holds once the child's lowest point is within
+  ``capture_height`` of the floor, tilted under :data:`MAX_CAPTURE_TILT`, and it has stayed
+  slower than :data:`SETTLE_SPEED` relative to the platform for :data:`SETTLE_TIME`. A child
+  that keeps thrust on may slide in the airflow of forward flight and not settle: a real
+  autopilot's land detector idles the motors at touchdown;
 * further than ``max_separation`` from the platform horizontally or above ``ceiling``:
   ``out_of_bounds``; ``timeout`` (a truncation) is the environment's.
 """
@@ -41,6 +52,13 @@ its side or upside down."""
 PLATFORM_CONTACT_TIMEOUT = 2.0
 """Seconds in contact with the platform without meeting the capture conditions before the
 touchdown counts as a failed (off-zone) landing."""
+SETTLE_TIME = 0.1
+"""Seconds on the floor, settled, before the strict rule's magnet holds (s)."""
+SETTLE_SPEED = 0.1
+"""Relative speed (m/s) under which a child on the floor counts as settled (strict rule)."""
+RIM_TOUCH_TOLERANCE = 0.002
+"""How far (m) the airframe's footprint may reach past the rim's inner edge (it rests
+against the wall) before the strict rule counts a rotor strike on the rim."""
 GROUND_FLOOR = -1.0
 """CoG height (m) below which the child has numerically passed through the ground."""
 
@@ -48,10 +66,14 @@ GROUND_FLOOR = -1.0
 class TouchdownJudge:
     """The outcome of one episode, decided contact by contact."""
 
-    def __init__(self, scenario: Scenario, rest_height: float, physics_dt: float) -> None:
+    def __init__(self, scenario: Scenario, rest_height: float, physics_dt: float,
+                 half_extents: tuple[float, float, float] | None = None) -> None:
         self.scenario = scenario
         self.rest_height = rest_height
         self.physics_dt = physics_dt
+        self.half_extents = np.asarray(half_extents if half_extents is not None
+                                       else (rest_height, rest_height, rest_height))
+        """The airframe's collision box half sizes (m), for the strict rule's footprint."""
         self.reset(airborne=False)
 
     def reset(self, airborne: bool, scenario: Scenario | None = None) -> None:
@@ -62,6 +84,10 @@ class TouchdownJudge:
         self.landing_error = math.nan
         self.contact_time = 0.0
         self.airborne = airborne
+        self.strict = self.scenario.capture_rule == "strict"
+        self.touching = False
+        """Strict rule: in platform contact at the last judged physics step."""
+        self.settled_time = 0.0
 
     def is_airborne_height(self, z: float) -> bool:
         return z > self.rest_height + AIRBORNE_HEIGHT
@@ -86,6 +112,9 @@ class TouchdownJudge:
                          w_wp: FloatArray) -> None:
         """Judge a platform contact: CoG ``p``, attitude ``r_wb``, velocity before the step,
         and the platform frame's origin, R_WP, velocity and angular velocity (all W)."""
+        if self.strict:
+            self._strict_contact(p, r_wb, vel_before, p_wp, r_wp, v_wp, w_wp)
+            return
         sc = self.scenario
         if math.isnan(self.touchdown_speed):
             v_rel = np.asarray(vel_before) - (v_wp + np.cross(w_wp, p - p_wp))
@@ -103,6 +132,49 @@ class TouchdownJudge:
             self.outcome = "captured"
             self.landing_error = float(math.hypot(rel[0], rel[1]))
             return
+        self.contact_time += self.physics_dt
+        if self.contact_time > PLATFORM_CONTACT_TIMEOUT:
+            self.outcome = "crashed_platform"
+
+    def contact_lost(self) -> None:
+        """No platform contact this physics step (the strict rule's next one is an onset)."""
+        self.touching = False
+        self.settled_time = 0.0
+
+    def _strict_contact(self, p: FloatArray, r_wb: FloatArray, vel_before: FloatArray,
+                        p_wp: FloatArray, r_wp: FloatArray, v_wp: FloatArray,
+                        w_wp: FloatArray) -> None:
+        sc = self.scenario
+        speed = float(np.linalg.norm(np.asarray(vel_before)
+                                     - (v_wp + np.cross(w_wp, p - p_wp))))
+        if not self.touching:  # a contact onset: the first, or a bounce coming back
+            self.touching = True
+            if math.isnan(self.touchdown_speed) or speed > self.touchdown_speed:
+                self.touchdown_speed = speed
+            if speed > sc.touchdown_speed_limit:
+                self.outcome = "hard_landing"
+                return
+        rel = r_wp.T @ (p - p_wp)  # CoG in the platform frame
+        if abs(rel[0]) > sc.capture_radius or abs(rel[1]) > sc.capture_radius:
+            self.outcome = "crashed_platform"
+            return
+        r_pb = r_wp.T @ r_wb
+        extent = np.abs(r_pb) @ self.half_extents  # the tilted box's half sizes along P
+        reach = 0.5 * sc.platform_size + RIM_TOUCH_TOLERANCE
+        if abs(rel[0]) + extent[0] > reach or abs(rel[1]) + extent[1] > reach:
+            # the rotor-disc envelope crosses the rim's inner edge: a rotor strikes the rim
+            self.outcome = "crashed_platform"
+            return
+        on_floor = rel[2] - extent[2] <= sc.capture_height
+        tilt = math.acos(max(-1.0, min(1.0, float(r_pb[2, 2]))))
+        if on_floor and tilt <= MAX_CAPTURE_TILT and speed <= SETTLE_SPEED:
+            self.settled_time += self.physics_dt
+            if self.settled_time >= SETTLE_TIME - 1e-12:
+                self.outcome = "captured"
+                self.landing_error = float(math.hypot(rel[0], rel[1]))
+                return
+        else:
+            self.settled_time = 0.0
         self.contact_time += self.physics_dt
         if self.contact_time > PLATFORM_CONTACT_TIMEOUT:
             self.outcome = "crashed_platform"

@@ -11,10 +11,11 @@ from aerial_recovery_env.quadrotor import steady_flight_attitude
 from aerial_recovery_env.sim import PLATFORM_LINK
 
 
-def _drop(env, offset_p, vz, seed=1, steps=300, fraction=0.8):
+def _drop(env, offset_p, vz, seed=1, steps=300, fraction=0.8, idle_on_contact=False):
     """Set the child just above the platform at ``offset_p`` (platform frame, m) moving
     down at ``vz`` (m/s) relative to it, in the attitude of steady flight at the platform's
-    velocity, with ``fraction`` of that flight's thrust; run to the end."""
+    velocity, with ``fraction`` of that flight's thrust; run to the end. With
+    ``idle_on_contact`` the thrust goes to zero once it has touched (a land detector)."""
     env.reset(seed=seed)
     ms = env.truth().mother
     r = ms.rotation
@@ -26,9 +27,11 @@ def _drop(env, offset_p, vz, seed=1, steps=300, fraction=0.8):
     p = ms.platform_position + r @ (np.asarray(offset_p, dtype=float) + [0, 0, clearance])
     env.set_child_state(p, ms.point_velocity(p) + r[:, 2] * vz, r_child)
     a = hover_thrust_action(env, fraction * thrust / (env.child_params.mass * 9.81))
+    idle = hover_thrust_action(env, 0.0)
     info = {}
     for _ in range(steps):
-        _, _, term, trunc, info = env.step(a)
+        touched = idle_on_contact and not np.isnan(env.truth().touchdown_speed)
+        _, _, term, trunc, info = env.step(idle if touched else a)
         if term or trunc:
             break
     return info
@@ -94,3 +97,27 @@ def test_hitting_the_airframe_is_a_crash(make_env):
         if term:
             break
     assert info["outcome"] in ("crashed_mother", "crashed_platform")
+
+
+@pytest.mark.parametrize("x", [0.85, 0.92, 0.98])
+def test_rim_drops_are_captured_by_the_lenient_rule_only(make_env, x):
+    """Dropped level and slowly with the CoG at platform x = 0.85-0.98 m, the 0.4 m airframe
+    comes to rest on the 0.08 m rim: inside the lenient rule's 0.1 m height window, so it
+    counts as captured there; under the strict rule its rotors strike the rim."""
+    lenient = _drop(make_env(scenario="hover"), (x, 0.0, 0.1), -0.1, steps=400)
+    assert lenient["outcome"] == "captured"
+    strict = _drop(make_env(scenario="hover", capture_rule="strict"), (x, 0.0, 0.1), -0.1,
+                   steps=400)
+    assert strict["outcome"] == "crashed_platform", strict["outcome"]
+
+
+@pytest.mark.parametrize("scenario", ["hover", "circling"])
+def test_gentle_central_landing_is_captured_by_the_strict_rule(make_env, scenario):
+    """Set down 2 cm over the floor; the motors idle after the first contact (as a land
+    detector sets them), so the child stops on the platform and settles."""
+    env = make_env(scenario=scenario, capture_rule="strict")
+    info = _drop(env, (0.2, -0.1, 0.02), -0.2, idle_on_contact=True)
+    assert info["outcome"] == "captured", info["outcome"]
+    assert info["touchdown_speed_mps"] < 0.5 and env.world.captured
+    tol = 0.03 if scenario == "hover" else 0.12
+    assert info["landing_error_m"] == pytest.approx(np.hypot(0.2, 0.1), abs=tol)

@@ -119,3 +119,46 @@ def test_end_terms():
     assert cap["capture"] == pytest.approx(REWARD_WEIGHTS["capture"] * 0.75)
     bad = rw.terms(P_WP, Z, EYE, Z, m, a, a.astype(np.float32), "hard_landing", math.nan)
     assert bad["failure"] == REWARD_WEIGHTS["failure"] and bad["capture"] == 0.0
+
+
+def test_strict_rule_judges_every_contact_of_a_bounce_and_waits_to_settle():
+    strict = make_scenario("hover", capture_rule="strict")
+    half = (0.2, 0.2, 0.05)
+
+    def judge() -> TouchdownJudge:
+        j = TouchdownJudge(strict, REST, DT, half)
+        j.reset(airborne=True)
+        return j
+
+    # a bounce: the first contact gentle, the second too hard -> hard landing
+    j = judge()
+    _land(j, (0.0, 0.0, REST), (0.0, 0.0, -0.3))
+    assert j.outcome is None
+    j.contact_lost()
+    _land(j, (0.0, 0.0, REST), (0.0, 0.0, -0.6))
+    assert j.outcome == "hard_landing" and j.touchdown_speed == pytest.approx(0.6)
+    # the lenient rule judged the first contact only
+    lenient = _judge()
+    _land(lenient, (0.0, 0.0, REST), (0.0, 0.0, -0.3))
+    assert lenient.outcome == "captured"
+    # settled on the floor: captured after SETTLE_TIME of slow contact, not at the touch
+    from aerial_recovery_env.outcome import SETTLE_TIME
+
+    j = judge()
+    _land(j, (0.1, 0.0, REST), (0.0, 0.0, -0.3))
+    assert j.outcome is None
+    steps = 0
+    while j.outcome is None and steps < 1000:
+        _land(j, (0.1, 0.0, REST), (0.0, 0.0, -0.01))
+        steps += 1
+    assert j.outcome == "captured" and steps * DT == pytest.approx(SETTLE_TIME, abs=DT)
+    assert j.landing_error == pytest.approx(0.1)
+    # on the rim: the footprint crosses the rim's inner edge -> a rotor strike
+    j = judge()
+    _land(j, (0.9, 0.0, REST + 0.08), (0.0, 0.0, -0.1))
+    assert j.outcome == "crashed_platform"
+    # against the rim wall, on the floor, is still on the floor
+    j = judge()
+    for _ in range(100):
+        _land(j, (0.8, 0.0, REST), (0.0, 0.0, 0.0))
+    assert j.outcome == "captured"

@@ -208,6 +208,10 @@ class Scenario:
     camera_exposure_time: float = _f(0.004, "s", 0.0, 0.05,
                                      "exposure; motion blur = image motion during it")
     camera_dropout: float = _f(0.0, "", 0.0, 1.0, "probability that a frame is lost")
+    vision_latency: float = _f(0.0, "s", 0.0, 0.5,
+                               "time from a frame's exposure until its tag fix is available "
+                               "(detection and pose on the onboard computer); the fix keeps "
+                               "the exposure's time stamp. 0 = instant (the ideal loop)")
     camera_exposure_variation: float = _f(0.0, "", 0.0, 1.0,
                                           "std of log exposure (auto-exposure wander, 2 s "
                                           "correlated): scales brightness and blur")

@@ -112,6 +112,26 @@ def test_delayed_radio_message_is_fused_at_its_age():
     np.testing.assert_allclose(kf.position, v * 10.0, atol=0.02)
 
 
+def test_delayed_tag_fix_is_fused_at_its_age():
+    """A platform at 10 m/s seen through a camera whose fixes arrive 50 ms after their
+    exposure (``vision_latency``): fused at their age, the estimate has no lag; fused as if
+    fresh, it lags by about the 0.5 m the platform flies in 50 ms."""
+    v = np.array([10.0, 0.0, 0.0])
+    ends = {}
+    for honest in (True, False):
+        kf = PlatformKalmanFilter(KalmanConfig())
+        for k in range(1000):
+            t = (k + 1) * 0.01
+            kf.predict(0.01)
+            if k % 5 == 0:
+                kf.update_radio(v * (t - 0.1) + 0.3, v, 0.1)  # an offset GPS
+            if k % 3 == 0:
+                kf.update_vision(v * (t - 0.05), 0.05 if honest else 0.0, 2.0)
+        ends[honest] = kf.position
+    np.testing.assert_allclose(ends[True], v * 10.0, atol=0.02)
+    assert v[0] * 10.0 - ends[False][0] > 0.3
+
+
 def test_prediction_is_the_papers_equations():
     p, v, a, j = np.array([1.0, 2, 3]), np.array([4.0, -1, 0]), np.array([0.5, 0, -1]), \
         np.array([0.1, 0.2, 0.3])

@@ -158,3 +158,27 @@ def test_check_env_passes_for_vision_observations(scenario, action):
         warnings.simplefilter("error")
         sb3_env_checker.check_env(env, warn=True)
     env.close()
+
+
+def test_vision_latency_delays_each_fix_exactly_and_keeps_its_exposure_stamp(make_env):
+    """With 50 ms of processing a fix appears 5 control steps after its exposure, with the
+    same content and an age of 50 ms then; the flight is the same (fixed actions)."""
+    runs = {}
+    for latency in (0.0, 0.05):
+        env = make_env(scenario="hover-terminal", vision_latency=latency)
+        obs, _ = env.reset(seed=3)
+        decoded = [env.layout.decode(obs)]
+        for _ in range(30):
+            obs = env.step(env.hover_action)[0]
+            decoded.append(env.layout.decode(obs))
+        runs[latency] = decoded
+    first = {lat: next(k for k, d in enumerate(r) if d["tag_level"][0] > 0)
+             for lat, r in runs.items()}
+    assert first[0.05] == first[0.0] + 5
+    now, late = runs[0.0][first[0.0]], runs[0.05][first[0.05]]
+    np.testing.assert_array_equal(late["tag_position"], now["tag_position"])
+    assert late["tag_age"][0] == pytest.approx(now["tag_age"][0] + 0.05, abs=1e-6)
+    # every later fix too: the delayed stream is the instant one shifted by 5 steps
+    for k in range(first[0.0], 25):
+        np.testing.assert_array_equal(runs[0.05][k + 5]["tag_position"],
+                                      runs[0.0][k]["tag_position"])

@@ -4,12 +4,17 @@ At ``camera_rate_hz`` it renders the true scene from the camera's pose (PyBullet
 through the world, or the planar renderer), degrades the frame (noise, motion blur from the
 body rates over the exposure, auto-exposure wander), runs the detector and holds the newest
 tag fix: the platform centre relative to the CoG in the body frame, stamped with the frame's
-time. Dropped frames (``camera_dropout``) decode nothing. In ``vision`` mode it also keeps the
-frame, downsampled to ``image_size``, for the image observation.
+time. Dropped frames (``camera_dropout``) decode nothing. A frame's result (its fix, or that
+it found none) becomes available ``vision_latency`` after its exposure, the time the onboard
+computer takes to detect and solve the pose; the fix keeps the exposure's stamp, so its age in
+the observation includes that latency and a filter can fuse it at its true age. In ``vision``
+mode it also keeps the frame, downsampled to ``image_size``, for the image observation (at
+once: the raw frame needs no processing).
 """
 
 from __future__ import annotations
 
+import collections
 import math
 from typing import Any
 
@@ -91,6 +96,8 @@ class CameraSensor(Sensor):
         self._next_frame = 0.0
         self._log_exposure = 0.0
         self.exposure_gain = 1.0
+        self._pending: collections.deque[tuple[float, bool, TagFix | None]] = \
+            collections.deque()
 
     # ------------------------------------------------------------------------------------
     def render_camera(self) -> NDArray[np.uint8]:
@@ -125,9 +132,19 @@ class CameraSensor(Sensor):
         return gray, self.detector.detect(gray)
 
     def sense(self, truth: Truth) -> None:
-        """Take a frame if one is due: render, degrade, detect, and hold the newest fix."""
+        """Take a frame if one is due (render, degrade, detect) and deliver the results
+        whose processing has finished."""
         self.truth = truth
         self.t = truth.time
+        self._expose()
+        pending = self._pending
+        while pending and pending[0][0] <= self.t + 1e-9:
+            _, seen, fix = pending.popleft()
+            self.tag_seen_last_frame = seen
+            if fix is not None:
+                self.tag_fix = fix
+
+    def _expose(self) -> None:
         sc = self.scenario
         if not sc.camera or self.t + 1e-9 < self._next_frame:
             return
@@ -139,16 +156,16 @@ class CameraSensor(Sensor):
             self._log_exposure = a * self._log_exposure + sc.camera_exposure_variation * \
                 math.sqrt(1.0 - a * a) * float(rng.standard_normal())
             self.exposure_gain = math.exp(self._log_exposure)
+        due = self.t + sc.vision_latency
         if sc.camera_dropout > 0.0 and rng.random() < sc.camera_dropout:
-            self.tag_seen_last_frame = False
+            self._pending.append((due, False, None))
             return
         gray, detections = self.grab_frame(rng)
         self.last_gray = gray
         self.frames += 1
         best = TagDetector.best(detections)
-        self.tag_seen_last_frame = best is not None
-        if best is not None:
-            self.tag_fix = TagFix(self.t, best.level, best.position_b)
+        fix = None if best is None else TagFix(self.t, best.level, best.position_b)
+        self._pending.append((due, best is not None, fix))
         if self.keep_image:
             n = sc.image_size
             small = cv2.resize(gray, (n, n), interpolation=cv2.INTER_AREA)

@@ -8,6 +8,8 @@ command and the learning adapter encode with it.
 
 from __future__ import annotations
 
+import collections
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -48,3 +50,37 @@ class CtbrScaling:
 def rotor_speed_commands(a: Sequence[float], max_rotor_speed: float) -> tuple[float, ...]:
     """Rotor-speed commands (rad/s) of a clipped ``motors`` action."""
     return tuple(0.5 * (x + 1.0) * max_rotor_speed for x in a)
+
+
+class CommandLink:
+    """The offboard setpoint link: each action reaches the autopilot ``latency`` plus a
+    half-normal ``jitter`` after it was sent, in order (a late one holds back those behind
+    it); the autopilot acts on the newest that has arrived and holds it until the next.
+
+    With neither latency nor jitter the environment bypasses it (the action acts at once).
+    """
+
+    def __init__(self, latency: float, jitter: float, rng: np.random.Generator | None,
+                 initial: list[float]) -> None:
+        self.latency, self.jitter, self.rng = latency, jitter, rng
+        self.active = list(initial)
+        """The command the autopilot acts on now."""
+        self._queue: collections.deque[tuple[float, list[float]]] = collections.deque()
+        self._last_arrival = -math.inf
+
+    def send(self, t: float, command: list[float]) -> float:
+        """Send ``command`` at time ``t``; returns when it arrives."""
+        arrival = t + self.latency
+        if self.jitter > 0.0:
+            arrival += abs(float(self.rng.normal(0.0, self.jitter)))
+        arrival = max(arrival, self._last_arrival)
+        self._last_arrival = arrival
+        self._queue.append((arrival, list(command)))
+        return arrival
+
+    def at(self, t: float) -> list[float]:
+        """The command acted on at time ``t`` (delivering every one arrived by then)."""
+        q = self._queue
+        while q and q[0][0] <= t + 1e-9:
+            self.active = q.popleft()[1]
+        return self.active

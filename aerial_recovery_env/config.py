@@ -180,6 +180,13 @@ class Scenario:
     nav_velocity_noise: float = _f(0.05, "m/s", 0.0, 2.0, "std of the velocity error")
     nav_attitude_noise: float = _f(0.0087, "rad", 0.0, 0.2, "std of the attitude error (0.5 deg)")
     nav_rate_noise: float = _f(0.01, "rad/s", 0.0, 1.0, "std of the gyro error")
+    # --- the onboard computer to the autopilot ---
+    command_latency: float = _f(0.0, "s", 0.0, 0.5,
+                                "time from an action to the autopilot acting on it (the "
+                                "offboard setpoint link); 0 = the ideal loop")
+    command_jitter: float = _f(0.0, "s", 0.0, 0.5,
+                               "std of an extra, half-normal delay of each command (delivery "
+                               "stays in order)")
     # --- radio link from the mother ---
     radio_rate_hz: float = _f(20.0, "Hz", 1.0, 200.0, "message rate")
     radio_latency: float = _f(0.05, "s", 0.0, 1.0, "age of a message when it arrives")

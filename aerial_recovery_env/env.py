@@ -16,7 +16,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-from .actions import CtbrScaling, rotor_speed_commands
+from .actions import CommandLink, CtbrScaling, rotor_speed_commands
 from .config import QuadrotorParams, Scenario, make_scenario, validate
 from .mother import MotherTrajectory
 from .observation import PRIVILEGED_LAYOUT, ObsLayout, privileged_values
@@ -33,7 +33,8 @@ from .wind import AirModel
 
 OBSERVATION_MODES = ("state", "vision", "privileged")
 ACTION_MODES = ("ctbr", "motors")
-STREAMS = ("mother", "navigation", "radio", "start", "camera", "wind", "randomization")
+STREAMS = ("mother", "navigation", "radio", "start", "camera", "wind", "randomization",
+           "command")
 """The episode's named random streams, drawn in this order from the reset seed (a sensor
 registered later with a new stream name gets one appended, leaving these alone)."""
 
@@ -194,6 +195,10 @@ class AerialRecoveryEnv(gym.Env):
         self.prev_action = (self.hover_action.copy() if self.action_mode == "ctbr"
                             and sc.start_mode == "above_platform"
                             else np.full(4, -1.0, dtype=np.float32))
+        # the autopilot holds the start action until the first command arrives
+        self.link = (CommandLink(sc.command_latency, sc.command_jitter, rngs["command"],
+                                 self.prev_action.astype(np.float64).tolist())
+                     if sc.command_latency > 0.0 or sc.command_jitter > 0.0 else None)
         self._started = True
         self._read_truth()
         self.reward_model.reset(sc, self._p, self.ms)
@@ -277,12 +282,10 @@ class AerialRecoveryEnv(gym.Env):
         a = np.array(al)
         self._wind = tuple(self.air.step().tolist())
         if not self.judge.failed:  # a failed episode is over; keep the world frozen
-            if self.action_mode == "ctbr":
-                thrust, rates = self.scaling.decode(al)
-                self._advance(thrust, rates, None)
+            if self.link is None:
+                self._advance(al)
             else:
-                self._advance(0.0, None,
-                              rotor_speed_commands(al, self.child_params.max_rotor_speed))
+                self._advance_delayed(al)
         self.t = (self.steps + 1) * self.control_dt
         self.steps += 1
         self.ms = self.mother.state(self.t)
@@ -311,14 +314,39 @@ class AerialRecoveryEnv(gym.Env):
                         touchdown_speed_mps=judge.touchdown_speed)
         return self._observation(), reward, terminated, truncated, info
 
-    def _advance(self, thrust: float, rates: tuple[float, float, float] | None,
-                 rotor_cmd: tuple[float, ...] | None) -> None:
-        """Run the physics for one control step: the dynamics' wrench, integrated by the
-        world, with the contact rules after each physics step."""
+    def _advance_delayed(self, al: list[float]) -> None:
+        """The control step through the command link: flown in pieces, each under the
+        command the autopilot holds from its first physics step on."""
+        link, dt, n = self.link, self.physics_dt, self.scenario.substeps
+        link.send(self.t, al)
+        captured = self.world.captured  # as at the step's start, like the undelayed path
+        pieces: list[tuple[int, list[float]]] = []
+        for k in range(n):
+            cmd = link.at(self.t + k * dt)
+            if not pieces or cmd is not pieces[-1][1]:
+                pieces.append((k, cmd))
+        ends = [k for k, _ in pieces[1:]] + [n]
+        for (k0, cmd), k1 in zip(pieces, ends):
+            if self.judge.failed:
+                break
+            self._advance(cmd, k0, k1 - k0, captured)
+
+    def _advance(self, al: list[float], first: int = 0, count: int | None = None,
+                 captured: bool | None = None) -> None:
+        """Run the physics under the clipped action ``al``: the dynamics' wrench, integrated
+        by the world, with the contact rules after each physics step (the whole control
+        step, or ``count`` physics steps of it from step ``first``)."""
         sc, world, judge = self.scenario, self.world, self.judge
+        if self.action_mode == "ctbr":
+            thrust, rates = self.scaling.decode(al)
+            rotor_cmd = None
+        else:
+            thrust, rates = 0.0, None
+            rotor_cmd = rotor_speed_commands(al, self.child_params.max_rotor_speed)
         substep = self.dynamics.control_step(thrust, rates, rotor_cmd, self._wind, self.ms,
                                              self.air, sc.platform_size, self.physics_dt,
-                                             world.captured)
+                                             world.captured if captured is None else captured,
+                                             first)
         near_dist = sc.platform_size + 1.0
         near_height = self._rest_height + 0.4
         ground_height = self._rest_height + 0.4
@@ -337,7 +365,7 @@ class AerialRecoveryEnv(gym.Env):
                 judge.contact_lost()
             return judge.failed
 
-        world.advance_child(sc.substeps, substep, after)
+        world.advance_child(sc.substeps if count is None else count, substep, after)
 
     def _judge_contacts(self, near_ground: bool, near_mother: bool,
                         vel_before: tuple[float, float, float]) -> None:

@@ -228,7 +228,7 @@ class ChildDynamics:
     def control_step(self, thrust: float, rates: tuple[float, float, float] | None,
                      rotor_cmd: tuple[float, ...] | None, wind: tuple[float, float, float],
                      mother: Any, air: Any, platform_size: float, dt: float,
-                     captured: bool) -> Callable[..., tuple | None]:
+                     captured: bool, first_substep: int = 0) -> Callable[..., tuple | None]:
         """Set up one control step and return its physics-step function.
 
         ``thrust`` (N) and ``rates`` (rad/s) for the rate loop, or ``rotor_cmd`` (rad/s) for
@@ -239,7 +239,8 @@ class ChildDynamics:
         and angular velocity in W), runs the rate loop and motors for ``dt`` and returns
         ``(force_w, torque_w, rx, ry, h_over)``: the wrench to apply and the CoG relative to
         the platform centre (W x, y; height along her normal). While ``captured`` the motors
-        still run but it returns None: nothing is applied.
+        still run but it returns None: nothing is applied. ``first_substep`` offsets ``k``
+        when a control step is flown in pieces (a command arriving within it).
         """
         m = self.params.mass
         drag_force = (m * self.params.rotor_drag[0], m * self.params.rotor_drag[1],
@@ -268,7 +269,7 @@ class ChildDynamics:
                 return None
             # the child relative to the platform centre (coasting over the control step),
             # for the air near the platform and for the contact checks
-            tk = k * dt
+            tk = (k + first_substep) * dt
             rx = pos[0] - pp[0] - vp[0] * tk
             ry = pos[1] - pp[1] - vp[1] * tk
             rz = pos[2] - pp[2] - vp[2] * tk

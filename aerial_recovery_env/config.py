@@ -187,6 +187,16 @@ class Scenario:
     command_jitter: float = _f(0.0, "s", 0.0, 0.5,
                                "std of an extra, half-normal delay of each command (delivery "
                                "stays in order)")
+    # --- the autopilot's gyro (what its rate loop reads) ---
+    gyro_noise_density: float = _f(0.0, "rad/s/sqrt(Hz)", 0.0, 0.1,
+                                   "white rate noise of the rate loop's gyro; 0 = the true rate")
+    gyro_bias: float = _f(0.0, "rad/s", 0.0, 0.5,
+                          "std of each axis' gyro bias at the start of an episode")
+    gyro_bias_walk: float = _f(0.0, "rad/s/sqrt(s)", 0.0, 0.1,
+                               "random walk of the gyro bias")
+    gyro_cutoff: float = _f(0.0, "Hz", 0.0, 500.0,
+                            "first-order low-pass of the rate loop's gyro (PX4 "
+                            "IMU_GYRO_CUTOFF); 0 = unfiltered")
     # --- radio link from the mother ---
     radio_rate_hz: float = _f(20.0, "Hz", 1.0, 200.0, "message rate")
     radio_latency: float = _f(0.05, "s", 0.0, 1.0, "age of a message when it arrives")

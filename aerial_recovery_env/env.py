@@ -21,7 +21,7 @@ from .config import QuadrotorParams, Scenario, make_scenario, validate
 from .mother import MotherTrajectory
 from .observation import PRIVILEGED_LAYOUT, ObsLayout, privileged_values
 from .outcome import AIRBORNE_HEIGHT, OUTCOMES, TouchdownJudge
-from .quadrotor import ChildDynamics, steady_flight_attitude
+from .quadrotor import ChildDynamics, RateGyro, steady_flight_attitude
 from .randomization import randomize
 from .reward import Reward
 from .rotations import quat_to_rot, rot_to_quat
@@ -34,7 +34,7 @@ from .wind import AirModel
 OBSERVATION_MODES = ("state", "vision", "privileged")
 ACTION_MODES = ("ctbr", "motors")
 STREAMS = ("mother", "navigation", "radio", "start", "camera", "wind", "randomization",
-           "command")
+           "command", "gyro")
 """The episode's named random streams, drawn in this order from the reset seed (a sensor
 registered later with a new stream name gets one appended, leaving these alone)."""
 
@@ -195,6 +195,11 @@ class AerialRecoveryEnv(gym.Env):
         self.prev_action = (self.hover_action.copy() if self.action_mode == "ctbr"
                             and sc.start_mode == "above_platform"
                             else np.full(4, -1.0, dtype=np.float32))
+        self.dynamics.gyro = (
+            RateGyro(sc.gyro_noise_density, sc.gyro_bias, sc.gyro_bias_walk, sc.gyro_cutoff,
+                     self.physics_dt, rngs["gyro"])
+            if sc.gyro_noise_density > 0.0 or sc.gyro_bias > 0.0 or sc.gyro_bias_walk > 0.0
+            or sc.gyro_cutoff > 0.0 else None)
         # the autopilot holds the start action until the first command arrives
         self.link = (CommandLink(sc.command_latency, sc.command_jitter, rngs["command"],
                                  self.prev_action.astype(np.float64).tolist())
@@ -337,6 +342,8 @@ class AerialRecoveryEnv(gym.Env):
         by the world, with the contact rules after each physics step (the whole control
         step, or ``count`` physics steps of it from step ``first``)."""
         sc, world, judge = self.scenario, self.world, self.judge
+        if self.dynamics.gyro is not None:
+            self.dynamics.gyro.draw(sc.substeps if count is None else count)
         if self.action_mode == "ctbr":
             thrust, rates = self.scaling.decode(al)
             rotor_cmd = None

@@ -202,6 +202,51 @@ class Quadrotor:
         self.rotor_commands = [min(max(float(s), lo), hi) for s in speeds]
 
 
+class RateGyro:
+    """What the autopilot's rate loop reads instead of the true body rate: the true rate plus
+    a bias (a random walk from a random start) plus white noise, through a first-order
+    low-pass at ``cutoff`` Hz (exact discretisation), once per physics step of ``dt``.
+
+    White noise of density ``noise_density`` sampled at 1/dt has the per-sample std
+    ``noise_density / sqrt(dt)``; the bias walks by ``bias_walk sqrt(dt)`` per step. The
+    noise for a control step is drawn in one block (:meth:`draw`).
+    """
+
+    def __init__(self, noise_density: float, bias: float, bias_walk: float, cutoff: float,
+                 dt: float, rng: np.random.Generator) -> None:
+        self.rng = rng
+        self.sigma = noise_density / math.sqrt(dt)
+        self.walk = bias_walk * math.sqrt(dt)
+        self.bias = (bias * rng.standard_normal(3)).tolist()
+        self.alpha = 1.0 - math.exp(-2.0 * math.pi * cutoff * dt) if cutoff > 0.0 else 1.0
+        self.filtered: list[float] | None = None
+        self._block: list[list[float]] = []
+
+    def draw(self, substeps: int) -> None:
+        """The noise (and bias steps) of the next ``substeps`` physics steps."""
+        self._block = self.rng.standard_normal((substeps, 6)).tolist()
+
+    def measure(self, k: int, omega_b: tuple[float, float, float]) -> tuple[float, float, float]:
+        """The reading at physics step ``k`` of the block, true body rate ``omega_b``."""
+        n = self._block[k]
+        b, s, w = self.bias, self.sigma, self.walk
+        b[0] += w * n[3]
+        b[1] += w * n[4]
+        b[2] += w * n[5]
+        raw = (omega_b[0] + b[0] + s * n[0], omega_b[1] + b[1] + s * n[1],
+               omega_b[2] + b[2] + s * n[2])
+        f = self.filtered
+        if f is None:
+            self.filtered = list(raw)
+        else:
+            a = self.alpha
+            f[0] += a * (raw[0] - f[0])
+            f[1] += a * (raw[1] - f[1])
+            f[2] += a * (raw[2] - f[2])
+        y = self.filtered
+        return (y[0], y[1], y[2])
+
+
 class ChildDynamics:
     """The child's force and torque model for the physics loop.
 
@@ -215,6 +260,8 @@ class ChildDynamics:
     def __init__(self, params: QuadrotorParams) -> None:
         self.params = params
         self.actuator = Quadrotor(params)
+        self.gyro: RateGyro | None = None
+        """The rate loop's gyro model (None: it reads the true body rate)."""
 
     def set_params(self, params: QuadrotorParams) -> None:
         """A new vehicle (domain randomisation): fresh motors and rate loop."""
@@ -254,6 +301,7 @@ class ChildDynamics:
         quad = self.actuator
         if rotor_cmd is not None:
             quad.command_rotor_speeds(rotor_cmd)
+        gyro = self.gyro if rates is not None else None
 
         def substep(k: int, pos: tuple, quat: tuple, vel: tuple, angw: tuple) -> tuple | None:
             r = quat_to_rot_rows(*quat)
@@ -262,6 +310,8 @@ class ChildDynamics:
                 wb = (r00 * angw[0] + r10 * angw[1] + r20 * angw[2],
                       r01 * angw[0] + r11 * angw[1] + r21 * angw[2],
                       r02 * angw[0] + r12 * angw[1] + r22 * angw[2])
+                if gyro is not None:
+                    wb = gyro.measure(k, wb)
             else:
                 wb = angw
             tz_b, tqx, tqy, tqz = quad.actuate(thrust, rates, wb, dt)

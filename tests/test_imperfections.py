@@ -57,3 +57,42 @@ def test_command_jitter_is_half_normal_and_in_order():
     link.send(0.0, [0.5] * 4)
     assert link.at(0.029) == [-1.0] * 4 and link.at(0.03) == [0.5] * 4
     assert link.at(1.0) == [0.5] * 4
+
+
+def test_gyro_noise_bias_walk_and_low_pass_statistics():
+    from aerial_recovery_env.quadrotor import RateGyro
+
+    dt = 0.002
+    g = RateGyro(0.003, 0.0, 0.0, 0.0, dt, np.random.default_rng(1))
+    g.draw(20000)
+    x = np.array([g.measure(k, (0.5, 0.0, -0.2)) for k in range(20000)])
+    np.testing.assert_allclose(x.mean(axis=0), [0.5, 0.0, -0.2], atol=0.003)
+    np.testing.assert_allclose(x.std(axis=0), 0.003 / math.sqrt(dt), rtol=0.03)
+    # the bias walks: its spread after T seconds is walk sqrt(T)
+    ends = []
+    for seed in range(400):
+        g = RateGyro(0.0, 0.0, 0.01, 0.0, dt, np.random.default_rng(seed))
+        g.draw(500)
+        for k in range(500):
+            g.measure(k, (0.0, 0.0, 0.0))
+        ends.append(g.bias[0])
+    assert np.std(ends) == pytest.approx(0.01 * math.sqrt(1.0), rel=0.1)
+    # the low-pass: a rate step reaches 1 - 1/e after 1 / (2 pi fc)
+    g = RateGyro(0.0, 0.0, 0.0, 30.0, dt, np.random.default_rng(0))
+    g.draw(200)
+    g.measure(0, (0.0, 0.0, 0.0))
+    y = [g.measure(k, (1.0, 0.0, 0.0))[0] for k in range(1, 200)]
+    t63 = (np.argmax(np.array(y) >= 1.0 - math.exp(-1.0)) + 1) * dt
+    assert t63 == pytest.approx(1.0 / (2.0 * math.pi * 30.0), abs=dt)
+
+
+def test_the_rate_loop_flies_its_gyro_bias(make_env):
+    """With a biased gyro and zero rate commands the loop holds the measured rate at zero, so
+    the child turns at minus the bias."""
+    env = make_env(scenario="hover-terminal", camera=False, gyro_bias=0.05)
+    env.reset(seed=2)
+    bias = np.array(env.dynamics.gyro.bias)
+    assert np.all(np.abs(bias) > 0.0)
+    for _ in range(800):  # the yaw loop's slow pole (Kp 8, Ki 4) takes seconds
+        env.step(env.hover_action)
+    np.testing.assert_allclose(env.truth().body_rate, -bias, atol=5e-4)

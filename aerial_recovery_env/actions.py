@@ -11,6 +11,7 @@ from __future__ import annotations
 import collections
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -68,6 +69,13 @@ class CommandLink:
         self._queue: collections.deque[tuple[float, list[float]]] = collections.deque()
         self._last_arrival = -math.inf
 
+    @classmethod
+    def of(cls, sc: Any, rng: np.random.Generator, initial: list[float]) -> CommandLink | None:
+        """The scenario's link (None when it has neither latency nor jitter)."""
+        if sc.command_latency > 0.0 or sc.command_jitter > 0.0:
+            return cls(sc.command_latency, sc.command_jitter, rng, initial)
+        return None
+
     def send(self, t: float, command: list[float]) -> float:
         """Send ``command`` at time ``t``; returns when it arrives."""
         arrival = t + self.latency
@@ -84,3 +92,15 @@ class CommandLink:
         while q and q[0][0] <= t + 1e-9:
             self.active = q.popleft()[1]
         return self.active
+
+    def pieces(self, t: float, dt: float, n: int) -> list[tuple[int, int, list[float]]]:
+        """The ``n`` physics steps of ``dt`` from ``t`` as ``(first, count, command)`` runs,
+        each under the command the autopilot holds from its first step on."""
+        runs: list[tuple[int, int, list[float]]] = []
+        for k in range(n):
+            cmd = self.at(t + k * dt)
+            if runs and cmd is runs[-1][2]:
+                runs[-1] = (runs[-1][0], runs[-1][1] + 1, cmd)
+            else:
+                runs.append((k, 1, cmd))
+        return runs

@@ -187,6 +187,16 @@ class Scenario:
     command_jitter: float = _f(0.0, "s", 0.0, 0.5,
                                "std of an extra, half-normal delay of each command (delivery "
                                "stays in order)")
+    # --- the vehicle flown against the nominal one (see aerial_recovery_env.plant) ---
+    plant_mass_spread: float = _f(0.0, "", 0.0, 0.3,
+                                  "relative std of the mass (inertia scaled with it); "
+                                  "0 = the nominal vehicle")
+    plant_drag_spread: float = _f(0.0, "", 0.0, 0.3,
+                                  "relative std of each rotor-drag coefficient")
+    plant_motor_spread: float = _f(0.0, "", 0.0, 0.3,
+                                   "relative std of the motor time constant")
+    plant_thrust_spread: float = _f(0.0, "", 0.0, 0.3,
+                                    "relative std of each rotor's thrust coefficient")
     # --- the autopilot's gyro (what its rate loop reads) ---
     gyro_noise_density: float = _f(0.0, "rad/s/sqrt(Hz)", 0.0, 0.1,
                                    "white rate noise of the rate loop's gyro; 0 = the true rate")

@@ -21,20 +21,21 @@ from .config import QuadrotorParams, Scenario, make_scenario, validate
 from .mother import MotherTrajectory
 from .observation import PRIVILEGED_LAYOUT, ObsLayout, privileged_values
 from .outcome import AIRBORNE_HEIGHT, OUTCOMES, TouchdownJudge
-from .quadrotor import ChildDynamics, RateGyro, steady_flight_attitude
+from .plant import Plant, draw_plant
+from .quadrotor import ChildDynamics, RateGyro
 from .randomization import randomize
 from .reward import Reward
 from .rotations import quat_to_rot, rot_to_quat
 from .sensors import SENSORS, Sensor, state_layout
 from .sim import BulletWorld
+from .start import start_state
 from .truth import Truth
-from .vision import TagDetection
 from .wind import AirModel
 
 OBSERVATION_MODES = ("state", "vision", "privileged")
 ACTION_MODES = ("ctbr", "motors")
 STREAMS = ("mother", "navigation", "radio", "start", "camera", "wind", "randomization",
-           "command", "gyro")
+           "command", "gyro", "plant")
 """The episode's named random streams, drawn in this order from the reset seed (a sensor
 registered later with a new stream name gets one appended, leaving these alone)."""
 
@@ -89,7 +90,8 @@ class AerialRecoveryEnv(gym.Env):
     ## Ground truth
     :meth:`truth` returns a frozen :class:`~aerial_recovery_env.truth.Truth` of the true state
     after the last ``reset``/``step``: for scoring, plots and tests, never for a policy.
-    ``env.sensors`` holds the sensor objects by name (e.g. ``env.sensors["navigation"].solution``).
+    ``env.sensors`` holds the sensor objects by name (e.g. ``env.sensors["navigation"].solution``;
+    ``env.sensors["camera"].grab_frame()`` renders and decodes a frame of the scene now).
 
     ## Arguments
     ``scenario`` (a name in :data:`aerial_recovery_env.SCENARIOS` or a ``Scenario``),
@@ -117,8 +119,9 @@ class AerialRecoveryEnv(gym.Env):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"unknown render_mode {render_mode!r}; choose 'rgb_array' or None")
         self.child_params = child if child is not None else QuadrotorParams()
+        """The nominal vehicle: what a policy may know (the vehicle flown is drawn around it
+        per episode: ``truth().plant``)."""
         validate(self.child_params)
-        self.base_child_params = self.child_params
         self.observation_mode = observation
         self.action_mode = action
         self.render_mode = render_mode
@@ -148,6 +151,7 @@ class AerialRecoveryEnv(gym.Env):
         self._streams = STREAMS + tuple(dict.fromkeys(
             c.stream for c in SENSORS.values() if c.stream and c.stream not in STREAMS))
         self.dynamics = ChildDynamics(self.child_params)
+        self._plant = Plant(self.child_params, (1.0, 1.0, 1.0, 1.0))
         self._rest_height = self.child_params.half_extents[2]
         self.scaling = CtbrScaling(self.child_params.max_thrust, self.child_params.max_body_rate)
         self.hover_action = self.scaling.hover(self.child_params.mass)
@@ -176,34 +180,32 @@ class AerialRecoveryEnv(gym.Env):
         # one stream per subsystem, so switching a feature on leaves the others' draws alone
         seeds = self.np_random.integers(0, 2**63 - 1, size=len(self._streams))
         rngs = {name: np.random.default_rng(int(s)) for name, s in zip(self._streams, seeds)}
+        vehicle = self.child_params
         if self.base_scenario.randomize:
-            self.scenario, self.child_params = randomize(self.base_scenario,
-                                                         self.base_child_params,
-                                                         rngs["randomization"])
-            self.dynamics.set_params(self.child_params)
+            self.scenario, vehicle = randomize(self.base_scenario, self.child_params,
+                                               rngs["randomization"])
         sc = self.scenario
+        plant = draw_plant(vehicle, sc, rngs["plant"])
+        if plant != self._plant:
+            self._plant = plant
+            self.dynamics.set_plant(self.child_params, plant)
+        flown = plant.params
         self.t = 0.0
         self.steps = 0
         self.mother = MotherTrajectory(sc, rngs["mother"])
         self.ms = self.mother.state(0.0)
-        self.air = AirModel(sc, self.child_params, rngs["wind"], self.ms.velocity,
+        self.air = AirModel(sc, flown, rngs["wind"], self.ms.velocity,
                             float(self.ms.position[2]), self.control_dt)
         self._wind = tuple(float(w) for w in self.air.wind)
-        self.world.new_child(self.child_params)
+        self.world.new_child(flown)
         self._set_mother()
         self.judge.reset(airborne=self._place_child(rngs["start"]), scenario=sc)
         self.prev_action = (self.hover_action.copy() if self.action_mode == "ctbr"
                             and sc.start_mode == "above_platform"
                             else np.full(4, -1.0, dtype=np.float32))
-        self.dynamics.gyro = (
-            RateGyro(sc.gyro_noise_density, sc.gyro_bias, sc.gyro_bias_walk, sc.gyro_cutoff,
-                     self.physics_dt, rngs["gyro"])
-            if sc.gyro_noise_density > 0.0 or sc.gyro_bias > 0.0 or sc.gyro_bias_walk > 0.0
-            or sc.gyro_cutoff > 0.0 else None)
+        self.dynamics.gyro = RateGyro.of(sc, self.physics_dt, rngs["gyro"])
         # the autopilot holds the start action until the first command arrives
-        self.link = (CommandLink(sc.command_latency, sc.command_jitter, rngs["command"],
-                                 self.prev_action.astype(np.float64).tolist())
-                     if sc.command_latency > 0.0 or sc.command_jitter > 0.0 else None)
+        self.link = CommandLink.of(sc, rngs["command"], self.prev_action.tolist())
         self._started = True
         self._read_truth()
         self.reward_model.reset(sc, self._p, self.ms)
@@ -220,34 +222,12 @@ class AerialRecoveryEnv(gym.Env):
 
     def _place_child(self, rng: np.random.Generator) -> bool:
         """The start state of the scenario; returns whether the child starts airborne."""
-        sc, cp = self.scenario, self.child_params
-        jitter = np.zeros(3)
-        vjit = np.zeros(3)
-        if sc.start_jitter > 0.0:
-            jitter[:2] = sc.start_jitter * rng.standard_normal(2)
-            vjit[:2] = 0.1 * sc.start_jitter * rng.standard_normal(2)
-        if sc.start_mode == "ground":
-            p = np.asarray(sc.child_start, dtype=float) + jitter
-            p[2] += self._rest_height
-            r = np.eye(3)
-            v = np.zeros(3)
-            w = np.zeros(3)
-            self.dynamics.actuator.reset(0.0)
-            airborne = self.judge.is_airborne_height(p[2])
-        else:
-            ms = self.ms
-            p = (ms.platform_position + np.array([0.0, 0.0, sc.safe_height + self._rest_height])
-                 + np.asarray(sc.child_start, dtype=float) + jitter)
-            v = ms.velocity + vjit
-            # steady flight alongside the mother: thrust balances gravity, her acceleration
-            # and the rotor drag
-            heading = math.atan2(ms.rotation[1, 0], ms.rotation[0, 0])
-            r, thrust = steady_flight_attitude(cp, v, ms.acceleration, heading, self._wind)
-            w = ms.angular_velocity.copy()
-            self.dynamics.actuator.reset(math.sqrt(thrust / (4.0 * cp.thrust_coefficient)))
-            airborne = True
-        self.world.set_child_state(p, rot_to_quat(r), v, w)
-        return airborne
+        st = start_state(self.scenario, self._plant.params, self.ms, self._wind,
+                         self._rest_height, rng)
+        self.dynamics.actuator.reset(st.rotor_speed)
+        self.world.set_child_state(st.position, rot_to_quat(st.rotation), st.velocity,
+                                   st.angular_velocity)
+        return st.in_flight or self.judge.is_airborne_height(st.position[2])
 
     def set_child_state(self, position: Any, velocity: Any = (0.0, 0.0, 0.0),
                         rotation: Any = None, angular_velocity: Any = (0.0, 0.0, 0.0),
@@ -264,7 +244,7 @@ class AerialRecoveryEnv(gym.Env):
         p = np.asarray(position, dtype=float)
         self.world.set_child_state(p, rot_to_quat(r), np.asarray(velocity, dtype=float),
                                    np.asarray(angular_velocity, dtype=float))
-        self.dynamics.actuator.reset(self.child_params.hover_rotor_speed if rotor_speed is None
+        self.dynamics.actuator.reset(self._plant.params.hover_rotor_speed if rotor_speed is None
                                      else float(rotor_speed))
         self.judge.airborne = self.judge.is_airborne_height(p[2])
         self._read_truth()
@@ -322,19 +302,12 @@ class AerialRecoveryEnv(gym.Env):
     def _advance_delayed(self, al: list[float]) -> None:
         """The control step through the command link: flown in pieces, each under the
         command the autopilot holds from its first physics step on."""
-        link, dt, n = self.link, self.physics_dt, self.scenario.substeps
-        link.send(self.t, al)
+        self.link.send(self.t, al)
         captured = self.world.captured  # as at the step's start, like the undelayed path
-        pieces: list[tuple[int, list[float]]] = []
-        for k in range(n):
-            cmd = link.at(self.t + k * dt)
-            if not pieces or cmd is not pieces[-1][1]:
-                pieces.append((k, cmd))
-        ends = [k for k, _ in pieces[1:]] + [n]
-        for (k0, cmd), k1 in zip(pieces, ends):
+        for k0, count, cmd in self.link.pieces(self.t, self.physics_dt, self.scenario.substeps):
             if self.judge.failed:
                 break
-            self._advance(cmd, k0, k1 - k0, captured)
+            self._advance(cmd, k0, count, captured)
 
     def _advance(self, al: list[float], first: int = 0, count: int | None = None,
                  captured: bool | None = None) -> None:
@@ -400,21 +373,9 @@ class AerialRecoveryEnv(gym.Env):
         self._truth = Truth(self.t, self._p, self._v, self._r, self._omega_b,
                             tuple(self.dynamics.rotor_speeds), self.ms, self._wind,
                             self.prev_action, j.outcome, j.touchdown_speed, j.landing_error,
-                            j.airborne, self.world.captured)
+                            j.airborne, self.world.captured, self._plant)
 
     # ------------------------------------------------------------------------------------
-    def render_camera(self) -> NDArray[np.uint8]:
-        """The downward camera's full-resolution grayscale image of the true scene now,
-        before noise and blur (H, W) uint8."""
-        return self.sensors["camera"].render_camera()
-
-    def grab_frame(self, rng: np.random.Generator | None = None
-                   ) -> tuple[NDArray[np.uint8], list[TagDetection]]:
-        """One camera frame of the true scene now, with the configured noise and motion
-        blur, and the detector's tags in it. Changes no environment state (``rng`` defaults
-        to a fixed-seed generator); the camera sensor calls it at the camera rate."""
-        return self.sensors["camera"].grab_frame(rng)
-
     def _observation(self) -> Any:
         if self.observation_mode == "privileged":
             return self.layout.encode(privileged_values(self._truth))

@@ -114,9 +114,15 @@ class Quadrotor:
     """Motor states and the onboard rate loop of one child quadrotor.
 
     Holds the rotor speeds (rad/s) and the rate integrator; everything else is passed in.
+    The rate loop and the mixer use ``params`` (the nominal vehicle, as the autopilot knows
+    it); the motors respond with ``motor_time_constant`` and make thrust with
+    ``rotor_gains`` times the nominal thrust coefficient (the vehicle flown, default the
+    nominal one).
     """
 
-    def __init__(self, params: QuadrotorParams) -> None:
+    def __init__(self, params: QuadrotorParams, motor_time_constant: float | None = None,
+                 rotor_gains: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
+                 ) -> None:
         self.params = params
         self._a = params.arm_length / math.sqrt(2.0)
         self._c = params.moment_ratio
@@ -126,7 +132,11 @@ class Quadrotor:
         self._jx, self._jy, self._jz = params.inertia
         self._kp, self._ki = params.rate_kp, params.rate_ki
         self._ilim = params.rate_integral_limit
-        self._tau = params.motor_time_constant
+        self._tau = (params.motor_time_constant if motor_time_constant is None
+                     else motor_time_constant)
+        kf = params.thrust_coefficient
+        self._kf_rotor = (kf * rotor_gains[0], kf * rotor_gains[1], kf * rotor_gains[2],
+                          kf * rotor_gains[3])
         self.rotor_speeds = [0.0, 0.0, 0.0, 0.0]
         self.rotor_commands = [0.0, 0.0, 0.0, 0.0]
         self._integral = [0.0, 0.0, 0.0]
@@ -188,8 +198,8 @@ class Quadrotor:
         w3 += al * (c3 - w3)
         self.rotor_speeds = [w0, w1, w2, w3]
         # the collective thrust and body torque of the new speeds
-        kf = self._kf
-        f0, f1, f2, f3 = kf * w0 * w0, kf * w1 * w1, kf * w2 * w2, kf * w3 * w3
+        k0, k1, k2, k3 = self._kf_rotor
+        f0, f1, f2, f3 = k0 * w0 * w0, k1 * w1 * w1, k2 * w2 * w2, k3 * w3 * w3
         a, c = self._a, self._c
         return (f0 + f1 + f2 + f3,
                 a * (f0 - f1 - f2 + f3),
@@ -221,6 +231,15 @@ class RateGyro:
         self.alpha = 1.0 - math.exp(-2.0 * math.pi * cutoff * dt) if cutoff > 0.0 else 1.0
         self.filtered: list[float] | None = None
         self._block: list[list[float]] = []
+
+    @classmethod
+    def of(cls, sc: Any, dt: float, rng: np.random.Generator) -> RateGyro | None:
+        """The scenario's gyro (None when it sets none: the loop reads the true rate)."""
+        if (sc.gyro_noise_density > 0.0 or sc.gyro_bias > 0.0 or sc.gyro_bias_walk > 0.0
+                or sc.gyro_cutoff > 0.0):
+            return cls(sc.gyro_noise_density, sc.gyro_bias, sc.gyro_bias_walk, sc.gyro_cutoff,
+                       dt, rng)
+        return None
 
     def draw(self, substeps: int) -> None:
         """The noise (and bias steps) of the next ``substeps`` physics steps."""
@@ -257,16 +276,22 @@ class ChildDynamics:
     child's state and applies the force and torque it gives.
     """
 
-    def __init__(self, params: QuadrotorParams) -> None:
-        self.params = params
-        self.actuator = Quadrotor(params)
+    def __init__(self, nominal: QuadrotorParams, plant: Any = None) -> None:
         self.gyro: RateGyro | None = None
         """The rate loop's gyro model (None: it reads the true body rate)."""
+        self.set_plant(nominal, plant)
 
-    def set_params(self, params: QuadrotorParams) -> None:
-        """A new vehicle (domain randomisation): fresh motors and rate loop."""
-        self.params = params
-        self.actuator = Quadrotor(params)
+    def set_plant(self, nominal: QuadrotorParams, plant: Any = None) -> None:
+        """The vehicle to fly: ``plant`` (a :class:`~aerial_recovery_env.plant.Plant`; None
+        = the nominal vehicle itself) under an autopilot tuned for ``nominal``. Fresh motors
+        and rate loop."""
+        self.params = nominal if plant is None else plant.params
+        """The flown vehicle's parameters (its mass and drag make the forces)."""
+        if plant is None:
+            self.actuator = Quadrotor(nominal)
+        else:
+            self.actuator = Quadrotor(nominal, plant.params.motor_time_constant,
+                                      plant.rotor_gains)
 
     @property
     def rotor_speeds(self) -> list[float]:

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from .config import QuadrotorParams, Scenario, validate
+from .plant import scale_mass
 
 RANDOMIZATION: dict[str, Any] = {
     "mother_mode": ("hover", "circling", "cruise"),   # equally likely
@@ -41,7 +42,9 @@ _NOISE_FIELDS = ("nav_position_noise", "nav_position_bias", "nav_velocity_noise"
 
 def randomize(base: Scenario, child: QuadrotorParams, rng: np.random.Generator
               ) -> tuple[Scenario, QuadrotorParams]:
-    """One episode's scenario and child drawn around ``base`` and ``child``."""
+    """One episode's scenario and child drawn around ``base`` and ``child`` (the inertia
+    scaled with the mass). The drawn child is the vehicle flown; a policy knows only
+    ``child``, the nominal one."""
     r = RANDOMIZATION
     u = rng.uniform
     mode = str(rng.choice(r["mother_mode"]))
@@ -75,7 +78,7 @@ def randomize(base: Scenario, child: QuadrotorParams, rng: np.random.Generator
     validate(scenario)
     m = float(u(*r["child_mass_scale"]))
     d = float(u(*r["child_drag_scale"]))
-    params = dataclasses.replace(child, mass=child.mass * m,
+    params = dataclasses.replace(scale_mass(child, m),
                                  rotor_drag=tuple(x * d for x in child.rotor_drag))
     validate(params)
     return scenario, params

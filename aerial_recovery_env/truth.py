@@ -8,7 +8,7 @@ observation modes ``state`` and ``vision`` carry none of it.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -53,3 +53,5 @@ class Truth(NamedTuple):
     """Whether the child has left the ground (a ground contact before is no crash)."""
     captured: bool
     """Whether the electromagnet holds the child."""
+    plant: Any = None
+    """The vehicle flown this episode (:class:`~aerial_recovery_env.plant.Plant`)."""

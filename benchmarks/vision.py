@@ -39,7 +39,7 @@ def main() -> None:
             p = ms.platform_position + ms.rotation @ np.array([off[0], off[1], h])
             env.set_child_state(p, ms.velocity, ms.rotation @ euler_to_rot(*e))
             t0 = time.perf_counter()
-            img = env.render_camera()
+            img = env.sensors["camera"].render_camera()
             t1 = time.perf_counter()
             dets = env.sensors["camera"].detector.detect(img)
             t2 = time.perf_counter()

@@ -16,8 +16,12 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("aerial_recovery_env", "baselines", "agents", "train")
 """In dependency order: each may import only those before it."""
 
-LONG_FILES: dict[str, str] = {}
-"""Files allowed over MAX_LINES, and why (none at present)."""
+LONG_FILES: dict[str, str] = {
+    "aerial_recovery_env/quadrotor.py":
+        "the child's whole dynamics in one module (mixer, rate loop, rate gyro, motors and "
+        "the force model): the one place the simulation and the tests compute it from",
+}
+"""Files allowed over MAX_LINES, and why."""
 MAX_LINES = 400
 
 

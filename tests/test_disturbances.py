@@ -275,14 +275,17 @@ def test_randomized_draws_within_the_documented_ranges():
         assert 8.0 <= sc.mother_speed <= 15.0 or sc.mother_mode == "hover"
         assert 0.0 <= sc.wind_speed <= 6.0
         assert 0.85 <= child.mass <= 1.15
+        np.testing.assert_allclose(np.array(child.inertia) / child.mass,
+                                   np.array(env.child_params.inertia), rtol=1e-12)
         assert 0.7 * 0.45 <= child.rotor_drag[0] <= 1.3 * 0.45
         assert not sc.randomize
     assert modes == {"hover", "circling", "cruise"}
-    # episodes differ in mass, and the env applies it
+    # episodes differ in mass, and the env flies it (a policy sees the nominal one)
     masses = set()
     for seed in range(3):
         env.reset(seed=seed)
-        masses.add(round(env.child_params.mass, 6))
+        masses.add(round(env.truth().plant.params.mass, 6))
+        assert env.child_params.mass == 1.0
     assert len(masses) == 3
     env.close()
 

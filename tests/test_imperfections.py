@@ -96,3 +96,67 @@ def test_the_rate_loop_flies_its_gyro_bias(make_env):
     for _ in range(800):  # the yaw loop's slow pole (Kp 8, Ki 4) takes seconds
         env.step(env.hover_action)
     np.testing.assert_allclose(env.truth().body_rate, -bias, atol=5e-4)
+
+
+SPREADS = dict(plant_mass_spread=0.05, plant_drag_spread=0.2, plant_motor_spread=0.1,
+               plant_thrust_spread=0.03)
+
+
+def test_the_flown_vehicle_is_drawn_with_the_documented_spreads(make_env):
+    env = make_env(scenario="hover-terminal", camera=False, **SPREADS)
+    nominal = env.child_params
+    mass, drag, tau, gains = [], [], [], []
+    for seed in range(300):
+        env.reset(seed=seed)
+        plant = env.truth().plant
+        p = plant.params
+        mass.append(p.mass / nominal.mass)
+        np.testing.assert_allclose(np.array(p.inertia) / np.array(nominal.inertia),
+                                   p.mass / nominal.mass, rtol=1e-12)  # scaled with the mass
+        drag.append(np.array(p.rotor_drag[:2]) / np.array(nominal.rotor_drag[:2]))
+        tau.append(p.motor_time_constant / nominal.motor_time_constant)
+        gains.append(plant.rotor_gains)
+    for x, spread in ((mass, 0.05), (drag, 0.2), (tau, 0.1), (gains, 0.03)):
+        x = np.asarray(x)
+        assert np.mean(x) == pytest.approx(1.0, abs=3 * spread / math.sqrt(300) + 1e-3)
+        assert np.std(x) == pytest.approx(spread, rel=0.15)
+        assert np.all(np.abs(x - 1.0) <= 3.0 * spread + 1e-12)   # bounded at 3 sigma
+    # off: the nominal vehicle itself, and no draw from any stream
+    env2 = make_env(scenario="hover-terminal", camera=False)
+    env2.reset(seed=0)
+    assert env2.truth().plant.params == env2.child_params and env2.truth().plant.exact
+
+
+def test_policies_cannot_read_the_drawn_vehicle(make_env):
+    from agents.adapter import Adapter, AdapterConfig
+    from baselines.reference import ReferencePolicy
+
+    for scenario, kw in (("hover-terminal", SPREADS), ("randomized", {})):
+        env = make_env(scenario=scenario, camera=False, **kw)
+        before = ReferencePolicy.from_env(env).config
+        env.reset(seed=5)
+        after = ReferencePolicy.from_env(env).config
+        adapter = Adapter(AdapterConfig(residual=True), env)
+        flown = env.truth().plant.params
+        nominal = env.child_params
+        for cfg in (before, after, adapter.tracker.cfg):
+            assert cfg.mass == nominal.mass and cfg.drag == nominal.rotor_drag
+        assert flown.mass != nominal.mass and flown.rotor_drag != nominal.rotor_drag
+
+
+def test_the_simulator_flies_the_drawn_vehicle(make_env):
+    """Four equal motor commands, level: the vertical acceleration is the drawn rotors'
+    thrust over the drawn mass, not the nominal vehicle's."""
+    env = make_env(scenario="hover-terminal", camera=False, action="motors", **SPREADS)
+    env.reset(seed=7)
+    plant = env.truth().plant
+    env.set_child_state(env.truth().position, rotor_speed=600.0)
+    cmd = np.full(4, 600.0 / env.child_params.max_rotor_speed * 2.0 - 1.0, np.float32)
+    v0 = env.truth().velocity.copy()
+    env.step(cmd)
+    acc = (env.truth().velocity - v0) / env.control_dt
+    kf = env.child_params.thrust_coefficient
+    expected = kf * 600.0**2 * sum(plant.rotor_gains) / plant.params.mass - 9.81
+    assert acc[2] == pytest.approx(expected, abs=0.02)
+    nominal = 4 * kf * 600.0**2 / env.child_params.mass - 9.81
+    assert abs(expected - nominal) > 0.1

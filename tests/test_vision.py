@@ -51,7 +51,7 @@ def test_detected_position_error_within_2pct_of_range_plus_2cm(make_env, scenari
     env = make_env(scenario=scenario)
     env.reset(seed=3)
     truth = _place(env, height, offset, euler)
-    best = max(env.grab_frame()[1], key=lambda d: d.pixel_area)
+    best = max(env.sensors["camera"].grab_frame()[1], key=lambda d: d.pixel_area)
     err = np.linalg.norm(best.position_b - truth)
     assert err <= 0.02 * np.linalg.norm(truth) + 0.02
 
@@ -61,7 +61,7 @@ def test_inner_tag_still_detected_where_outer_fills_the_view(make_env):
     env.reset(seed=0)
     for height in (0.45, 0.6, 0.8):
         truth = _place(env, height, (0.02, -0.03))
-        levels = {d.level: d for d in env.grab_frame()[1]}
+        levels = {d.level: d for d in env.sensors["camera"].grab_frame()[1]}
         assert 1 not in levels, "the outer tag cannot fit the view this close"
         assert 2 in levels
         assert np.linalg.norm(levels[2].position_b - truth) <= 0.02 * np.linalg.norm(truth) + 0.02
@@ -72,10 +72,10 @@ def test_platform_outside_field_of_view_gives_no_detection(make_env):
     env.reset(seed=0)
     for euler in ((math.radians(70), 0.0, 0.0), (0.0, math.radians(-75), 0.3)):
         _place(env, 2.5, (0.0, 0.0), euler)
-        assert env.grab_frame()[1] == []
+        assert env.sensors["camera"].grab_frame()[1] == []
     # and a platform far to the side, level child
     _place(env, 2.5, (6.0, 0.0))
-    assert env.grab_frame()[1] == []
+    assert env.sensors["camera"].grab_frame()[1] == []
 
 
 def test_planar_renderer_matches_tinyrenderer(make_env):
@@ -88,7 +88,7 @@ def test_planar_renderer_matches_tinyrenderer(make_env):
         images, dets = [], []
         for env in (planar, tiny):
             truth = _place(env, height, off, e)
-            img, d = env.grab_frame()
+            img, d = env.sensors["camera"].grab_frame()
             images.append(img.astype(int))
             dets.append({x.level: x.position_b for x in d})
         diff = np.abs(images[0] - images[1])

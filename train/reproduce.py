@@ -1,8 +1,9 @@
 """The paper's experiments (design document, "The paper's results") beside its numbers.
 
 * ``table4``: the 10 m/s circle ``x = 10 sin t, y = 10 cos t`` at 5 m tracked by ``pid``,
-  ``se3`` and ``se3_drag`` from the simulator's true state (the paper's Table 4 isolates the
-  controller): MAE and E_max per axis over t > 5 s of a 30 s run.
+  ``se3`` and ``se3_drag``: MAE and E_max per axis of the true position over t > 5 s of a
+  30 s run, the controller fed by the child's navigation solution (as the paper's ran on
+  PX4's estimator) and, beside it, by the simulator's true state (the controller alone).
 * ``table5``: the same circle through the MPC generator (its reference is the circle itself)
   and the SE(3) controller with drag: the generator's error (its output against the circle)
   and the tracking error (the child against the circle).
@@ -52,22 +53,33 @@ def circle(t: float, radius: float = 10.0, omega: float = 1.0, z: float = 5.0) -
                      np.array([-r * w**3 * c, r * w**3 * s, 0.0]), 0.0, 0.0)
 
 
-def _circle_env(seconds: float) -> AerialRecoveryEnv:
+def _circle_env(seconds: float, seed: int = 0) -> AerialRecoveryEnv:
+    # the mother hovers well clear of the circle (at her default point a controller that
+    # falls metres behind would meet her platform)
     env = AerialRecoveryEnv(scenario="hover", camera=False, child_start=(0.0, 10.0, 5.0),
-                            time_limit=seconds + 1.0, max_separation=1000.0)
-    env.reset(seed=0)
+                            time_limit=seconds + 1.0, max_separation=1000.0,
+                            mother_position=(60.0, 60.0, 4.0))
+    env.reset(seed=seed)
     ref = circle(0.0)
     env.set_child_state(ref.position, ref.velocity,
                         flat_attitude(ref.acceleration, ref.velocity, 0.0, DRAG)[0])
     return env
 
 
+FEEDBACK = ("navigation", "truth")
+
+
 def track_circle(controller: Any, seconds: float = 30.0, settle: float = 5.0,
-                 through_mpc: bool = False) -> dict[str, Any]:
-    """MAE and E_max (x, y, z) of tracking the Table 4 circle by ``controller`` (a name in
-    :data:`~baselines.control.CONTROLLERS` or an instance); with ``through_mpc`` also the
-    MPC generator's own error. ``crashed`` is True if the run ended early."""
-    env = _circle_env(seconds)
+                 through_mpc: bool = False, feedback: str = "truth",
+                 seed: int = 0) -> dict[str, Any]:
+    """MAE and E_max (x, y, z) of the true position tracking the Table 4 circle by
+    ``controller`` (a name in :data:`~baselines.control.CONTROLLERS` or an instance), fed
+    by ``feedback``: the child's ``navigation`` solution or the simulator's ``truth``; with
+    ``through_mpc`` also the MPC generator's own error. ``seed`` draws the sensor errors.
+    ``crashed`` is True if the run ended early."""
+    if feedback not in FEEDBACK:
+        raise ValueError(f"unknown feedback {feedback!r}; choose one of {', '.join(FEEDBACK)}")
+    env = _circle_env(seconds, seed)
     ctrl = make_controller(controller, env.child_params.mass, DRAG)
     mpc = MPCGenerator() if through_mpc else None
     if mpc is not None:
@@ -80,16 +92,17 @@ def track_circle(controller: Any, seconds: float = 30.0, settle: float = 5.0,
         truth = env.truth()
         t = truth.time
         ref = circle(t)
+        fb = truth if feedback == "truth" else env.sensors["navigation"].solution
         if mpc is not None:
             window = [circle(t + x) for x in taus]
             out = mpc.step(np.array([w.position for w in window]),
                            np.array([w.velocity for w in window]),
                            np.array([w.acceleration for w in window]),
-                           truth.position, truth.velocity, np.zeros(3))
+                           fb.position, fb.velocity, np.zeros(3))
             ref = Reference(out.position, out.velocity, out.acceleration, out.jerk, 0.0, 0.0)
             if t + 0.01 > settle:
                 err_mpc.append(np.abs(out.position - circle(t + 0.01).position))
-        cmd = ctrl(truth.position, truth.velocity, truth.rotation, ref)
+        cmd = ctrl(fb.position, fb.velocity, fb.rotation, ref)
         _, _, term, _, _ = env.step(env.scaling.encode(cmd.thrust, cmd.body_rate, np.float64))
         if term:
             crashed = True
@@ -107,12 +120,37 @@ def track_circle(controller: Any, seconds: float = 30.0, settle: float = 5.0,
     return res
 
 
-def table4(seconds: float = 30.0) -> dict[str, Any]:
-    return {name: track_circle(name, seconds) for name in ("pid", "se3", "se3_drag")}
+NAV_SEEDS = (0, 1, 2, 3, 4)
+"""Sensor-error draws the navigation-fed tables average over (MAE: mean; E_max: max);
+fed by the true state the run does not depend on the seed."""
 
 
-def table5(seconds: float = 30.0) -> dict[str, Any]:
-    r = track_circle("se3_drag", seconds, through_mpc=True)
+def _pooled(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    out = {"mae": np.mean([r["mae"] for r in runs], axis=0).tolist(),
+           "emax": np.max([r["emax"] for r in runs], axis=0).tolist(),
+           "crashed": any(r["crashed"] for r in runs), "runs": len(runs)}
+    if "mpc" in runs[0]:
+        out["mpc"] = {"mae": np.mean([r["mpc"]["mae"] for r in runs], axis=0).tolist(),
+                      "emax": np.max([r["mpc"]["emax"] for r in runs], axis=0).tolist()}
+        out["mpc_failures"] = sum(r["mpc_failures"] for r in runs)
+    return out
+
+
+def _seeds(feedback: str, seeds: tuple[int, ...] | None) -> tuple[int, ...]:
+    return seeds if seeds is not None else (NAV_SEEDS if feedback == "navigation" else (0,))
+
+
+def table4(seconds: float = 30.0, feedback: str = "truth",
+           seeds: tuple[int, ...] | None = None) -> dict[str, Any]:
+    return {name: _pooled([track_circle(name, seconds, feedback=feedback, seed=s)
+                           for s in _seeds(feedback, seeds)])
+            for name in ("pid", "se3", "se3_drag")}
+
+
+def table5(seconds: float = 30.0, feedback: str = "truth",
+           seeds: tuple[int, ...] | None = None) -> dict[str, Any]:
+    r = _pooled([track_circle("se3_drag", seconds, through_mpc=True, feedback=feedback,
+                              seed=s) for s in _seeds(feedback, seeds)])
     return {"mpc": r["mpc"], "tracking": {"mae": r["mae"], "emax": r["emax"]},
             "mpc_failures": r["mpc_failures"]}
 
@@ -160,21 +198,25 @@ def _fmt(v: Any) -> str:
 def report(results: dict[str, Any]) -> str:
     lines = ["# Reproduction of Du et al. (2023)", ""]
     if "table4" in results:
-        lines += ["## Table 4: 10 m/s circle, controller alone (x / y / z, m)", "",
-                  "| controller | MAE ours | MAE paper | E_max ours | E_max paper |",
-                  "| --- | --- | --- | --- | --- |"]
+        lines += ["## Table 4: 10 m/s circle (x / y / z, m; the true position's error, the "
+                  "controller fed by the navigation solution, and by the true state)", "",
+                  "| controller | MAE ours (nav) | MAE ours (truth) | MAE paper | E_max ours (nav) "
+                  "| E_max ours (truth) | E_max paper |",
+                  "| --- | --- | --- | --- | --- | --- | --- |"]
         for name in ("pid", "se3", "se3_drag"):
-            o, p = results["table4"][name], PAPER["table4"][name]
-            lines.append(f"| {name} | {_fmt(o['mae'])} | {_fmt(p['mae'])} | {_fmt(o['emax'])} | "
-                         f"{_fmt(p['emax'])} |")
+            n, o = results["table4"]["navigation"][name], results["table4"]["truth"][name]
+            p = PAPER["table4"][name]
+            lines.append(f"| {name} | {_fmt(n['mae'])} | {_fmt(o['mae'])} | {_fmt(p['mae'])} "
+                         f"| {_fmt(n['emax'])} | {_fmt(o['emax'])} | {_fmt(p['emax'])} |")
         lines.append("")
     if "table5" in results:
-        o, p = results["table5"], PAPER["table5"]
+        n, o, p = results["table5"]["navigation"], results["table5"]["truth"], PAPER["table5"]
         lines += ["## Table 5: the circle through the MPC generator (MAE x / y / z, m)", "",
-                  "| | ours | paper |", "| --- | --- | --- |",
-                  f"| MPC output | {_fmt(o['mpc']['mae'])} | {_fmt(p['mpc']['mae'])} |",
-                  f"| tracking | {_fmt(o['tracking']['mae'])} | {_fmt(p['tracking']['mae'])} |",
-                  ""]
+                  "| | ours (nav) | ours (truth) | paper |", "| --- | --- | --- | --- |",
+                  f"| MPC output | {_fmt(n['mpc']['mae'])} | {_fmt(o['mpc']['mae'])} "
+                  f"| {_fmt(p['mpc']['mae'])} |",
+                  f"| tracking | {_fmt(n['tracking']['mae'])} | {_fmt(o['tracking']['mae'])} "
+                  f"| {_fmt(p['tracking']['mae'])} |", ""]
     for name in ("hover", "circling"):
         if name in results:
             o, p = results[name], PAPER[name]
@@ -202,9 +244,9 @@ def reproduce(only: list[str], out: Path, seed: int = 0, jobs: int = 1,
     out.mkdir(parents=True, exist_ok=True)
     results: dict[str, Any] = {}
     if "table4" in only:
-        results["table4"] = table4()
+        results["table4"] = {fb: table4(feedback=fb) for fb in FEEDBACK}
     if "table5" in only:
-        results["table5"] = table5()
+        results["table5"] = {fb: table5(feedback=fb) for fb in FEEDBACK}
     for name in ("hover", "circling"):
         if name in only:
             results[name], trace = mission(name, seed)

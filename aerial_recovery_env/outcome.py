@@ -122,11 +122,10 @@ class TouchdownJudge:
             if self.touchdown_speed > sc.touchdown_speed_limit:
                 self.outcome = "hard_landing"
                 return
-        rel = r_wp.T @ (p - p_wp)  # CoG in the platform frame
-        if abs(rel[0]) > sc.capture_radius or abs(rel[1]) > sc.capture_radius:
-            self.outcome = "crashed_platform"
+        zone = self._in_zone(p, r_wb, p_wp, r_wp)
+        if zone is None:
             return
-        r_pb = r_wp.T @ r_wb
+        rel, r_pb = zone
         tilt = math.acos(max(-1.0, min(1.0, float(r_pb[2, 2]))))
         if abs(rel[2] - self.rest_height) <= sc.capture_height and tilt <= MAX_CAPTURE_TILT:
             self.outcome = "captured"
@@ -135,6 +134,17 @@ class TouchdownJudge:
         self.contact_time += self.physics_dt
         if self.contact_time > PLATFORM_CONTACT_TIMEOUT:
             self.outcome = "crashed_platform"
+
+    def _in_zone(self, p: FloatArray, r_wb: FloatArray, p_wp: FloatArray, r_wp: FloatArray
+                 ) -> tuple[FloatArray, FloatArray] | None:
+        """The CoG and the attitude in the platform frame; None (and ``crashed_platform``)
+        when the CoG is outside the capture zone."""
+        rel = r_wp.T @ (p - p_wp)
+        cr = self.scenario.capture_radius
+        if abs(rel[0]) > cr or abs(rel[1]) > cr:
+            self.outcome = "crashed_platform"
+            return None
+        return rel, r_wp.T @ r_wb
 
     def contact_lost(self) -> None:
         """No platform contact this physics step (the strict rule's next one is an onset)."""
@@ -154,11 +164,10 @@ class TouchdownJudge:
             if speed > sc.touchdown_speed_limit:
                 self.outcome = "hard_landing"
                 return
-        rel = r_wp.T @ (p - p_wp)  # CoG in the platform frame
-        if abs(rel[0]) > sc.capture_radius or abs(rel[1]) > sc.capture_radius:
-            self.outcome = "crashed_platform"
+        zone = self._in_zone(p, r_wb, p_wp, r_wp)
+        if zone is None:
             return
-        r_pb = r_wp.T @ r_wb
+        rel, r_pb = zone
         extent = np.abs(r_pb) @ self.half_extents  # the tilted box's half sizes along P
         reach = 0.5 * sc.platform_size + RIM_TOUCH_TOLERANCE
         if abs(rel[0]) + extent[0] > reach or abs(rel[1]) + extent[1] > reach:

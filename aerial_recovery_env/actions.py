@@ -93,9 +93,12 @@ class CommandLink:
             self.active = q.popleft()[1]
         return self.active
 
-    def pieces(self, t: float, dt: float, n: int) -> list[tuple[int, int, list[float]]]:
-        """The ``n`` physics steps of ``dt`` from ``t`` as ``(first, count, command)`` runs,
-        each under the command the autopilot holds from its first step on."""
+    def send_and_split(self, t: float, command: list[float], dt: float, n: int
+                       ) -> list[tuple[int, int, list[float]]]:
+        """Send ``command`` at ``t``, then the ``n`` physics steps of ``dt`` from ``t`` as
+        ``(first, count, command)`` runs, each under the command the autopilot holds from
+        its first step on."""
+        self.send(t, command)
         runs: list[tuple[int, int, list[float]]] = []
         for k in range(n):
             cmd = self.at(t + k * dt)

@@ -267,10 +267,15 @@ class AerialRecoveryEnv(gym.Env):
         a = np.array(al)
         self._wind = tuple(self.air.step().tolist())
         if not self.judge.failed:  # a failed episode is over; keep the world frozen
-            if self.link is None:
-                self._advance(al)
-            else:
-                self._advance_delayed(al)
+            captured, n = self.world.captured, self.scenario.substeps
+            # through the command link the step is flown in pieces, each under the command
+            # the autopilot holds from its first physics step on
+            pieces = ([(0, n, al)] if self.link is None
+                      else self.link.send_and_split(self.t, al, self.physics_dt, n))
+            for first, count, cmd in pieces:
+                if self.judge.failed:
+                    break
+                self._advance(cmd, first, count, captured)
         self.t = (self.steps + 1) * self.control_dt
         self.steps += 1
         self.ms = self.mother.state(self.t)
@@ -299,24 +304,13 @@ class AerialRecoveryEnv(gym.Env):
                         touchdown_speed_mps=judge.touchdown_speed)
         return self._observation(), reward, terminated, truncated, info
 
-    def _advance_delayed(self, al: list[float]) -> None:
-        """The control step through the command link: flown in pieces, each under the
-        command the autopilot holds from its first physics step on."""
-        self.link.send(self.t, al)
-        captured = self.world.captured  # as at the step's start, like the undelayed path
-        for k0, count, cmd in self.link.pieces(self.t, self.physics_dt, self.scenario.substeps):
-            if self.judge.failed:
-                break
-            self._advance(cmd, k0, count, captured)
-
-    def _advance(self, al: list[float], first: int = 0, count: int | None = None,
-                 captured: bool | None = None) -> None:
-        """Run the physics under the clipped action ``al``: the dynamics' wrench, integrated
-        by the world, with the contact rules after each physics step (the whole control
-        step, or ``count`` physics steps of it from step ``first``)."""
+    def _advance(self, al: list[float], first: int, count: int, captured: bool) -> None:
+        """Run ``count`` physics steps of the control step, from step ``first``, under the
+        clipped action ``al``: the dynamics' wrench, integrated by the world, with the
+        contact rules after each physics step (``captured``: as at the step's start)."""
         sc, world, judge = self.scenario, self.world, self.judge
         if self.dynamics.gyro is not None:
-            self.dynamics.gyro.draw(sc.substeps if count is None else count)
+            self.dynamics.gyro.draw(count)
         if self.action_mode == "ctbr":
             thrust, rates = self.scaling.decode(al)
             rotor_cmd = None
@@ -325,18 +319,16 @@ class AerialRecoveryEnv(gym.Env):
             rotor_cmd = rotor_speed_commands(al, self.child_params.max_rotor_speed)
         substep = self.dynamics.control_step(thrust, rates, rotor_cmd, self._wind, self.ms,
                                              self.air, sc.platform_size, self.physics_dt,
-                                             world.captured if captured is None else captured,
-                                             first)
+                                             captured, first)
         near_dist = sc.platform_size + 1.0
-        near_height = self._rest_height + 0.4
-        ground_height = self._rest_height + 0.4
+        near_height = self._rest_height + 0.4  # over the platform, and over the ground
         airborne_height = self._rest_height + AIRBORNE_HEIGHT
 
         def after(out: tuple, pos: tuple, vel: tuple) -> bool:
             rx, ry, h_over = out[2], out[3], out[4]
             # contact checks only where contact is possible
             near_mother = h_over < near_height and rx * rx + ry * ry < near_dist * near_dist
-            near_ground = pos[2] < ground_height
+            near_ground = pos[2] < near_height
             if not judge.airborne and pos[2] > airborne_height:
                 judge.airborne = True
             if near_mother or near_ground:
@@ -345,14 +337,11 @@ class AerialRecoveryEnv(gym.Env):
                 judge.contact_lost()
             return judge.failed
 
-        world.advance_child(sc.substeps if count is None else count, substep, after)
+        world.advance_child(count, substep, after)
 
     def _judge_contacts(self, near_ground: bool, near_mother: bool,
                         vel_before: tuple[float, float, float]) -> None:
-        kinds = self.world.contact_kinds(near_ground, near_mother)
-        if self.judge.touching and "platform" not in kinds:
-            self.judge.contact_lost()
-        if not kinds or not self.judge.contacts(kinds):
+        if not self.judge.contacts(self.world.contact_kinds(near_ground, near_mother)):
             return
         pos, quat, _, _ = self.world.child_state()
         self.judge.platform_contact(np.asarray(pos), quat_to_rot(quat), vel_before,

@@ -97,8 +97,10 @@ class TouchdownJudge:
         return self.outcome is not None and self.outcome != "captured"
 
     def contacts(self, kinds: set[str]) -> bool:
-        """Judge the bodies touched (``ground``, ``platform``, ``airframe``). True when a
-        platform contact remains to be judged by :meth:`platform_contact`."""
+        """Judge the bodies touched (``ground``, ``platform``, ``airframe``; possibly none).
+        True when a platform contact remains to be judged by :meth:`platform_contact`."""
+        if self.touching and "platform" not in kinds:
+            self.contact_lost()
         if "airframe" in kinds:
             self.outcome = "crashed_mother"
             return False
@@ -112,22 +114,41 @@ class TouchdownJudge:
                          w_wp: FloatArray) -> None:
         """Judge a platform contact: CoG ``p``, attitude ``r_wb``, velocity before the step,
         and the platform frame's origin, R_WP, velocity and angular velocity (all W)."""
-        if self.strict:
-            self._strict_contact(p, r_wb, vel_before, p_wp, r_wp, v_wp, w_wp)
-            return
         sc = self.scenario
-        if math.isnan(self.touchdown_speed):
+        # the lenient rule judges the speed of the first contact, the strict one every onset
+        onset = not self.touching if self.strict else math.isnan(self.touchdown_speed)
+        speed = math.nan
+        if onset or self.strict:
             v_rel = np.asarray(vel_before) - (v_wp + np.cross(w_wp, p - p_wp))
-            self.touchdown_speed = float(np.linalg.norm(v_rel))
-            if self.touchdown_speed > sc.touchdown_speed_limit:
+            speed = float(np.linalg.norm(v_rel))
+        if onset:
+            self.touching = self.strict
+            if math.isnan(self.touchdown_speed) or speed > self.touchdown_speed:
+                self.touchdown_speed = speed
+            if speed > sc.touchdown_speed_limit:
                 self.outcome = "hard_landing"
                 return
-        zone = self._in_zone(p, r_wb, p_wp, r_wp)
-        if zone is None:
+        rel = r_wp.T @ (p - p_wp)  # CoG in the platform frame
+        if abs(rel[0]) > sc.capture_radius or abs(rel[1]) > sc.capture_radius:
+            self.outcome = "crashed_platform"
             return
-        rel, r_pb = zone
+        r_pb = r_wp.T @ r_wb
         tilt = math.acos(max(-1.0, min(1.0, float(r_pb[2, 2]))))
-        if abs(rel[2] - self.rest_height) <= sc.capture_height and tilt <= MAX_CAPTURE_TILT:
+        if self.strict:
+            extent = np.abs(r_pb) @ self.half_extents  # the tilted box's half sizes along P
+            reach = 0.5 * sc.platform_size + RIM_TOUCH_TOLERANCE
+            if abs(rel[0]) + extent[0] > reach or abs(rel[1]) + extent[1] > reach:
+                # the rotor-disc envelope crosses the rim's inner edge: a rotor strikes it
+                self.outcome = "crashed_platform"
+                return
+            holds = (rel[2] - extent[2] <= sc.capture_height and tilt <= MAX_CAPTURE_TILT
+                     and speed <= SETTLE_SPEED)
+            self.settled_time = self.settled_time + self.physics_dt if holds else 0.0
+            holds = holds and self.settled_time >= SETTLE_TIME - 1e-12
+        else:
+            holds = (abs(rel[2] - self.rest_height) <= sc.capture_height
+                     and tilt <= MAX_CAPTURE_TILT)
+        if holds:
             self.outcome = "captured"
             self.landing_error = float(math.hypot(rel[0], rel[1]))
             return
@@ -135,58 +156,10 @@ class TouchdownJudge:
         if self.contact_time > PLATFORM_CONTACT_TIMEOUT:
             self.outcome = "crashed_platform"
 
-    def _in_zone(self, p: FloatArray, r_wb: FloatArray, p_wp: FloatArray, r_wp: FloatArray
-                 ) -> tuple[FloatArray, FloatArray] | None:
-        """The CoG and the attitude in the platform frame; None (and ``crashed_platform``)
-        when the CoG is outside the capture zone."""
-        rel = r_wp.T @ (p - p_wp)
-        cr = self.scenario.capture_radius
-        if abs(rel[0]) > cr or abs(rel[1]) > cr:
-            self.outcome = "crashed_platform"
-            return None
-        return rel, r_wp.T @ r_wb
-
     def contact_lost(self) -> None:
         """No platform contact this physics step (the strict rule's next one is an onset)."""
         self.touching = False
         self.settled_time = 0.0
-
-    def _strict_contact(self, p: FloatArray, r_wb: FloatArray, vel_before: FloatArray,
-                        p_wp: FloatArray, r_wp: FloatArray, v_wp: FloatArray,
-                        w_wp: FloatArray) -> None:
-        sc = self.scenario
-        speed = float(np.linalg.norm(np.asarray(vel_before)
-                                     - (v_wp + np.cross(w_wp, p - p_wp))))
-        if not self.touching:  # a contact onset: the first, or a bounce coming back
-            self.touching = True
-            if math.isnan(self.touchdown_speed) or speed > self.touchdown_speed:
-                self.touchdown_speed = speed
-            if speed > sc.touchdown_speed_limit:
-                self.outcome = "hard_landing"
-                return
-        zone = self._in_zone(p, r_wb, p_wp, r_wp)
-        if zone is None:
-            return
-        rel, r_pb = zone
-        extent = np.abs(r_pb) @ self.half_extents  # the tilted box's half sizes along P
-        reach = 0.5 * sc.platform_size + RIM_TOUCH_TOLERANCE
-        if abs(rel[0]) + extent[0] > reach or abs(rel[1]) + extent[1] > reach:
-            # the rotor-disc envelope crosses the rim's inner edge: a rotor strikes the rim
-            self.outcome = "crashed_platform"
-            return
-        on_floor = rel[2] - extent[2] <= sc.capture_height
-        tilt = math.acos(max(-1.0, min(1.0, float(r_pb[2, 2]))))
-        if on_floor and tilt <= MAX_CAPTURE_TILT and speed <= SETTLE_SPEED:
-            self.settled_time += self.physics_dt
-            if self.settled_time >= SETTLE_TIME - 1e-12:
-                self.outcome = "captured"
-                self.landing_error = float(math.hypot(rel[0], rel[1]))
-                return
-        else:
-            self.settled_time = 0.0
-        self.contact_time += self.physics_dt
-        if self.contact_time > PLATFORM_CONTACT_TIMEOUT:
-            self.outcome = "crashed_platform"
 
     def bounds(self, p: FloatArray, platform_position: FloatArray) -> None:
         """Leaving the arena, or falling through the ground (numerically lost)."""

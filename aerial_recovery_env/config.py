@@ -141,7 +141,7 @@ class Scenario:
                                "capture tolerance of the CoG height over its resting height")
     touchdown_speed_limit: float = _f(0.5, "m/s", 0.05, 5.0,
                                       "largest relative speed at first contact for a capture")
-    capture_rule: str = _f("lenient", "", choices=CAPTURE_RULES,
+    capture_rule: str = _f("strict", "", choices=CAPTURE_RULES,
                            doc="lenient: judged at the first contact, CoG height window; "
                                "strict: the whole airframe inside the rim on the floor, every "
                                "contact under the speed limit, settled before the magnet "
@@ -181,30 +181,31 @@ class Scenario:
     nav_attitude_noise: float = _f(0.0087, "rad", 0.0, 0.2, "std of the attitude error (0.5 deg)")
     nav_rate_noise: float = _f(0.01, "rad/s", 0.0, 1.0, "std of the gyro error")
     # --- the onboard computer to the autopilot ---
-    command_latency: float = _f(0.0, "s", 0.0, 0.5,
+    command_latency: float = _f(0.02, "s", 0.0, 0.5,
                                 "time from an action to the autopilot acting on it (the "
-                                "offboard setpoint link); 0 = the ideal loop")
-    command_jitter: float = _f(0.0, "s", 0.0, 0.5,
+                                "offboard setpoint link over MAVROS/MAVLink; design document, "
+                                "\"Imperfections\"); 0 = the ideal loop")
+    command_jitter: float = _f(0.005, "s", 0.0, 0.5,
                                "std of an extra, half-normal delay of each command (delivery "
                                "stays in order)")
     # --- the vehicle flown against the nominal one (see aerial_recovery_env.plant) ---
-    plant_mass_spread: float = _f(0.0, "", 0.0, 0.3,
+    plant_mass_spread: float = _f(0.03, "", 0.0, 0.3,
                                   "relative std of the mass (inertia scaled with it); "
                                   "0 = the nominal vehicle")
-    plant_drag_spread: float = _f(0.0, "", 0.0, 0.3,
+    plant_drag_spread: float = _f(0.2, "", 0.0, 0.3,
                                   "relative std of each rotor-drag coefficient")
-    plant_motor_spread: float = _f(0.0, "", 0.0, 0.3,
+    plant_motor_spread: float = _f(0.1, "", 0.0, 0.3,
                                    "relative std of the motor time constant")
-    plant_thrust_spread: float = _f(0.0, "", 0.0, 0.3,
+    plant_thrust_spread: float = _f(0.03, "", 0.0, 0.3,
                                     "relative std of each rotor's thrust coefficient")
     # --- the autopilot's gyro (what its rate loop reads) ---
-    gyro_noise_density: float = _f(0.0, "rad/s/sqrt(Hz)", 0.0, 0.1,
+    gyro_noise_density: float = _f(6.6e-5, "rad/s/sqrt(Hz)", 0.0, 0.1,
                                    "white rate noise of the rate loop's gyro; 0 = the true rate")
-    gyro_bias: float = _f(0.0, "rad/s", 0.0, 0.5,
+    gyro_bias: float = _f(0.005, "rad/s", 0.0, 0.5,
                           "std of each axis' gyro bias at the start of an episode")
-    gyro_bias_walk: float = _f(0.0, "rad/s/sqrt(s)", 0.0, 0.1,
+    gyro_bias_walk: float = _f(3e-4, "rad/s/sqrt(s)", 0.0, 0.1,
                                "random walk of the gyro bias")
-    gyro_cutoff: float = _f(0.0, "Hz", 0.0, 500.0,
+    gyro_cutoff: float = _f(30.0, "Hz", 0.0, 500.0,
                             "first-order low-pass of the rate loop's gyro (PX4 "
                             "IMU_GYRO_CUTOFF); 0 = unfiltered")
     # --- radio link from the mother ---
@@ -235,7 +236,7 @@ class Scenario:
     camera_exposure_time: float = _f(0.004, "s", 0.0, 0.05,
                                      "exposure; motion blur = image motion during it")
     camera_dropout: float = _f(0.0, "", 0.0, 1.0, "probability that a frame is lost")
-    vision_latency: float = _f(0.0, "s", 0.0, 0.5,
+    vision_latency: float = _f(0.05, "s", 0.0, 0.5,
                                "time from a frame's exposure until its tag fix is available "
                                "(detection and pose on the onboard computer); the fix keeps "
                                "the exposure's time stamp. 0 = instant (the ideal loop)")
@@ -332,6 +333,22 @@ SCENARIOS: dict[str, Scenario] = {
 }
 """The named scenarios: the paper's two missions, their terminal-landing curricula, and the
 disturbance suite beyond the paper (extended air model, wind, turbulence, other motions)."""
+
+
+IMPERFECTIONS: dict[str, dict[str, Any]] = {
+    "command latency": dict(command_latency=0.0, command_jitter=0.0),
+    "rate-loop gyro": dict(gyro_noise_density=0.0, gyro_bias=0.0, gyro_bias_walk=0.0,
+                           gyro_cutoff=0.0),
+    "vision latency": dict(vision_latency=0.0),
+    "model mismatch": dict(plant_mass_spread=0.0, plant_drag_spread=0.0,
+                           plant_motor_spread=0.0, plant_thrust_spread=0.0),
+    "strict capture": dict(capture_rule="lenient"),
+}
+"""The imperfections of a real loop, on by default (design document, "Imperfections"), each
+with the overrides that switch it off."""
+IDEAL_LOOP: dict[str, Any] = {k: v for off in IMPERFECTIONS.values() for k, v in off.items()}
+"""The overrides that switch every imperfection off: the ideal loop (the simulated child is
+exactly the nominal model, no lag, the lenient capture rule)."""
 
 
 def _coerce(f: dataclasses.Field, value: Any) -> Any:

@@ -377,15 +377,21 @@ def body_wrench_w(r: tuple[float, ...], thrust: float, torque_b: tuple[float, fl
                   weight: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
     """Total force (N) and torque (N m) on the child, both in W.
 
-    The force is ``thrust`` (N) along body z, the rotor drag ``-R diag(drag_force) R^T v_rel``
-    and the ``weight`` (N); the torque is the rotors' ``torque_b`` (N m, body) turned to W.
+    The force is ``thrust`` (N) along body z, the rotor drag
+    ``-sqrt(thrust / weight) R diag(drag_force) R^T v_rel`` (rotor drag is linear in the rotor
+    speed, and ``drag_force`` is its value at hover; design document, "The child") and the
+    ``weight`` (N); the torque is the rotors' ``torque_b`` (N m, body) turned to W.
     ``r`` is R_WB row by row (9 floats), ``v_rel`` the velocity relative to the air (m/s, W),
     ``drag_force`` the rotor-drag coefficients times the mass (N s/m, body axes). The one
     force model: the simulation and :func:`state_derivative` both call it.
     """
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = r
     vrx, vry, vrz = v_rel
-    dx, dy, dz = drag_force
+    # rotor drag grows with the rotor speed (blade flapping and induced drag, linear in it);
+    # drag_force is the hover value, and the mean rotor speed over hover's is the square
+    # root of the thrust over the weight: a stopped rotor has none
+    scale = math.sqrt(thrust / weight) if thrust > 0.0 else 0.0
+    dx, dy, dz = drag_force[0] * scale, drag_force[1] * scale, drag_force[2] * scale
     tqx, tqy, tqz = torque_b
     # rotor drag -m D R^T v_rel in the body frame, then everything to W
     fbx = -dx * (r00 * vrx + r10 * vry + r20 * vrz)

@@ -7,10 +7,14 @@ stayed small for ``steady_time``; descend at ``descent_rate``, then ``final_desc
 below ``final_height``, while tracking) -> touchdown and capture end the episode. Tag lost
 during the descent (no fix for ``tag_timeout`` while still above ``blind_height``) or drifted
 off -> ``climb`` back to the safe height -> ``track`` -> ``land`` again (the second landing).
-The descent pauses (``holding``) while the horizontal error exceeds ``hold_error``.
+The descent pauses (``holding``) while the horizontal error exceeds ``hold_error``. In the
+blind final descent the land detector (:meth:`Mission.touchdown`) ends the flight:
+``landed``, motors idle.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from numpy.typing import NDArray
@@ -18,7 +22,9 @@ from numpy.typing import NDArray
 from .settings import PolicyConfig
 
 FloatArray = NDArray[np.float64]
-PHASES = ("takeoff", "approach", "track", "land", "climb")
+SUPPORT_BASE_TIME = 1.0
+"""Time constant (s) of the land detector's base line of the model's free-flight error."""
+PHASES = ("takeoff", "approach", "track", "land", "climb", "landed")
 
 
 class Mission:
@@ -36,6 +42,8 @@ class Mission:
         """Height (m) of the reference over the platform's resting height."""
         self.holding = False
         self._steady = 0.0
+        self._supported = 0.0
+        self._support_base = math.nan
 
     def start(self, p: FloatArray) -> None:
         """The first observation: already flying (the ``*-terminal`` starts) skips take-off."""
@@ -79,6 +87,34 @@ class Mission:
                 self._steady = 0.0
         self.holding = (self.phase == "land" and rel_xy >= cfg.hold_error
                         and height >= cfg.blind_height)
+
+    def touchdown(self, height: float, sink: float, support: float) -> bool:
+        """The land detector, once per step of the landing: ``sink`` (m/s) the child's
+        estimated descent speed relative to the platform, ``support`` (m/s^2) how much
+        faster the nominal model says the commanded thrust should be sinking it. True from
+        the step it counts the child as landed (``landed``, for good)."""
+        cfg = self.cfg
+        if self.phase == "landed":
+            return True
+        if not (cfg.land_detect and self.phase == "land"):
+            self._supported = 0.0
+            self._support_base = math.nan
+            return False
+        # the model's error in free flight (drag and mass mismatch, tilted in forward flight:
+        # up to about 1 m/s^2) is the base line; contact is the support beyond it
+        if math.isnan(self._support_base):
+            self._support_base = support
+        extra = support - self._support_base
+        held = (self.blind(height) and sink < 0.5 * cfg.final_descent_rate
+                and extra > cfg.land_detect_accel)
+        if not held:
+            a = self.dt / SUPPORT_BASE_TIME
+            self._support_base += a * (support - self._support_base)
+        self._supported = self._supported + self.dt if held else 0.0
+        if self._supported >= cfg.land_detect_time - 1e-9:
+            self.phase = "landed"
+            return True
+        return False
 
     def descent_rate(self, offset: FloatArray | float) -> FloatArray | float:
         c = self.cfg

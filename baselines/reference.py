@@ -128,6 +128,9 @@ class ReferencePipeline:
         since_fix = self.t - self.tracker.last_fix_time
         mission.advance(p, self._start_p, rel_xy, height, since_fix,
                         float(np.linalg.norm(est_v - v)))
+        support = float(self.kf.acceleration[2] - self._measured_acceleration(r, v)[2])
+        if mission.touchdown(height, float(est_v[2] - v[2]), support):
+            return self._idle_action()
         # --- reference: predicted platform, lead window, height offset ---
         speed = float(np.linalg.norm(est_v[:2]))
         lead = cfg.lead_circling if speed > cfg.lead_speed else cfg.lead_hover
@@ -186,6 +189,12 @@ class ReferencePipeline:
         if self._last_thrust <= 0.0 or self.mission.phase == "takeoff":
             return np.zeros(3)
         return model_acceleration(r, v, self._last_thrust, self.cfg.mass, self.cfg.drag)
+
+    def _idle_action(self) -> NDArray[np.float32]:
+        """Landed: motors idle, no rate command, for the rest of the episode."""
+        self._last_thrust = 0.0
+        self.t += self.dt
+        return self.scaling.encode(0.0, np.zeros(3))
 
     def _hover_action(self) -> NDArray[np.float32]:
         """Before the first radio message: level out and hold the weight (zero thrust on

@@ -4,13 +4,16 @@ gains and thresholds, and the named presets (the paper's, and the gust settings)
 :meth:`PolicyConfig.from_env` reads only the environment's documented static configuration
 (rates, safe height, platform offset, the child's nominal mass, thrust, rate limits and drag)
 and picks the preset from what the scenario declares: :data:`PRESETS` ``"gust"`` when it
-declares wind or turbulence or randomises (:func:`windy`), else ``"paper"``.
+declares wind or turbulence or randomises (:func:`windy`), ``"real-loop"`` when it declares
+the imperfections of a real loop (:func:`real_loop`; the defaults do), else ``"paper"``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from typing import Any
+
+from aerial_recovery_env.config import IDEAL_LOOP
 
 from .kalman import KalmanConfig
 from .mpc import MPCConfig
@@ -30,7 +33,21 @@ one): the operator's choice from the forecast, not from the gusts themselves. Tu
 with these, 1 of 20 (2000-2019) with the paper's; see the README's scenario suite."""
 
 
-PRESETS: dict[str, dict[str, Any]] = {"paper": {}, "gust": GUST_SETTINGS}
+REAL_LOOP_SETTINGS: dict[str, Any] = {
+    "direct_touchdown": True,
+    "disturbance_bandwidth": 10.0,
+    "disturbance_freeze_height": 0.0,
+}
+"""The pipeline's settings for a real loop (the scenario declares a model spread, command or
+vision latency, or a gyro model): the vehicle flown is not the nominal one, so the tracking
+controller cancels what the model misses (a 20 % rotor-drag error is about 1 m/s^2 at
+11.5 m/s, which the SE(3) position loop alone leaves as a 0.5 m standing error, holding the
+descent forever), and below the blind height it flies the platform estimate itself. Tuned on
+``circling`` seeds 3000-3011 under the realistic defaults: 12 of 12 landed, median landing
+error 0.07 m, against 11 of 12 and 0.24 m with the paper's settings (README, issue 13)."""
+
+PRESETS: dict[str, dict[str, Any]] = {"paper": {}, "real-loop": REAL_LOOP_SETTINGS,
+                                      "gust": GUST_SETTINGS}
 """Named settings over :class:`PolicyConfig`'s defaults (which are the paper's pipeline)."""
 
 
@@ -38,6 +55,12 @@ def windy(scenario: Any) -> bool:
     """Whether a scenario declares wind or turbulence (or randomises them)."""
     return (scenario.turbulence != "none" or scenario.wind_speed > 0.0
             or any(w != 0.0 for w in scenario.wind_velocity) or scenario.randomize)
+
+
+def real_loop(scenario: Any) -> bool:
+    """Whether a scenario declares the imperfections of a real loop (a model spread, command
+    or vision latency, a gyro model): the documented spread, never the episode's draw."""
+    return any(getattr(scenario, k) != v for k, v in IDEAL_LOOP.items() if k != "capture_rule")
 
 
 @dataclass(frozen=True)
@@ -74,10 +97,24 @@ class PolicyConfig:
     """Horizontal error (m) above which the descent pauses."""
     tag_timeout: float = 0.4
     """Seconds without a tag fix that abort a landing ..."""
-    blind_height: float = 0.6
+    blind_height: float = 0.8
     """... unless the child is already this low (m over the surface): the camera's view is
-    then too small for the tag, and the descent completes at ``final_descent_rate`` relative
-    to the platform's estimated velocity, without a height target."""
+    then too small for the tag (the inner tag leaves it at 0.62-0.72 m; measured on
+    ``circling`` seed 3001, where with a 0.6 m blind height and 50 ms of vision latency the
+    last fix aged past ``tag_timeout`` just above it and the landing was aborted), and the
+    descent completes at ``final_descent_rate`` relative to the platform's estimated
+    velocity, without a height target."""
+    land_detect: bool = True
+    """The land detector (as an autopilot's): in the blind final descent, when the nominal
+    model says the commanded thrust should be sinking the child relative to the platform by
+    more than ``land_detect_accel`` but it has stopped sinking (slower than half of
+    ``final_descent_rate``) for ``land_detect_time``, something holds it up: the platform.
+    The motors then idle, so that it settles for the magnet instead of skating on a thrust
+    still near its weight. False = fly on until the environment ends the episode."""
+    land_detect_accel: float = 0.5
+    """Unexplained vertical support (m/s^2) that counts as ground contact."""
+    land_detect_time: float = 0.15
+    """Seconds the support must last."""
     lead_hover: float = 0.0
     lead_circling: float = 0.0
     """Start of the MPC's reference window in the future (s). The paper uses 0 s hovering
@@ -129,7 +166,7 @@ class PolicyConfig:
                   mass=cp.mass, max_thrust=cp.max_thrust, max_body_rate=cp.max_body_rate,
                   drag=cp.rotor_drag, camera=sc.camera)
         if preset is None:
-            preset = "gust" if windy(sc) else "paper"
+            preset = "gust" if windy(sc) else "real-loop" if real_loop(sc) else "paper"
         if preset not in PRESETS:
             raise ValueError(f"unknown reference preset {preset!r}; choose one of "
                              f"{', '.join(PRESETS)}")

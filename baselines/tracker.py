@@ -3,13 +3,17 @@ fed with what is new in each decoded ``state`` observation.
 
 Radio message -> update with the platform position (mother position plus the platform's
 height above her CoG) and velocity, at the message's age; tag fix -> update with own
-position + R tag_position, at the fix's age. Stale repeats are recognised by their age.
+position + R tag_position, at the fix's age, own position and attitude taken from the step
+of the frame's exposure (a fix made ``vision_latency`` after its exposure describes the
+platform relative to where the child was then: at 11.5 m/s, 50 ms is 0.6 m). Stale repeats
+are recognised by their age.
 The prediction over a horizon is :func:`baselines.kalman.predict_window`.
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 
 import numpy as np
 from numpy.typing import NDArray
@@ -18,6 +22,8 @@ from .kalman import PlatformKalmanFilter
 from .settings import PolicyConfig
 
 FloatArray = NDArray[np.float64]
+POSE_HISTORY = 101
+"""Control steps of own position and attitude kept for delayed fixes (1 s at 100 Hz)."""
 
 
 class PlatformTracker:
@@ -40,6 +46,7 @@ class PlatformTracker:
         self._last_radio_age = math.inf
         self._last_tag_age = math.inf
         self.last_fix_time = -math.inf
+        self._poses: deque[tuple[float, FloatArray, FloatArray]] = deque(maxlen=POSE_HISTORY)
 
     def step(self, o: dict[str, FloatArray], t: float) -> bool:
         """Predict one control step, then update with what is new in ``o`` (at time ``t``).
@@ -55,9 +62,16 @@ class PlatformTracker:
         tag_age = float(o["tag_age"][0])
         fresh_fix = (self.use_tags and tag_age < self._last_tag_age + 0.5 * dt
                      and o["tag_level"][0] > 0)
+        self._poses.append((t, p.copy(), o["rotation"].reshape(3, 3).copy()))
         if fresh_fix:
-            rel = o["rotation"].reshape(3, 3) @ o["tag_position"]
-            kf.update_vision(p + rel, tag_age, float(np.linalg.norm(rel)))
+            p_then, r_then = self.pose_at(t - tag_age)
+            rel = r_then @ o["tag_position"]
+            kf.update_vision(p_then + rel, tag_age, float(np.linalg.norm(rel)))
             self.last_fix_time = t - tag_age
         self._last_tag_age = tag_age
         return fresh_fix
+
+    def pose_at(self, t: float) -> tuple[FloatArray, FloatArray]:
+        """Own position and attitude at the step nearest ``t`` of the last second."""
+        best = min(self._poses, key=lambda e: abs(e[0] - t))
+        return best[1], best[2]

@@ -6,14 +6,18 @@ import numpy as np
 import pytest
 
 from aerial_recovery_env import AerialRecoveryEnv
+from aerial_recovery_env.config import IDEAL_LOOP
 
 
 @pytest.fixture
 def make_env():
+    """Environments of the ideal loop (``IDEAL_LOOP``: no lag, the nominal vehicle, the
+    lenient rule) unless a test names an effect: the physics and rule tests measure one thing
+    at a time. ``realistic=True`` keeps the realistic defaults."""
     made: list[AerialRecoveryEnv] = []
 
-    def _make(**kwargs) -> AerialRecoveryEnv:
-        env = AerialRecoveryEnv(**kwargs)
+    def _make(realistic: bool = False, **kwargs) -> AerialRecoveryEnv:
+        env = AerialRecoveryEnv(**(kwargs if realistic else {**IDEAL_LOOP, **kwargs}))
         made.append(env)
         return env
 

@@ -70,15 +70,16 @@ def test_table4_ordering_and_drag_compensation():
 
 def test_table4_on_the_navigation_solution_keeps_the_ordering():
     """Fed by the navigation solution (GPS drift and noise), as the paper's controllers ran
-    on PX4's estimator: the ordering holds and drag compensation still halves the x-y error;
-    the error is now the estimator's more than the controller's."""
+    on PX4's estimator, under the realistic loop: the ordering holds and drag compensation
+    still halves the x-y error."""
     t4 = table4(seconds=20.0, feedback="navigation", seeds=(0,))
     xy = {k: float(np.mean(v["mae"][:2])) for k, v in t4.items()}
     assert not any(v["crashed"] for v in t4.values())
     assert xy["se3_drag"] < xy["se3"] < xy["pid"]
     assert xy["se3_drag"] <= 0.5 * xy["se3"]
     truth = table4(seconds=20.0, seeds=(0,))["se3_drag"]
-    assert xy["se3_drag"] > 3.0 * float(np.mean(truth["mae"][:2]))
+    # the estimator's error comes on top of the loop's own (lag and the drawn vehicle)
+    assert xy["se3_drag"] > float(np.mean(truth["mae"][:2]))
 
 
 def test_table5_mpc_generator_on_the_circle():

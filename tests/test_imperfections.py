@@ -160,3 +160,65 @@ def test_the_simulator_flies_the_drawn_vehicle(make_env):
     assert acc[2] == pytest.approx(expected, abs=0.02)
     nominal = 4 * kf * 600.0**2 / env.child_params.mass - 9.81
     assert abs(expected - nominal) > 0.1
+
+
+def test_the_realistic_loop_is_the_default_and_ideal_loop_switches_each_effect_off(make_env):
+    from aerial_recovery_env.config import IDEAL_LOOP, IMPERFECTIONS, make_scenario
+    from baselines.settings import PolicyConfig
+
+    real, ideal = make_scenario("circling"), make_scenario("circling", **IDEAL_LOOP)
+    for effect, off in IMPERFECTIONS.items():
+        assert all(getattr(real, k) != v for k, v in off.items()), effect
+        assert all(getattr(ideal, k) == v for k, v in off.items()), effect
+    assert real.capture_rule == "strict" and ideal.capture_rule == "lenient"
+    # the reference picks its settings from what the scenario declares
+    on = PolicyConfig.from_env(make_env(realistic=True, scenario="circling", camera=False))
+    off = PolicyConfig.from_env(make_env(scenario="circling", camera=False, **IDEAL_LOOP))
+    assert on.disturbance_bandwidth > 0.0 and on.direct_touchdown
+    assert off.disturbance_bandwidth == 0.0 and not off.direct_touchdown
+
+
+def test_a_delayed_fix_is_placed_from_where_the_child_was_at_its_exposure():
+    """The child flies at 10 m/s over a still platform; a fix exposed 50 ms before it is
+    delivered gives the platform where it is, not 0.5 m ahead."""
+    from baselines.settings import PolicyConfig
+    from baselines.tracker import PlatformTracker
+
+    tracker = PlatformTracker(PolicyConfig())
+    platform = np.array([5.0, 0.0, 0.0])
+    dt, v = 0.01, np.array([10.0, 0.0, 0.0])
+
+    def obs(k, fix_step=None):
+        p = v * k * dt
+        o = {"position": p, "rotation": np.eye(3).reshape(-1), "radio_age": np.array([10.0]),
+             "mother_relative_position": np.zeros(3), "mother_velocity": np.zeros(3),
+             "tag_age": np.array([10.0]), "tag_level": np.array([0.0]),
+             "tag_position": np.zeros(3)}
+        if fix_step is not None:
+            o["tag_age"] = np.array([(k - fix_step) * dt])
+            o["tag_level"] = np.array([1.0])
+            o["tag_position"] = platform - v * fix_step * dt   # seen from where it was then
+        return o
+
+    for k in range(20):
+        tracker.step(obs(k), k * dt)
+    seen = []
+    tracker.kf.update_vision = lambda z, age, dist: seen.append((z.copy(), age))
+    assert tracker.step(obs(20, fix_step=15), 20 * dt)
+    z, age = seen[0]
+    assert age == pytest.approx(0.05)
+    np.testing.assert_allclose(z, platform, atol=1e-12)
+
+
+def test_rotor_drag_scales_with_the_rotor_speed():
+    from aerial_recovery_env.quadrotor import body_wrench_w
+
+    r = tuple(np.eye(3).reshape(-1).tolist())
+    v = (10.0, 0.0, 0.0)
+    drag = (0.45, 0.35, 0.0)
+    hover, _ = body_wrench_w(r, 9.81, (0.0, 0.0, 0.0), v, drag, 9.81)
+    assert hover[0] == pytest.approx(-4.5)                  # Table 2's D at hover
+    fast, _ = body_wrench_w(r, 4 * 9.81, (0.0, 0.0, 0.0), v, drag, 9.81)
+    assert fast[0] == pytest.approx(-9.0)                   # twice the rotor speed
+    idle, _ = body_wrench_w(r, 0.0, (0.0, 0.0, 0.0), v, drag, 9.81)
+    assert idle[0] == 0.0                                   # a stopped rotor has none

@@ -12,7 +12,8 @@ from aerial_recovery_env.mother import MotherState
 from aerial_recovery_env.outcome import PLATFORM_CONTACT_TIMEOUT, TouchdownJudge
 from aerial_recovery_env.reward import REWARD_WEIGHTS, Reward, funnel_distance
 
-SC = make_scenario("hover")
+SC = make_scenario("hover", capture_rule="lenient")
+"""The lenient rule (the ideal loop's); the strict one is built where it is tested."""
 REST = 0.05
 DT = 0.002
 Z = np.zeros(3)

@@ -127,3 +127,41 @@ def test_direct_touchdown_flies_the_estimate_below_the_blind_height(make_env):
             break
     assert info["outcome"] == "captured", info["outcome"]
     assert checked > 50
+
+
+def test_the_land_detector_needs_support_beyond_the_models_free_flight_error():
+    from baselines.mission import Mission
+
+    cfg = PolicyConfig()
+    m = Mission(cfg)
+    m.phase = "land"
+    steps = round(cfg.land_detect_time * cfg.control_hz)
+    # 2 s of blind descent in free flight with a 0.8 m/s^2 model error: never landed
+    for _ in range(200):
+        assert not m.touchdown(0.5, cfg.final_descent_rate, 0.8)
+    # the sink stalls in the air (the support at its base line): not landed either
+    for _ in range(50):
+        assert not m.touchdown(0.5, 0.0, 0.8)
+    # above the blind height, contact-like support does not count
+    for _ in range(50):
+        assert not m.touchdown(cfg.blind_height + 0.1, 0.0, 0.8 + 2 * cfg.land_detect_accel)
+    # stalled and supported beyond the base line: landed after land_detect_time, for good
+    for k in range(1, steps + 1):
+        landed = m.touchdown(0.1, 0.0, 0.8 + 2 * cfg.land_detect_accel)
+        assert landed == (k >= steps)
+    assert m.phase == "landed" and m.touchdown(0.1, 0.3, 0.0)
+    off = Mission(PolicyConfig(land_detect=False))
+    off.phase = "land"
+    assert not any(off.touchdown(0.1, 0.0, 5.0) for _ in range(100))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario,rate", [("hover", 0.98), ("circling", 0.95)])
+def test_acceptance_realistic_loop_vision(scenario, rate):
+    """Issue 13's acceptance: the realistic defaults, vision observations, seeds 2000-2049."""
+    spec = PolicySpec("reference")
+    res = evaluate(spec, scenario, "vision", episodes=50, seed=2000, jobs=2)
+    s = summarise(res, spec, scenario, "vision", 2000, 0.0)
+    assert s["success_rate"] >= rate
+    assert s["landing_error_m"]["median"] <= 0.25
+    assert s["touchdown_speed_mps"]["p95"] <= 0.45

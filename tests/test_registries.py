@@ -132,7 +132,7 @@ def test_reference_presets_and_their_errors(make_env):
     env = make_env(scenario="circling-gusty", camera=False)
     assert PolicyConfig.from_env(env).heave_feedforward           # gust preset: windy
     assert not PolicyConfig.from_env(env, preset="paper").heave_feedforward
-    with pytest.raises(ValueError, match="paper, gust"):
+    with pytest.raises(ValueError, match="paper, real-loop, gust"):
         PolicyConfig.from_env(env, preset="stormy")
 
 

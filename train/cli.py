@@ -3,7 +3,8 @@
     aerial-recovery demo [--scenario circling] [--seed 0] [--out runs/demo]
     aerial-recovery evaluate --policy reference|random|hover|PATH.zip [--controller se3_drag]
         [--scenario NAME] [--observation state|vision] [--episodes N] [--seed S]
-        [--set KEY=VALUE ...] [--jobs J] [--out DIR] [--plot] [--plot-episode K] [--video]
+        [--set KEY=VALUE ...] [--ideal] [--reference-set KEY=VALUE ...] [--jobs J] [--out DIR]
+        [--plot] [--plot-episode K] [--video]
     aerial-recovery reproduce [--only table4,table5,hover,circling,robustness] [--seed S]
         [--jobs J] [--out DIR]
     aerial-recovery train --algo ppo|sac [--scenario NAME] [--observation state|vision]
@@ -12,7 +13,8 @@
         [--checkpoint-freq N] [--device auto|cpu|cuda] [--set KEY=VALUE ...]
     aerial-recovery curve RUN_DIR [--out PNG]
     aerial-recovery compare --policy P [--policy P ...] [--scenario NAME] [--episodes N]
-        [--seed S] [--jobs J] [--set KEY=VALUE ...] [--out DIR]
+        [--seed S] [--jobs J] [--set KEY=VALUE ...] [--ideal] [--reference-set KEY=VALUE ...]
+        [--out DIR]
 
 ``demo`` is the main job: the reference pipeline recovers the child on a circling mother,
 prints its score and writes the paper's mission plots. Every bad input stops with one line on
@@ -29,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from aerial_recovery_env import OBSERVATION_MODES, SCENARIOS, make_scenario
+from aerial_recovery_env.config import IDEAL_LOOP
 from agents.factory import ALGORITHMS
 from baselines.control import CONTROLLERS
 
@@ -63,9 +66,12 @@ def _check(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     if args.jobs < 1:
         raise CLIError(f"--jobs must be at least 1, got {args.jobs}")
     overrides = parse_overrides(args.set)
+    if getattr(args, "ideal", False):
+        overrides = {**IDEAL_LOOP, **overrides}
     try:
         make_scenario(args.scenario, **overrides)
-        spec = PolicySpec.parse(args.policy, args.controller)
+        spec = PolicySpec.parse(args.policy, args.controller,
+                                parse_overrides(getattr(args, "reference_set", [])))
     except ValueError as e:
         raise CLIError(str(e)) from None
     if spec.kind == "sb3":
@@ -211,9 +217,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
     specs = []
     for text in args.policy:
-        ns = argparse.Namespace(**{**vars(args), "policy": text, "plot_episode": None})
-        specs.append(_check(ns)[0])
-    overrides = parse_overrides(args.set)
+        ns = argparse.Namespace(**{**vars(args), "policy": text, "plot_episode": None,
+                                   "reference_set": args.reference_set
+                                   if text == "reference" else []})
+        spec, overrides = _check(ns)
+        specs.append(spec)
     summaries = []
     for spec in specs:
         t0 = time.perf_counter()
@@ -252,6 +260,10 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--episodes", type=int, default=10)
     ev.add_argument("--seed", type=int, default=0)
     ev.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    ev.add_argument("--ideal", action="store_true",
+                    help="switch every imperfection of a real loop off (IDEAL_LOOP)")
+    ev.add_argument("--reference-set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a setting of the reference pipeline (baselines.settings.PolicyConfig)")
     ev.add_argument("--jobs", type=int, default=1)
     ev.add_argument("--out", default="runs/eval")
     ev.add_argument("--plot", action="store_true")
@@ -305,6 +317,10 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--episodes", type=int, default=20)
     cp.add_argument("--seed", type=int, default=0)
     cp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    cp.add_argument("--ideal", action="store_true",
+                    help="switch every imperfection of a real loop off (IDEAL_LOOP)")
+    cp.add_argument("--reference-set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a setting of the reference pipeline (baselines.settings.PolicyConfig)")
     cp.add_argument("--jobs", type=int, default=1)
     cp.add_argument("--out", default="runs/compare")
     cp.set_defaults(func=cmd_compare)

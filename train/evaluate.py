@@ -19,7 +19,7 @@ import json
 import math
 import multiprocessing as mp
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -29,7 +29,7 @@ import numpy as np
 import aerial_recovery_env  # noqa: F401  (registers the environment)
 from aerial_recovery_env.policy import DiagnosablePolicy, Policy, PolicyDiagnostics
 from baselines.control import CONTROLLERS
-from baselines.reference import ReferencePolicy
+from baselines.reference import PolicyConfig, ReferencePolicy
 
 SATURATION_GRACE_S = 5.0
 """The chase's first seconds, where the paper also sees the rotors at their limit."""
@@ -45,14 +45,25 @@ class PolicySpec:
     kind: str
     controller: str = "se3_drag"
     path: str | None = None
+    settings: tuple[tuple[str, Any], ...] = ()
+    """The reference's :class:`~baselines.settings.PolicyConfig` overrides (name, value)."""
 
     @staticmethod
-    def parse(text: str, controller: str = "se3_drag") -> PolicySpec:
+    def parse(text: str, controller: str = "se3_drag",
+              settings: dict[str, Any] | None = None) -> PolicySpec:
+        settings = settings or {}
+        if settings and text != "reference":
+            raise ValueError("reference settings apply to --policy reference only")
         if text in ("reference", "random", "hover"):
             if text == "reference" and controller not in CONTROLLERS:
                 raise ValueError(f"unknown controller {controller!r}; choose one of "
                                  f"{', '.join(CONTROLLERS)}")
-            return PolicySpec(text, controller)
+            allowed = {f.name for f in fields(PolicyConfig)} - {"mpc", "kalman"}
+            unknown = sorted(set(settings) - allowed)
+            if unknown:
+                raise ValueError(f"unknown reference setting(s) {', '.join(unknown)}; "
+                                 f"allowed: {', '.join(sorted(allowed))}")
+            return PolicySpec(text, controller, settings=tuple(sorted(settings.items())))
         p = Path(text)
         if p.suffix == ".zip":
             if not p.is_file():
@@ -64,7 +75,8 @@ class PolicySpec:
     @property
     def label(self) -> str:
         if self.kind == "reference":
-            return f"reference[{self.controller}]"
+            extra = "".join(f", {k}={v}" for k, v in self.settings)
+            return f"reference[{self.controller}{extra}]"
         return self.path if self.kind == "sb3" else self.kind
 
 
@@ -104,7 +116,8 @@ class Trace:
 def make_policy(spec: PolicySpec, env: gym.Env) -> Policy:
     """An object with SB3's ``predict`` for ``spec`` on ``env``."""
     if spec.kind == "reference":
-        return ReferencePolicy.from_env(env, controller=spec.controller)
+        return ReferencePolicy.from_env(env, controller=spec.controller,
+                                        **dict(spec.settings))
     if spec.kind == "random":
         return _RandomPolicy(env)
     if spec.kind == "hover":

@@ -121,8 +121,9 @@ def track_circle(controller: Any, seconds: float = 30.0, settle: float = 5.0,
 
 
 NAV_SEEDS = (0, 1, 2, 3, 4)
-"""Sensor-error draws the navigation-fed tables average over (MAE: mean; E_max: max);
-fed by the true state the run does not depend on the seed."""
+"""Draws the tables average over (MAE: mean; E_max: max): the sensor errors, and under the
+realistic defaults the vehicle flown, its gyro and its command link, which the true-state
+runs depend on too."""
 
 
 def _pooled(runs: list[dict[str, Any]]) -> dict[str, Any]:
@@ -137,7 +138,7 @@ def _pooled(runs: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def _seeds(feedback: str, seeds: tuple[int, ...] | None) -> tuple[int, ...]:
-    return seeds if seeds is not None else (NAV_SEEDS if feedback == "navigation" else (0,))
+    return seeds if seeds is not None else NAV_SEEDS
 
 
 def table4(seconds: float = 30.0, feedback: str = "truth",

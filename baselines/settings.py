@@ -118,10 +118,11 @@ class PolicyConfig:
     lead_hover: float = 0.0
     lead_circling: float = 0.0
     """Start of the MPC's reference window in the future (s). The paper uses 0 s hovering
-    and 0.15 s circling, to cancel the lag of its Gazebo/PX4 loop. Our loop has almost none
-    (the SE(3) controller with drag compensation tracks a 10 m/s circle to under 1 cm), and
-    with 0.15 s the child flies 1.7 m ahead of a circling platform and never settles over it
-    (measured), so the default is 0; set 0.15 to run the paper's window."""
+    and 0.15 s circling, to cancel the lag of its Gazebo/PX4 loop. Ours, with the realistic
+    defaults, is a few tens of milliseconds (the vision latency is compensated in the
+    filter): with 0.15 s the child flies 1.47 m ahead of a circling platform and the landing
+    never starts, with 0 s it is 0.13 m behind (``circling`` seed 3001, tracking phase), so
+    the default is 0; set 0.15 to run the paper's window."""
     disturbance_bandwidth: float = 0.0
     """Bandwidth (rad/s) of the observer of unmodelled acceleration that the tracking
     controller then cancels (0 = off, the paper's pipeline)."""

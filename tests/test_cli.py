@@ -48,6 +48,9 @@ def test_jobs_do_not_change_results(tmp_path):
     (["--policy", "reference", "--set", "oops"], "--set expects KEY=VALUE"),
     (["--policy", "missing.zip"], "does not exist"),
     (["--policy", "reference", "--episodes", "0"], "--episodes must be at least 1"),
+    (["--policy", "reference", "--reference-set", "blind=1"], "unknown reference setting"),
+    (["--policy", "reference", "--reference-set", "preset=stormy"], "unknown reference preset"),
+    (["--policy", "hover", "--reference-set", "blind_height=1"], "--policy reference only"),
 ])
 def test_bad_input_exits_with_one_clear_line(args, message, capsys, tmp_path):
     assert main(["evaluate", *args, "--out", str(tmp_path / "x")]) == 2
@@ -75,3 +78,13 @@ def test_video_is_written(tmp_path):
 def test_reproduce_rejects_unknown_experiments(capsys, tmp_path):
     assert main(["reproduce", "--only", "table9", "--out", str(tmp_path / "r")]) == 2
     assert "table4" in capsys.readouterr().err
+
+
+def test_ideal_and_reference_settings_reach_the_episodes(tmp_path):
+    out = tmp_path / "ideal"
+    assert main(["evaluate", "--policy", "reference", "--episodes", "1", "--ideal",
+                 "--reference-set", "lead_circling=0.15", "--reference-set", "preset=gust",
+                 "--out", str(out), *TINY]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["overrides"]["capture_rule"] == "lenient" and s["overrides"]["vision_latency"] == 0
+    assert "lead_circling=0.15" in s["policy"] and "preset=gust" in s["policy"]

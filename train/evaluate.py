@@ -29,7 +29,7 @@ import numpy as np
 import aerial_recovery_env  # noqa: F401  (registers the environment)
 from aerial_recovery_env.policy import DiagnosablePolicy, Policy, PolicyDiagnostics
 from baselines.control import CONTROLLERS
-from baselines.reference import PolicyConfig, ReferencePolicy
+from baselines.reference import PRESETS, PolicyConfig, ReferencePolicy
 
 SATURATION_GRACE_S = 5.0
 """The chase's first seconds, where the paper also sees the rotors at their limit."""
@@ -46,7 +46,9 @@ class PolicySpec:
     controller: str = "se3_drag"
     path: str | None = None
     settings: tuple[tuple[str, Any], ...] = ()
-    """The reference's :class:`~baselines.settings.PolicyConfig` overrides (name, value)."""
+    """The reference's :class:`~baselines.settings.PolicyConfig` overrides (name, value), and
+    ``preset``: a name in :data:`~baselines.settings.PRESETS` instead of the one the
+    scenario calls for."""
 
     @staticmethod
     def parse(text: str, controller: str = "se3_drag",
@@ -58,11 +60,15 @@ class PolicySpec:
             if text == "reference" and controller not in CONTROLLERS:
                 raise ValueError(f"unknown controller {controller!r}; choose one of "
                                  f"{', '.join(CONTROLLERS)}")
-            allowed = {f.name for f in fields(PolicyConfig)} - {"mpc", "kalman"}
+            allowed = ({f.name for f in fields(PolicyConfig)} - {"mpc", "kalman"}) | {"preset"}
             unknown = sorted(set(settings) - allowed)
             if unknown:
                 raise ValueError(f"unknown reference setting(s) {', '.join(unknown)}; "
                                  f"allowed: {', '.join(sorted(allowed))}")
+            preset = settings.get("preset")
+            if preset is not None and preset not in PRESETS:
+                raise ValueError(f"unknown reference preset {preset!r}; choose one of "
+                                 f"{', '.join(PRESETS)}")
             return PolicySpec(text, controller, settings=tuple(sorted(settings.items())))
         p = Path(text)
         if p.suffix == ".zip":
@@ -116,8 +122,9 @@ class Trace:
 def make_policy(spec: PolicySpec, env: gym.Env) -> Policy:
     """An object with SB3's ``predict`` for ``spec`` on ``env``."""
     if spec.kind == "reference":
+        settings = dict(spec.settings)
         return ReferencePolicy.from_env(env, controller=spec.controller,
-                                        **dict(spec.settings))
+                                        preset=settings.pop("preset", None), **settings)
     if spec.kind == "random":
         return _RandomPolicy(env)
     if spec.kind == "hover":

@@ -217,7 +217,7 @@ class TagDetection:
 _DETECTORS: dict[tuple, Any] = {}
 
 
-def _shared_detector(quad_decimate: float, quad_sigma: float) -> Any:
+def shared_detector(quad_decimate: float, quad_sigma: float) -> Any:
     """One pupil-apriltags detector per setting for the whole process.
 
     pupil-apriltags 1.0.4 frees the tag family before the detector that still points into it
@@ -256,7 +256,7 @@ class TagDetector:
         # quad_sigma: a 0.8 px Gaussian before quad finding keeps sensor noise from spawning
         # thousands of candidate quads (5 ms -> 1.5 ms a frame at 2 grey levels of noise);
         # decoding still reads the unblurred image
-        self._detector = _shared_detector(quad_decimate, 0.8)
+        self._detector = shared_detector(quad_decimate, 0.8)
         self._k = camera.matrix
         self._objects = {tid: self._object_points(layout.size_of(tid))
                          for tid in (OUTER_ID, INNER_ID)}

@@ -9,12 +9,17 @@ import cv2
 import gymnasium as gym
 import numpy as np
 import pytest
-from pupil_apriltags import Detector
 
 import aerial_recovery_env  # noqa: F401
 from aerial_recovery_env import SCENARIOS, AerialRecoveryEnv
 from aerial_recovery_env.rotations import euler_to_rot
-from aerial_recovery_env.vision import INNER_ID, OUTER_ID, nested_tag_image, tag_assets
+from aerial_recovery_env.vision import (
+    INNER_ID,
+    OUTER_ID,
+    nested_tag_image,
+    shared_detector,
+    tag_assets,
+)
 
 
 def _place(env, height, offset=(0.0, 0.0), euler=(0.0, 0.0, 0.0)):
@@ -33,7 +38,9 @@ def test_texture_carries_both_tags_and_is_cached(tmp_path, monkeypatch):
     assert tex.startswith(str(tmp_path)) and mesh.endswith(".obj")
     img = cv2.imread(tex, cv2.IMREAD_GRAYSCALE)
     assert np.array_equal(img, nested_tag_image())
-    found = {d.tag_id: d.hamming for d in Detector(families="tag36h11").detect(img)}
+    # the process's shared detector: a pupil-apriltags Detector of its own would be freed by
+    # its __del__, which aborts the process at random (see vision.shared_detector)
+    found = {d.tag_id: d.hamming for d in shared_detector(1.0, 0.0).detect(img)}
     assert found == {OUTER_ID: 0, INNER_ID: 0}
     assert tag_assets(2.0) == (tex, mesh)  # second call reuses the files
 

@@ -128,7 +128,9 @@ class ReferencePipeline:
         since_fix = self.t - self.tracker.last_fix_time
         mission.advance(p, self._start_p, rel_xy, height, since_fix,
                         float(np.linalg.norm(est_v - v)))
-        support = float(self.kf.acceleration[2] - self._measured_acceleration(r, v)[2])
+        # the land detector's support: only the landing reads it
+        support = (float(self.kf.acceleration[2] - self._measured_acceleration(r, v)[2])
+                   if mission.phase == "land" else math.nan)
         if mission.touchdown(height, float(est_v[2] - v[2]), support):
             return self._idle_action()
         # --- reference: predicted platform, lead window, height offset ---

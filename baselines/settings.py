@@ -18,21 +18,6 @@ from aerial_recovery_env.config import IDEAL_LOOP
 from .kalman import KalmanConfig
 from .mpc import MPCConfig
 
-GUST_SETTINGS: dict[str, Any] = {
-    "heave_feedforward": True,
-    "direct_touchdown": True,
-    "disturbance_bandwidth": 10.0,
-    "disturbance_freeze_height": 0.0,
-    "hold_error": 0.5,
-    "steady_error": 0.5,
-    "kalman": KalmanConfig(vertical_snap_psd=20.0),
-}
-"""The pipeline's settings for a windy mission (wind or turbulence declared, or a randomised
-one): the operator's choice from the forecast, not from the gusts themselves. Tuned on
-``circling-gusty`` seeds 3000-3059 (52 of 60 landings); scored on seeds 2000-2049: 44 of 50
-with these, 1 of 20 (2000-2019) with the paper's; see the README's scenario suite."""
-
-
 REAL_LOOP_SETTINGS: dict[str, Any] = {
     "direct_touchdown": True,
     "disturbance_bandwidth": 10.0,
@@ -45,6 +30,20 @@ controller cancels what the model misses (a 20 % rotor-drag error is about 1 m/s
 descent forever), and below the blind height it flies the platform estimate itself. Tuned on
 ``circling`` seeds 3000-3011 under the realistic defaults: 12 of 12 landed, median landing
 error 0.07 m, against 11 of 12 and 0.24 m with the paper's settings (README, issue 13)."""
+
+GUST_SETTINGS: dict[str, Any] = {
+    **REAL_LOOP_SETTINGS,
+    "heave_feedforward": True,
+    "hold_error": 0.5,
+    "steady_error": 0.5,
+    "kalman": KalmanConfig(vertical_snap_psd=20.0),
+}
+"""The pipeline's settings for a windy mission (wind or turbulence declared, or a randomised
+one), on top of the real loop's: the operator's choice from the forecast, not from the
+gusts themselves. Tuned on ``circling-gusty`` seeds 3000-3059 (52 of 60 landings); scored on
+seeds 2000-2049: 44 of 50 with these, 1 of 20 (2000-2019) with the paper's (on the ideal
+loop of commit d5f1cc6; see the README's scenario suite)."""
+
 
 PRESETS: dict[str, dict[str, Any]] = {"paper": {}, "real-loop": REAL_LOOP_SETTINGS,
                                       "gust": GUST_SETTINGS}

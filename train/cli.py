@@ -66,12 +66,12 @@ def _check(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     if args.jobs < 1:
         raise CLIError(f"--jobs must be at least 1, got {args.jobs}")
     overrides = parse_overrides(args.set)
-    if getattr(args, "ideal", False):
+    if args.ideal:
         overrides = {**IDEAL_LOOP, **overrides}
     try:
         make_scenario(args.scenario, **overrides)
         spec = PolicySpec.parse(args.policy, args.controller,
-                                parse_overrides(getattr(args, "reference_set", [])))
+                                parse_overrides(args.reference_set))
     except ValueError as e:
         raise CLIError(str(e)) from None
     if spec.kind == "sb3":
@@ -147,6 +147,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 def cmd_demo(args: argparse.Namespace) -> int:
     args.policy, args.controller, args.observation = "reference", "se3_drag", "state"
     args.set, args.jobs, args.plot, args.video, args.plot_episode = [], 1, True, False, None
+    args.ideal, args.reference_set = False, []
     return cmd_evaluate(args)
 
 

@@ -53,6 +53,26 @@ def rotor_speed_commands(a: Sequence[float], max_rotor_speed: float) -> tuple[fl
     return tuple(0.5 * (x + 1.0) * max_rotor_speed for x in a)
 
 
+def command_table(pieces: list[tuple[int, int, list[float]]], n: int,
+                  scaling: CtbrScaling | None, params: Any, out: NDArray[np.float64]
+                  ) -> NDArray[np.float64]:
+    """The ``(n, 4)`` per-physics-step command table of a control step flown in
+    ``(first, count, action)`` pieces (clipped actions): collective thrust (N) and body rates
+    (rad/s) through ``scaling`` (``ctbr``), or, with ``scaling=None``, the rotor-speed
+    commands (rad/s) within the rotor's range (``motors``). Written into ``out`` when it
+    has ``n`` rows."""
+    cmds = out if len(out) == n else np.empty((n, 4))
+    lo, hi = params.min_rotor_speed, params.max_rotor_speed
+    for first, count, al in pieces:
+        if scaling is not None:
+            thrust, rates = scaling.decode(al)
+            cmds[first:first + count] = (thrust, *rates)
+        else:
+            cmds[first:first + count] = [min(max(w, lo), hi)
+                                         for w in rotor_speed_commands(al, hi)]
+    return cmds
+
+
 class CommandLink:
     """The offboard setpoint link: each action reaches the autopilot ``latency`` plus a
     half-normal ``jitter`` after it was sent, in order (a late one holds back those behind

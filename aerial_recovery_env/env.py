@@ -16,11 +16,11 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-from .actions import CommandLink, CtbrScaling, rotor_speed_commands
+from .actions import CommandLink, CtbrScaling, command_table
 from .config import QuadrotorParams, Scenario, make_scenario, validate
 from .mother import MotherTrajectory
 from .observation import PRIVILEGED_LAYOUT, ObsLayout, privileged_values
-from .outcome import AIRBORNE_HEIGHT, OUTCOMES, TouchdownJudge
+from .outcome import AIRBORNE_HEIGHT, OUTCOMES, ContactZone, TouchdownJudge
 from .plant import Plant, draw_plant
 from .quadrotor import ChildDynamics, RateGyro
 from .randomization import randomize
@@ -159,6 +159,7 @@ class AerialRecoveryEnv(gym.Env):
                                     self.child_params.half_extents)
         self.reward_model = Reward(self._rest_height)
         self._wind = (0.0, 0.0, 0.0)
+        self._cmds = np.empty((sc.substeps, 4))  # the physics steps' commands, reused
         self._max_steps = sc.max_episode_steps
         self._started = False
 
@@ -198,6 +199,7 @@ class AerialRecoveryEnv(gym.Env):
                             float(self.ms.position[2]), self.control_dt)
         self._wind = tuple(float(w) for w in self.air.wind)
         self.world.new_child(flown)
+        self.contact_zone = ContactZone(sc, flown, self._rest_height, self.physics_dt)
         self._set_mother()
         self.judge.reset(airborne=self._place_child(rngs["start"]), scenario=sc)
         self.prev_action = (self.hover_action.copy() if self.action_mode == "ctbr"
@@ -267,15 +269,12 @@ class AerialRecoveryEnv(gym.Env):
         a = np.array(al)
         self._wind = tuple(self.air.step().tolist())
         if not self.judge.failed:  # a failed episode is over; keep the world frozen
-            captured, n = self.world.captured, self.scenario.substeps
+            n = self.scenario.substeps
             # through the command link the step is flown in pieces, each under the command
             # the autopilot holds from its first physics step on
             pieces = ([(0, n, al)] if self.link is None
                       else self.link.send_and_split(self.t, al, self.physics_dt, n))
-            for first, count, cmd in pieces:
-                if self.judge.failed:
-                    break
-                self._advance(cmd, first, count, captured)
+            self._advance(pieces, n, self.world.captured)
         self.t = (self.steps + 1) * self.control_dt
         self.steps += 1
         self.ms = self.mother.state(self.t)
@@ -304,31 +303,38 @@ class AerialRecoveryEnv(gym.Env):
                         touchdown_speed_mps=judge.touchdown_speed)
         return self._observation(), reward, terminated, truncated, info
 
-    def _advance(self, al: list[float], first: int, count: int, captured: bool) -> None:
-        """Run ``count`` physics steps of the control step, from step ``first``, under the
-        clipped action ``al``: the dynamics' wrench, integrated by the world, with the
-        contact rules after each physics step (``captured``: as at the step's start)."""
+    def _advance(self, pieces: list[tuple[int, int, list[float]]], n: int,
+                 captured: bool) -> None:
+        """Run the ``n`` physics steps of the control step, each ``(first, count, action)``
+        piece under its clipped action: the dynamics' wrench, integrated by the world (or, in
+        free flight, by the compiled step), with the contact rules after each physics step
+        (``captured``: as at the step's start)."""
         sc, world, judge = self.scenario, self.world, self.judge
         if self.dynamics.gyro is not None:
-            self.dynamics.gyro.draw(count)
-        if self.action_mode == "ctbr":
-            thrust, rates = self.scaling.decode(al)
-            rotor_cmd = None
-        else:
-            thrust, rates = 0.0, None
-            rotor_cmd = rotor_speed_commands(al, self.child_params.max_rotor_speed)
-        substep = self.dynamics.control_step(thrust, rates, rotor_cmd, self._wind, self.ms,
-                                             self.air, sc.platform_size, self.physics_dt,
-                                             captured, first)
-        near_dist = sc.platform_size + 1.0
-        near_height = self._rest_height + 0.4  # over the platform, and over the ground
+            self.dynamics.gyro.draw(n)
+        ctbr = self.action_mode == "ctbr"
+        cmds = command_table(pieces, n, self.scaling if ctbr else None, self.child_params,
+                             self._cmds)
+        substep = self.dynamics.control_step(cmds, ctbr, self._wind, self.ms, self.air,
+                                             sc.platform_size, self.physics_dt, captured)
         airborne_height = self._rest_height + AIRBORNE_HEIGHT
+        if sc.free_flight and not captured:
+            pos, quat, vel, angw = world.child_state()
+            if not self.contact_zone.possible(n, pos, vel, self.ms):
+                # nothing to touch: the compiled step integrates, PyBullet holds the result
+                if judge.touching:
+                    judge.contact_lost()
+                body, top = self.dynamics.fly(n, pos, quat, vel, angw)
+                judge.airborne = judge.airborne or top > airborne_height
+                world.set_child_state(body[0:3], body[3:7], body[7:10], body[10:13])
+                return
+        near_h, near_r2 = self.contact_zone.near_h, self.contact_zone.near_r ** 2
 
         def after(out: tuple, pos: tuple, vel: tuple) -> bool:
             rx, ry, h_over = out[2], out[3], out[4]
-            # contact checks only where contact is possible
-            near_mother = h_over < near_height and rx * rx + ry * ry < near_dist * near_dist
-            near_ground = pos[2] < near_height
+            # contact checks only where contact is possible (over the platform, the ground)
+            near_mother = h_over < near_h and rx * rx + ry * ry < near_r2
+            near_ground = pos[2] < near_h
             if not judge.airborne and pos[2] > airborne_height:
                 judge.airborne = True
             if near_mother or near_ground:
@@ -337,7 +343,7 @@ class AerialRecoveryEnv(gym.Env):
                 judge.contact_lost()
             return judge.failed
 
-        world.advance_child(count, substep, after)
+        world.advance_child(n, substep, after)
 
     def _judge_contacts(self, near_ground: bool, near_mother: bool,
                         vel_before: tuple[float, float, float]) -> None:

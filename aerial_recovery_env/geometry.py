@@ -7,6 +7,7 @@ Mother frame M: origin at her CoG, x to the nose, z up. The platform frame P sit
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from .config import Scenario
@@ -54,3 +55,12 @@ def platform_boxes(sc: Scenario) -> list[Box]:
         Box((half + t, 0.0, rim_z), (t, half, rim_h), RIM_RGB),
         Box((-half - t, 0.0, rim_z), (t, half, rim_h), RIM_RGB),
     ]
+
+
+def mother_extent(sc: Scenario) -> float:
+    """Radius (m) around the platform centre that holds all of the mother's shape: her
+    airframe (``platform_height`` below P) and the platform with its rim."""
+    boxes = [Box((b.center[0], b.center[1], b.center[2] - sc.platform_height), b.half, b.rgb)
+             for b in airframe_boxes()] + platform_boxes(sc)
+    return max(math.sqrt(sum((abs(c) + h) ** 2 for c, h in zip(b.center, b.half)))
+               for b in boxes)

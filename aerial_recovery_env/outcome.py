@@ -31,11 +31,14 @@ rule is testable on numbers. The rules (design document, section "Outcomes"):
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .config import Scenario
+from .config import GRAVITY, Scenario
+from .geometry import mother_extent
+from .mother import MotherState
 
 FloatArray = NDArray[np.float64]
 
@@ -169,3 +172,54 @@ class TouchdownJudge:
             self.outcome = "out_of_bounds"
         elif p[2] < GROUND_FLOOR:
             self.outcome = "crashed_ground"
+
+
+NEAR_HEIGHT = 0.4
+"""Height (m) of the CoG over its resting height, on the ground or over the platform plane,
+below which contacts are checked every physics step."""
+NEAR_DISTANCE = 1.0
+"""Horizontal distance (m) beyond the platform size from its centre within which the
+mother's contacts are checked."""
+FREE_SLACK = 0.02
+"""Extra clearance (m) on the contact-zone test, for the mother's turn over a control step."""
+
+
+class ContactZone:
+    """Where a control step cannot touch anything (design document, "Speed"), so the
+    compiled step may integrate it without PyBullet: the child's CoG above ``free_z`` over
+    the ground, and either ``free_h`` over the platform plane or both outside the judge's
+    near zone (``near_r`` horizontally) and ``free_r`` from the platform centre (the
+    mother's shape plus the child's)."""
+
+    def __init__(self, sc: Scenario, flown: Any, rest_height: float, dt: float) -> None:
+        child_r = math.sqrt(sum(h * h for h in flown.half_extents))
+        self.near_h = near_h = rest_height + NEAR_HEIGHT
+        """Contacts are checked below this CoG height over the ground or the platform."""
+        self.dt = dt
+        self.free_z = max(near_h, child_r)
+        self.free_h = max(near_h, sc.platform_rim + child_r)
+        self.near_r = sc.platform_size + NEAR_DISTANCE
+        self.free_r = mother_extent(sc) + child_r
+        # the most the child's speed can change over a control step: full thrust, with
+        # ground effect and inflow at their caps, plus gravity
+        self.acc = 2.0 * flown.max_thrust / flown.mass + 2.0 * GRAVITY
+
+    def possible(self, count: int, pos: tuple, vel: tuple, ms: MotherState) -> bool:
+        """Whether the child could touch anything, or enter the zone where contacts are
+        checked, within ``count`` physics steps from ``pos`` and ``vel`` (W), the mother
+        in state ``ms`` at their start: a bound on the distance it can close (its speed
+        relative to the platform times the time, plus the most acceleration can add, plus
+        ``FREE_SLACK``)."""
+        span = count * self.dt
+        slack = 0.5 * self.acc * span * span + FREE_SLACK
+        vx, vy, vz = vel
+        if pos[2] <= self.free_z + abs(vz) * span + slack:
+            return True
+        pp, vp, zp = ms.platform_position, ms.platform_velocity, ms.rotation[:, 2]
+        rx, ry, rz = pos[0] - float(pp[0]), pos[1] - float(pp[1]), pos[2] - float(pp[2])
+        ux, uy, uz = vx - float(vp[0]), vy - float(vp[1]), vz - float(vp[2])
+        margin = math.sqrt(ux * ux + uy * uy + uz * uz) * span + slack
+        if rx * float(zp[0]) + ry * float(zp[1]) + rz * float(zp[2]) > self.free_h + margin:
+            return False
+        return not (math.hypot(rx, ry) > self.near_r + margin
+                    and math.sqrt(rx * rx + ry * ry + rz * rz) > self.free_r + margin)

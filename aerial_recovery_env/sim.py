@@ -42,6 +42,10 @@ TAG_LINK = 1
 PLATFORM_LINK = 0
 
 
+def _floats(v: np.ndarray | tuple | list) -> list[float] | tuple:
+    return v.tolist() if isinstance(v, np.ndarray) else v
+
+
 class BulletWorld:
     """One PyBullet DIRECT client with the ground, the child and the mother."""
 
@@ -186,9 +190,10 @@ class BulletWorld:
     def _set_base(self, body: int, position: np.ndarray, quaternion: np.ndarray,
                   velocity: np.ndarray, angular_velocity_w: np.ndarray) -> None:
         cid = self.cid
-        pb.resetBasePositionAndOrientation(body, list(position), list(quaternion),
+        # plain floats: PyBullet converts a list of NumPy scalars one by one, far slower
+        pb.resetBasePositionAndOrientation(body, _floats(position), _floats(quaternion),
                                            physicsClientId=cid)
-        pb.resetBaseVelocity(body, list(velocity), list(angular_velocity_w),
+        pb.resetBaseVelocity(body, _floats(velocity), _floats(angular_velocity_w),
                              physicsClientId=cid)
 
     def child_state(self) -> tuple[tuple[float, ...], tuple[float, ...],
@@ -295,6 +300,20 @@ class BulletWorld:
         proj = pb.computeProjectionMatrixFOV(60.0, width / height, 0.1, 300.0,
                                              physicsClientId=self.cid)
         return self.render(width, height, view, proj)
+
+    def bare_step_seconds(self, n: int = 5000, repeats: int = 5) -> float:
+        """Median wall time (s) of one bare ``stepSimulation`` of this world (``repeats`` runs
+        of ``n``), for the benchmarks' floor; it moves the world, so measure at the end."""
+        import statistics
+        import time
+
+        cid, step_sim, runs = self.cid, pb.stepSimulation, []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            for _ in range(n):
+                step_sim(physicsClientId=cid)
+            runs.append((time.perf_counter() - t0) / n)
+        return statistics.median(runs)
 
     def num_bodies(self) -> int:
         return pb.getNumBodies(physicsClientId=self.cid)

@@ -1,5 +1,6 @@
 """The air: steady wind, Dryden turbulence, the mother's airflow over the platform and
-ground effect. Plain NumPy, no PyBullet.
+ground effect. Plain NumPy, no PyBullet (the formulas the physics step evaluates are
+compiled, in :mod:`.flight`).
 
 **Dryden turbulence** (MIL-F-8785C, section 3.7; the same forms are in MIL-HDBK-1797): three
 independent gust components in the mean-wind-aligned axes (u along the mean relative flow,
@@ -58,6 +59,7 @@ from numpy.typing import NDArray
 from scipy.linalg import expm, solve_discrete_lyapunov
 
 from .config import TURBULENCE_LEVELS
+from .flight import AIRC_SIZE, downwash, ground_effect_ratio, thrust_factor  # noqa: F401  (part of this module's API)
 
 FloatArray = NDArray[np.float64]
 
@@ -182,22 +184,6 @@ class DrydenTurbulence:
         return np.array([self.c * g[0] + self.s * g[1], -self.s * g[0] + self.c * g[1], g[2]])
 
 
-def downwash(height: float, radial: float, speed: float, radius: float) -> float:
-    """Downward air speed (m/s) at ``height`` over the platform surface and ``radial`` from
-    its centre: actuator-disc upstream inflow times a Gaussian footprint."""
-    if speed <= 0.0 or height < 0.0:
-        return 0.0
-    return speed * (1.0 - height / math.sqrt(height * height + radius * radius)) * math.exp(
-        -(radial / radius) ** 2)
-
-
-def ground_effect_ratio(rotor_height: float, rotor_radius: float) -> float:
-    """Cheeseman-Bennett thrust ratio in ground effect (>= 1, at most 4/3)."""
-    z = max(rotor_height, 0.5 * rotor_radius)
-    x = rotor_radius / (4.0 * z)
-    return 1.0 / (1.0 - x * x)
-
-
 def hover_induced_velocity(mass: float, rotor_radius: float, rotors: int = 4,
                            gravity: float = 9.81) -> float:
     """Momentum-theory induced velocity (m/s) of the rotors in hover."""
@@ -256,11 +242,15 @@ class AirModel:
             self.offset_acc = acc
         return self.wind
 
+    def constants(self, out: FloatArray, platform_size: float) -> None:
+        """Write the physics step's air constants to ``out`` (layout
+        :data:`aerial_recovery_env.flight.AIRC_SIZE`)."""
+        out[:] = (1.0 if self.local else 0.0, self.wake_speed, self.wake_radius,
+                  1.0 if self.ground_effect else 0.0, self.rotor_radius, self.kappa, self.v_h,
+                  0.5 * platform_size)
+
     def thrust_factor(self, rotor_height: float, axial_air_speed: float) -> float:
         """Ground-effect and inflow factor on the collective thrust."""
-        f = 1.0
-        if self.ground_effect:
-            f = ground_effect_ratio(rotor_height, self.rotor_radius)
-        if self.kappa > 0.0:
-            f *= min(1.5, max(0.5, 1.0 - self.kappa * axial_air_speed / self.v_h))
-        return f
+        airc = np.zeros(AIRC_SIZE)
+        self.constants(airc, 1.0)
+        return thrust_factor(airc, float(rotor_height), float(axial_air_speed))

@@ -173,8 +173,8 @@ def test_simulated_acceleration_is_the_models_at_random_states(make_env, air):
         wind = env.truth().wind
         model = copy.deepcopy(env.dynamics)
         pos, quat, vel, angw = env.world.child_state()
-        args = (thrust, rates, None, wind, mother, env.air, env.scenario.platform_size, dt,
-                False)
+        cmds = np.array([[thrust, *rates]])
+        args = (cmds, True, wind, mother, env.air, env.scenario.platform_size, dt, False)
         force, torque, *_ = model.control_step(*args)(0, pos, quat, vel, angw)
         env.world.advance_child(1, env.dynamics.control_step(*args), lambda *a: True)
         _, _, vel1, angw1 = env.world.child_state()
@@ -198,3 +198,108 @@ def _wrench(cp, speeds):
 
     f = cp.thrust_coefficient * np.asarray(speeds) ** 2
     return allocation_matrix(cp) @ f
+
+
+# --- the compiled free-flight integrator against PyBullet's -------------------------------
+def test_free_flight_step_is_bullets_step_to_rounding(make_env):
+    """One physics step of the compiled integrator from a tumbling state under a wrench
+    equals PyBullet's step of the same body to rounding (same scheme: semi-implicit Euler
+    with the gyroscopic term, the attitude by the exact rotation of the new rate)."""
+    import pybullet as pb
+
+    from aerial_recovery_env import flight
+    from aerial_recovery_env.rotations import euler_to_rot, rot_to_quat
+
+    env = make_env(scenario="hover", child_start=(0.0, 0.0, 30.0))
+    env.reset(seed=0)
+    world, dyn = env.world, env.dynamics
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        p0 = rng.uniform(-5, 5, 3) + [0, 0, 30]
+        q0 = rot_to_quat(euler_to_rot(*rng.uniform(-1, 1, 3)))
+        v0, w0 = rng.uniform(-3, 3, 3), rng.uniform(-6, 6, 3)
+        # what the compiled step applies for this state, from a fresh rate loop
+        world.set_child_state(p0, q0, v0, w0)
+        dyn.actuator.reset(900.0)
+        cmds = np.array([[15.0, *rng.uniform(-3, 3, 3)]])
+        substep = dyn.control_step(cmds, True, (1.0, 0.0, 0.0), env.ms, env.air,
+                                   env.scenario.platform_size, env.physics_dt, False)
+        force, torque, *_ = substep(0, tuple(p0), tuple(q0), tuple(v0), tuple(w0))
+        cid = world.cid
+        pb.applyExternalForce(world.child, -1, force, list(p0), pb.WORLD_FRAME,
+                              physicsClientId=cid)
+        pb.applyExternalTorque(world.child, -1, torque, pb.WORLD_FRAME, physicsClientId=cid)
+        pb.stepSimulation(physicsClientId=cid)
+        bullet = np.concatenate(world.child_state())
+        dyn.actuator.reset(900.0)
+        dyn.control_step(cmds, True, (1.0, 0.0, 0.0), env.ms, env.air,
+                         env.scenario.platform_size, env.physics_dt, False)
+        mine, _ = dyn.fly(1, tuple(p0), tuple(q0), tuple(v0), tuple(w0))
+        assert mine.shape == (flight.BODY_SIZE,)
+        np.testing.assert_allclose(mine, bullet, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("scenario", ["hover-terminal", "circling-terminal"])
+def test_free_flight_trajectory_matches_pybullet_path(make_env, scenario):
+    """Two seconds of hard manoeuvring (realistic loop: gyro noise, command latency) with
+    the compiled integrator and with PyBullet every physics step: the paths part only by
+    rounding (about 1e-11 m after 2 s; the bound is 1e-8)."""
+    paths = []
+    for free in (True, False):
+        env = make_env(scenario=scenario, realistic=True, camera=False, free_flight=free)
+        env.reset(seed=3)
+        out = []
+        for k in range(200):
+            a = env.hover_action.copy()
+            a[1:] += 0.3 * np.sin(0.05 * k * np.arange(1, 4))
+            a[0] += 0.05 * np.sin(0.03 * k)
+            _, _, term, trunc, _ = env.step(a)
+            assert not (term or trunc)
+            t = env.truth()
+            out.append(np.concatenate([t.position, t.rotation.ravel(), t.velocity]))
+        paths.append(np.array(out))
+    d = np.abs(paths[0] - paths[1])
+    assert d[:, 0:3].max() < 1e-8
+    assert d[:, 3:12].max() < 1e-8
+    assert d[:, 12:15].max() < 1e-8
+    assert d[:, 0:3].max() > 0.0  # the two paths really are different integrators
+
+
+@pytest.mark.parametrize("scenario", ["hover", "circling"])
+def test_free_flight_test_never_skips_a_possible_contact(make_env, scenario):
+    """From random states near the platform, the mother and the ground, wherever the
+    environment would integrate a control step itself, PyBullet's own step of it comes
+    nowhere near a contact check and touches nothing."""
+    import pybullet as pb
+
+    env = make_env(scenario=scenario)
+    env.reset(seed=1)
+    world, sc = env.world, env.scenario
+    rng = np.random.default_rng(11)
+    n, near_h = sc.substeps, env.child_params.half_extents[2] + 0.4
+    free_count = 0
+    for _ in range(400):
+        ms = env.ms
+        p = ms.platform_position + rng.uniform([-4, -4, -1.5], [4, 4, 1.5])
+        if rng.random() < 0.3:
+            p[2] = rng.uniform(0.0, 1.5)  # near the ground
+        v = ms.platform_velocity + rng.uniform(-8, 8, 3)
+        q = (0.0, 0.0, 0.0, 1.0)
+        world.set_child_state(p, q, v, np.zeros(3))
+        if env.contact_zone.possible(n, tuple(p), tuple(v), ms):
+            continue
+        free_count += 1
+        cmds = np.tile([env.child_params.max_thrust, 0.0, 0.0, 0.0], (n, 1))
+        substep = env.dynamics.control_step(cmds, True, (0.0, 0.0, 0.0), ms, env.air,
+                                            sc.platform_size, env.physics_dt, False)
+
+        def after(out, pos, vel):
+            rx, ry, h = out[2], out[3], out[4]
+            assert not (h < near_h and rx * rx + ry * ry < (sc.platform_size + 1.0) ** 2)
+            assert pos[2] >= near_h
+            assert not pb.getContactPoints(world.child, physicsClientId=world.cid)
+            return False
+
+        world.set_mother_state(ms.position, ms.quaternion, ms.velocity, ms.angular_velocity)
+        world.advance_child(n, substep, after)
+    assert 50 < free_count < 400  # both answers were exercised

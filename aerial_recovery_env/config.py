@@ -135,7 +135,7 @@ class Scenario:
     time_limit: float = _f(60.0, "s", 0.1, 3600.0, "episode length before truncation")
     physics_hz: int = _f(500, "Hz", 100, 5000, "physics and inner rate-loop rate")
     control_hz: int = _f(100, "Hz", 10, 1000, "agent / outer-loop rate")
-    free_flight: bool = _f(False, "", choices=(True, False),
+    free_flight: bool = _f(True, "", choices=(True, False),
                            doc="integrate the child in the compiled physics step while no "
                                "contact is possible, PyBullet only near the ground and the "
                                "mother (False: PyBullet every physics step: the same integrator, "

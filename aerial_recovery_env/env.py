@@ -25,7 +25,7 @@ from .plant import Plant, draw_plant
 from .quadrotor import ChildDynamics, RateGyro
 from .randomization import randomize
 from .reward import Reward
-from .rotations import quat_to_rot, rot_to_quat
+from .rotations import quat_to_rot, quat_to_rot_rows, rot_to_quat
 from .sensors import SENSORS, Sensor, state_layout
 from .sim import BulletWorld
 from .start import start_state
@@ -358,10 +358,14 @@ class AerialRecoveryEnv(gym.Env):
     # ------------------------------------------------------------------------------------
     def _read_truth(self) -> None:
         pos, quat, vel, angw = self.world.child_state()
-        self._p = np.asarray(pos)
-        self._v = np.asarray(vel)
-        self._r = quat_to_rot(quat)
-        self._omega_b = self._r.T @ np.asarray(angw)
+        self._p = np.array(pos)
+        self._v = np.array(vel)
+        r = quat_to_rot_rows(*quat)
+        self._r = np.array(r).reshape(3, 3)
+        wx, wy, wz = angw  # R^T omega_W in plain floats (cheaper than NumPy at this size)
+        self._omega_b = np.array([r[0] * wx + r[3] * wy + r[6] * wz,
+                                  r[1] * wx + r[4] * wy + r[7] * wz,
+                                  r[2] * wx + r[5] * wy + r[8] * wz])
 
     def _snapshot(self) -> None:
         j = self.judge

@@ -63,7 +63,7 @@ class MotherState:
         arm = platform_offset * rotation[:, 2]
         return cls(position, velocity, acceleration, rotation, euler_to_quat(*euler),
                    angular_velocity, platform_offset, position + arm,
-                   velocity + _cross(angular_velocity, arm))
+                   velocity + _cross(angular_velocity.tolist(), arm.tolist()))
 
     def shifted(self, dp: FloatArray, dv: FloatArray, da: FloatArray) -> MotherState:
         """The same attitude, displaced by ``dp`` (m) moving at ``dv`` (m/s), ``da``."""
@@ -74,11 +74,13 @@ class MotherState:
 
     def point_velocity(self, point_w: FloatArray) -> FloatArray:
         """Velocity (W) of the mother's material point now at ``point_w`` (W)."""
-        return self.velocity + _cross(self.angular_velocity, point_w - self.position)
+        return self.velocity + _cross(self.angular_velocity.tolist(),
+                                      (point_w - self.position).tolist())
 
 
-def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
-    # np.cross costs ~15 us on 3-vectors; this is called every control step
+def _cross(a: FloatArray | list[float], b: FloatArray | list[float]) -> FloatArray:
+    # np.cross costs ~15 us on 3-vectors; this is called every control step (lists of
+    # floats are faster still than indexing arrays)
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
                      a[0] * b[1] - a[1] * b[0]])
 

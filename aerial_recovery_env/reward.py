@@ -36,10 +36,13 @@ CLOSENESS_LENGTH = 3.0
 def funnel_distance(p: NDArray[np.float64], mother: MotherState, rest_height: float,
                     safe_height: float) -> float:
     """Distance (m) of the CoG ``p`` to the landing funnel over the platform."""
-    rel = mother.rotation.T @ (p - mother.platform_position)
-    d_xy = math.hypot(rel[0], rel[1])
+    # R^T (p - platform) in plain floats: cheaper than NumPy on 3-vectors
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = mother.rotation.tolist()
+    px, py, pz = mother.platform_position.tolist()
+    dx, dy, dz = float(p[0]) - px, float(p[1]) - py, float(p[2]) - pz
+    d_xy = math.hypot(r00 * dx + r10 * dy + r20 * dz, r01 * dx + r11 * dy + r21 * dz)
     goal_h = rest_height + min(d_xy, safe_height)
-    return math.hypot(d_xy, rel[2] - goal_h)
+    return math.hypot(d_xy, r02 * dx + r12 * dy + r22 * dz - goal_h)
 
 
 class Reward:
@@ -69,17 +72,20 @@ class Reward:
         phi = self._potential(p, mother)
         progress = w["progress"] * (phi - self._phi)
         self._phi = phi
-        d = p - mother.platform_position
-        closeness = math.exp(-math.hypot(d[0], d[1]) / CLOSENESS_LENGTH)
-        dv = v - mother.platform_velocity
-        v_rel = math.sqrt(float(dv @ dv))
+        px, py, _ = mother.platform_position.tolist()
+        closeness = math.exp(-math.hypot(float(p[0]) - px, float(p[1]) - py)
+                             / CLOSENESS_LENGTH)
+        dx, dy, dz = (v - mother.platform_velocity).tolist()
+        v_rel = math.sqrt(dx * dx + dy * dy + dz * dz)
         tilt = math.acos(max(-1.0, min(1.0, float(r[2, 2]))))
+        wx, wy, wz = omega_b.tolist()
+        da = [x - float(y) for x, y in zip(action.tolist(), prev_action.tolist())]
         terms = {
             "progress": progress,
             "velocity": w["velocity"] * v_rel * closeness,
             "tilt": w["tilt"] * tilt * tilt,
-            "spin": w["spin"] * float(omega_b @ omega_b),
-            "action_rate": w["action_rate"] * float(np.sum((action - prev_action) ** 2)),
+            "spin": w["spin"] * (wx * wx + wy * wy + wz * wz),
+            "action_rate": w["action_rate"] * sum(x * x for x in da),
             "capture": 0.0,
             "failure": 0.0,
         }

@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from ..config import Scenario
 from ..observation import ObsField
-from ..rotations import quat_to_rot
+from ..rotations import quat_to_rot_rows
 from ..truth import Truth
 from .base import GaussMarkov, Sensor
 
@@ -85,8 +85,13 @@ class NavigationSensor(Sensor):
         n = self.rng.standard_normal(15)  # one draw for all channels: cheaper at 100 Hz
         p_err = self.bias.step(dt, n[0:3]) + self.fast.step(dt, n[3:6])
         v_err = sc.nav_velocity_noise * n[6:9]
-        e = 0.5 * sc.nav_attitude_noise * n[9:12]
-        # small rotation through its quaternion (cheaper than Rodrigues, same to O(e^3))
-        r_err = quat_to_rot(np.array([e[0], e[1], e[2], 1.0]) / math.sqrt(1.0 + e @ e))
+        ex, ey, ez = (0.5 * sc.nav_attitude_noise * n[9:12]).tolist()
+        # small rotation through its quaternion (cheaper than Rodrigues, same to O(e^3)),
+        # and R R_err, in plain floats (cheaper than NumPy at 3 x 3)
+        k = 1.0 / math.sqrt(1.0 + ex * ex + ey * ey + ez * ez)
+        e = quat_to_rot_rows(ex * k, ey * k, ez * k, k)
+        rows = r.tolist()
+        r_est = np.array([[a * e[0] + b * e[3] + c * e[6], a * e[1] + b * e[4] + c * e[7],
+                           a * e[2] + b * e[5] + c * e[8]] for a, b, c in rows])
         w_err = sc.nav_rate_noise * n[12:15]
-        return NavSolution(p + p_err, v + v_err, r @ r_err, omega_b + w_err)
+        return NavSolution(p + p_err, v + v_err, r_est, omega_b + w_err)

@@ -241,6 +241,12 @@ class Scenario:
     camera_exposure_time: float = _f(0.004, "s", 0.0, 0.05,
                                      "exposure; motion blur = image motion during it")
     camera_dropout: float = _f(0.0, "", 0.0, 1.0, "probability that a frame is lost")
+    camera_roi: bool = _f(True, "", choices=(True, False),
+                          doc="search for the tag only around the last frame's tags (the "
+                              "whole frame when that finds none), find quads at half size "
+                              "when the tag is large in the frame, and detect nothing where "
+                              "the platform cannot be in view (False: the whole frame at "
+                              "full size, every frame)")
     vision_latency: float = _f(0.05, "s", 0.0, 0.5,
                                "time from a frame's exposure until its tag fix is available "
                                "(detection and pose on the onboard computer); the fix keeps "

@@ -80,6 +80,8 @@ class PlanarRenderer:
         u, v = np.meshgrid(np.arange(width, dtype=np.float64),
                            np.arange(height, dtype=np.float64))
         self._rays_c = np.stack([u, v, np.ones_like(u)], axis=-1) @ kinv.T  # (H, W, 3)
+        self._corner_px = (np.array([0, 0, height - 1, height - 1]),
+                           np.array([0, width - 1, 0, width - 1]))
         # every face of every box, in its part's frame, built once
         self._parts = [self._faces_of(airframe), self._faces_of(platform)]
         self._ground = int(round(255 * grey(GROUND_RGB) * (AMBIENT + DIFFUSE)))
@@ -111,31 +113,57 @@ class PlanarRenderer:
         """Image (H, W) uint8 from the camera at ``p_wc``, ``r_wc`` (R_WC, OpenCV axes), the
         mother at ``p_wm``, ``r_wm`` and the platform frame at ``p_wp``, ``r_wp``."""
         r_cw = r_wc.T
-        # background: the ground below the horizon, the sky above
-        dz = self._rays_c @ r_wc[2]
-        img = np.where((dz < 0.0) & (p_wc[2] > 0.0), self._ground, SKY_GREY).astype(np.uint8)
-        faces = []
+        # background: the ground below the horizon, the sky above; a ray's climb is linear in
+        # its pixel, so when the four corner rays agree the whole frame does
+        corners_dz = self._rays_c[self._corner_px] @ r_wc[2]
+        if p_wc[2] > 0.0 and np.all(corners_dz < 0.0):
+            img = np.full((self.height, self.width), self._ground, dtype=np.uint8)
+        elif p_wc[2] <= 0.0 or np.all(corners_dz > 0.0):
+            img = np.full((self.height, self.width), SKY_GREY, dtype=np.uint8)
+        else:
+            dz = self._rays_c @ r_wc[2]
+            img = np.where((dz < 0.0) & (p_wc[2] > 0.0), self._ground,
+                           SKY_GREY).astype(np.uint8)
+        parts = []
         for (corners, normals, albedo, textured), p_wf, r_wf in zip(
                 self._parts, (p_wm, p_wp), (r_wm, r_wp)):
             corners_w = corners @ r_wf.T + p_wf          # (F, 4, 3)
             normals_w = normals @ r_wf.T                  # (F, 3)
-            centres = corners_w.mean(axis=1)
-            to_cam = p_wc - centres
+            to_cam = p_wc - corners_w.mean(axis=1)
             front = np.einsum("ij,ij->i", normals_w, to_cam) > 0.0  # back faces culled
             shade = albedo * (AMBIENT + DIFFUSE * np.maximum(0.0, normals_w @ LIGHT_DIR))
-            dist = np.linalg.norm(to_cam, axis=1)
-            for i in np.flatnonzero(front):
-                faces.append((float(dist[i]), corners_w[i], float(shade[i]), bool(textured[i])))
-        faces.sort(key=lambda f: -f[0])  # painter's algorithm: far to near
-        for _, corners_w, shade, textured in faces:
-            poly_c = _clip_near((corners_w - p_wc) @ r_cw.T)
-            if len(poly_c) < 3:
-                continue
-            uv = poly_c @ self.k.T
-            uv = uv[:, :2] / uv[:, 2:3]
+            parts.append((corners_w[front], shade[front], textured[front],
+                          np.linalg.norm(to_cam[front], axis=1)))
+        corners_w = np.concatenate([q[0] for q in parts])
+        if not len(corners_w):
+            return img
+        # painter's algorithm: far to near (a stable sort, as the list sort was)
+        order = np.argsort(-np.concatenate([q[3] for q in parts]), kind="stable")
+        corners_w = corners_w[order]
+        shades = np.concatenate([q[1] for q in parts])[order].tolist()
+        textures = np.concatenate([q[2] for q in parts])[order].tolist()
+        # every face's corners in the camera frame and the image at once; only a face that
+        # reaches behind the near plane is clipped, one by one
+        all_c = (corners_w - p_wc) @ r_cw.T     # (F, 4, 3)
+        in_front = np.all(all_c[:, :, 2] >= NEAR, axis=1)
+        all_uv = all_c @ self.k.T
+        all_uv = all_uv[:, :, :2] / all_uv[:, :, 2:3]
+        lo, hi = all_uv.min(axis=1), all_uv.max(axis=1)
+        outside = ((hi[:, 0] < 0.0) | (lo[:, 0] > self.width) | (hi[:, 1] < 0.0)
+                   | (lo[:, 1] > self.height)) & in_front
+        for i, (shade, textured) in enumerate(zip(shades, textures)):
+            if outside[i]:
+                continue  # wholly outside the frame
+            if in_front[i]:
+                uv = all_uv[i]
+            else:
+                poly_c = _clip_near(all_c[i])
+                if len(poly_c) < 3:
+                    continue
+                uv = poly_c @ self.k.T
+                uv = uv[:, :2] / uv[:, 2:3]
             if textured:
-                self._draw_texture(img, r_cw, p_wc, p_wp, r_wp, uv, len(poly_c) != 4
-                                   or not np.all(((corners_w - p_wc) @ r_cw.T)[:, 2] >= NEAR))
+                self._draw_texture(img, r_cw, p_wc, p_wp, r_wp, uv, not in_front[i])
             else:
                 pts = np.round(uv * 16.0).astype(np.int32)
                 cv2.fillConvexPoly(img, pts, int(round(shade)), lineType=cv2.LINE_AA, shift=4)

@@ -27,6 +27,7 @@ pixel quantisation, range, viewing angle and the planar pose ambiguity.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import tempfile
@@ -207,6 +208,8 @@ class TagDetection:
     """Area of the tag's quadrilateral (px^2)."""
     reprojection_error: float
     """RMS corner reprojection error of the chosen pose (px)."""
+    corners: NDArray[np.float64] | None = None
+    """The four image corners (px, (4, 2))."""
 
     @property
     def position_b(self) -> NDArray[np.float64]:
@@ -267,35 +270,64 @@ class TagDetector:
         h = size / 2.0
         return np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
 
-    def detect(self, gray: NDArray[np.uint8]) -> list[TagDetection]:
-        """All nested-layout tags in a grayscale image, with their poses."""
-        out = []
-        for d in self._detector.detect(gray):
+    def detect(self, gray: NDArray[np.uint8], roi: tuple[int, int, int, int] | None = None,
+               decimate: float = 1.0, best_only: bool = False) -> list[TagDetection]:
+        """All nested-layout tags in a grayscale image, with their poses.
+
+        ``roi`` ``(x0, y0, x1, y1)`` (px) searches only that window of the image (the poses
+        still use the whole camera model); ``decimate`` 2 finds the quads on a half-size copy
+        (the corners are still refined on the full image), for tags large in the frame;
+        ``best_only`` solves the pose of only the tag :meth:`best` would pick (the largest
+        whose pose solves) and returns just that one."""
+        x0 = y0 = 0
+        if roi is not None:
+            x0, y0, x1, y1 = roi
+            gray = np.ascontiguousarray(gray[y0:y1, x0:x1])
+        detector = self._detector if decimate == 1.0 else shared_detector(decimate, 0.8)
+        found = []
+        for d in detector.detect(gray):
             if d.tag_id not in self._objects or d.hamming > 2:
                 continue
-            corners = np.asarray(d.corners, dtype=np.float64)
-            obj = self._objects[d.tag_id]
-            n, rvecs, tvecs, _ = cv2.solvePnPGeneric(
-                obj, corners, self._k, None, flags=cv2.SOLVEPNP_IPPE_SQUARE)
-            if n == 0:
-                continue
-            # IPPE's two candidates (the planar pose ambiguity) are closed-form and degrade
-            # near fronto-parallel views (cm-level errors at 1 m); a Levenberg-Marquardt
-            # refinement of each on the corner reprojection error fixes that
-            best_err, r, t = math.inf, None, None
-            for rv, tv in zip(rvecs, tvecs):
-                rv, tv = cv2.solvePnPRefineLM(obj, corners, self._k, None, rv.copy(), tv.copy())
-                proj, _ = cv2.projectPoints(obj, rv, tv, self._k, None)
-                err = float(np.sqrt(((proj.reshape(-1, 2) - corners) ** 2).sum(axis=1).mean()))
-                if err < best_err:
-                    best_err, r, t = err, cv2.Rodrigues(rv)[0], np.asarray(tv).reshape(3)
-            if t is None or t[2] <= 0.0:
-                continue
+            corners = np.asarray(d.corners, dtype=np.float64) + (x0, y0)
             x, y = corners[:, 0], corners[:, 1]
             area = 0.5 * abs(float(np.dot(x, np.roll(y, 1)) - np.dot(y, np.roll(x, 1))))
-            out.append(TagDetection(d.tag_id, 1 if d.tag_id == OUTER_ID else 2, t, r, area,
-                                    best_err))
+            found.append((area, d.tag_id, corners))
+        if best_only:
+            found.sort(key=lambda f: -f[0])
+        out = []
+        for area, tag_id, corners in found:
+            pose = self._pose(tag_id, corners)
+            if pose is None:
+                continue
+            t, r, err = pose
+            out.append(TagDetection(tag_id, 1 if tag_id == OUTER_ID else 2, t, r, area, err,
+                                    corners))
+            if best_only:
+                break
         return out
+
+    def _pose(self, tag_id: int, corners: NDArray[np.float64]
+              ) -> tuple[NDArray[np.float64], NDArray[np.float64], float] | None:
+        """Tag position and R_CT in the camera frame and the RMS reprojection error (px),
+        or None when no pose with the tag in front of the camera solves."""
+        obj = self._objects[tag_id]
+        n, rvecs, tvecs, _ = cv2.solvePnPGeneric(
+            obj, corners, self._k, None, flags=cv2.SOLVEPNP_IPPE_SQUARE)
+        if n == 0:
+            return None
+        # IPPE's two candidates (the planar pose ambiguity) are closed-form and degrade
+        # near fronto-parallel views (cm-level errors at 1 m); a Levenberg-Marquardt
+        # refinement of each on the corner reprojection error fixes that
+        best_err, r, t = math.inf, None, None
+        for rv, tv in zip(rvecs, tvecs):
+            rv, tv = cv2.solvePnPRefineLM(obj, corners, self._k, None, rv.copy(), tv.copy())
+            proj, _ = cv2.projectPoints(obj, rv, tv, self._k, None)
+            err = float(np.sqrt(((proj.reshape(-1, 2) - corners) ** 2).sum(axis=1).mean()))
+            if err < best_err:
+                best_err, r, t = err, cv2.Rodrigues(rv)[0], np.asarray(tv).reshape(3)
+        if t is None or t[2] <= 0.0:
+            return None
+        return t, r, best_err
 
     @staticmethod
     def best(detections: list[TagDetection]) -> TagDetection | None:
@@ -319,11 +351,29 @@ def degrade(gray: NDArray[np.uint8], rng: np.random.Generator, noise_std: float,
             k[int(round(c + s * dy)) % n, int(round(c + s * dx)) % n] += 1.0
         img = cv2.filter2D(img, -1, k / k.sum())
     if noise_std > 0.0:
-        noisy = rng.standard_normal(img.shape, dtype=np.float32)
-        noisy *= noise_std
+        noisy = np.take(_noise_table(noise_std), pixel_noise_draw(rng, img.shape))
         noisy += img
         img = np.clip(noisy, 0.0, 255.0, out=noisy).astype(np.uint8)
     return img
+
+
+NOISE_LEVELS = 65536
+"""Pixel noise is drawn as a uniform 16-bit index into this many Gaussian quantiles: a
+quarter of the cost of ``standard_normal`` per pixel (0.14 vs 0.58 ms a 256 x 256 frame),
+the CDF right to 1/65536, tails cut at 4.3 sigma (a grey level of 2 then reaches 8.6)."""
+
+
+def pixel_noise_draw(rng: np.random.Generator, shape: tuple[int, ...]) -> NDArray[np.uint16]:
+    """The noise indices of one frame (the camera stream's only per-pixel draw)."""
+    return rng.integers(0, NOISE_LEVELS, size=shape, dtype=np.uint16)
+
+
+@functools.lru_cache(maxsize=8)
+def _noise_table(noise_std: float) -> NDArray[np.float32]:
+    from scipy.special import ndtri
+
+    q = (np.arange(NOISE_LEVELS) + 0.5) / NOISE_LEVELS
+    return (noise_std * ndtri(q)).astype(np.float32)
 
 
 @dataclass(frozen=True)

@@ -8,8 +8,9 @@ Checks both commits out as temporary git worktrees and runs this checkout's
 ``benchmarks/env_throughput.py`` against each (``PYTHONPATH`` set to the worktree, so the
 package under test is the commit's), alternating BASE, HEAD, BASE, HEAD, ... for
 ``--rounds`` rounds, so machine-load drift falls on both alike. Prints, per scenario, the
-median steps per second of each, the ratio of the medians, and the median and min-max of
-the per-round ratios (each round's HEAD over the BASE run just before it).
+median steps per second of each, the ratio of the medians, the median and min-max of the
+per-round ratios (each round's HEAD over the BASE run just before it), both real-time
+factors, and the PyBullet floor measured in HEAD's runs (``env_throughput.py``).
 HEAD defaults to the working tree as it is (uncommitted changes included).
 """
 
@@ -41,7 +42,9 @@ def _run(tree: Path, args: argparse.Namespace) -> dict:
     pin = ["taskset", "-c", str(args.cpu)] if args.cpu is not None else []
     out = subprocess.run([*pin, sys.executable, str(BENCH), "--json", "--repeats", "1",
                           "--steps", str(args.steps), "--scenarios", args.scenarios, *extra],
-                         env=env, cwd=tree, check=True, capture_output=True, text=True)
+                         env=env, cwd=tree, capture_output=True, text=True)
+    if out.returncode != 0:
+        raise SystemExit(f"the benchmark failed on {tree}:\n{out.stderr[-2000:]}")
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -63,11 +66,16 @@ def main() -> None:
         trees = {"base": _worktree(args.base, Path(tmp))}
         trees["head"] = ROOT if args.head is None else _worktree(args.head, Path(tmp))
         sps: dict[str, dict[str, list[float]]] = {"base": {}, "head": {}}
+        floor: dict[str, list[float]] = {}
+        hz: dict[str, int] = {}
         try:
             for _ in range(args.rounds):
                 for side in ("base", "head"):
                     for name, r in _run(trees[side], args).items():
                         sps[side].setdefault(name, []).extend(r["sps"])
+                        hz[name] = r["control_hz"]
+                        if side == "head" and r.get("floor_rtf") is not None:
+                            floor.setdefault(name, []).append(r["floor_rtf"])
         finally:
             for tree in trees.values():
                 if tree != ROOT:
@@ -77,13 +85,16 @@ def main() -> None:
     print(f"base {args.base}, head {head_label}: {args.rounds} interleaved rounds of "
           f"{args.steps} steps {' '.join(args.set)}")
     print(f"{'scenario':20s} {'base steps/s':>13s} {'head steps/s':>13s} {'ratio':>6s} "
-          f"{'paired':>7s} {'paired min-max':>15s}")
+          f"{'paired':>7s} {'paired min-max':>15s} {'base RTF':>9s} {'head RTF':>9s} "
+          f"{'floor RTF':>10s}")
     for name in sps["base"]:
         b, h = sps["base"][name], sps["head"][name]
         ratios = [y / x for x, y in zip(b, h)]
         print(f"{name:20s} {statistics.median(b):13.0f} {statistics.median(h):13.0f} "
               f"{statistics.median(h) / statistics.median(b):6.3f} "
-              f"{statistics.median(ratios):7.3f} {min(ratios):7.3f}-{max(ratios):<7.3f}")
+              f"{statistics.median(ratios):7.3f} {min(ratios):7.3f}-{max(ratios):<7.3f} "
+              f"{statistics.median(b) / hz[name]:9.1f} {statistics.median(h) / hz[name]:9.1f} "
+              f"{statistics.median(floor.get(name, [float('nan')])):10.1f}")
 
 
 if __name__ == "__main__":

@@ -47,7 +47,9 @@ def run(scenario: str, observation: str, steps: int, repeats: int, seed: int,
         wall = time.perf_counter() - t0
         sps.append(steps / wall)
         rtf.append(steps * u.control_dt / wall)
-    floor = 1.0 / (u.world.bare_step_seconds() * u.scenario.physics_hz)
+    # (a release before the floor was measured has no bare_step_seconds: no floor for it)
+    floor = (1.0 / (u.world.bare_step_seconds() * u.scenario.physics_hz)
+             if hasattr(u.world, "bare_step_seconds") else float("nan"))
     env.close()
     return {"sps": sps, "rtf": rtf, "control_hz": u.scenario.control_hz,
             "physics_hz": u.scenario.physics_hz, "floor_rtf": floor}

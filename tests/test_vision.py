@@ -189,3 +189,61 @@ def test_vision_latency_delays_each_fix_exactly_and_keeps_its_exposure_stamp(mak
     for k in range(first[0.0], 25):
         np.testing.assert_array_equal(runs[0.05][k + 5]["tag_position"],
                                       runs[0.0][k]["tag_position"])
+
+
+def _window_cases(n: int = 120):
+    """Frames from random poses over the platform (0.6-6 m, tilts to 0.3 rad), with the
+    full-frame detector's best tag and the camera's platform window."""
+    from aerial_recovery_env import AerialRecoveryEnv
+    from aerial_recovery_env.rotations import euler_to_rot
+    from aerial_recovery_env.vision import TagDetector
+
+    env = AerialRecoveryEnv(scenario="circling")
+    try:
+        env.reset(seed=0)
+        cam, ms = env.sensors["camera"], env.truth().mother
+        rng = np.random.default_rng(0)
+        for i in range(n):
+            h, off, e = rng.uniform(0.6, 6.0), rng.uniform(-1.5, 1.5, 2), rng.uniform(-.3, .3, 3)
+            p = ms.platform_position + ms.rotation @ np.array([off[0], off[1], h])
+            env.set_child_state(p, ms.velocity, ms.rotation @ euler_to_rot(*e))
+            gray, dets = cam.grab_frame(np.random.default_rng(i))
+            yield cam, gray, TagDetector.best(dets), cam.platform_window()
+    finally:
+        env.close()
+
+
+def test_search_window_finds_what_the_full_frame_finds():
+    """The camera's search window (the platform's projected outline) at full size finds
+    the full-frame detector's tag with the same pose (to 1 cm, typically 1e-6 m), and never
+    one the full frame did not. At half size (used only for tags over 64 px wide) the
+    corners move a little: measured median 3 mm, worst 2.8 cm over these poses."""
+    from aerial_recovery_env.sensors.camera import DECIMATE_SIDE
+
+    agree = total = 0
+    coarse = []
+    for cam, gray, full, win in _window_cases():
+        found = cam.detector.detect(gray, win, 1.0, best_only=True) if win else []
+        if full is None:
+            assert not found
+            continue
+        total += 1
+        if found and found[0].level == full.level:
+            agree += 1
+            assert np.linalg.norm(found[0].position_b - full.position_b) < 0.01
+        if math.sqrt(full.pixel_area) > DECIMATE_SIDE:
+            half = cam.detector.detect(gray, win, 2.0, best_only=True)
+            if half and half[0].level == full.level:
+                coarse.append(np.linalg.norm(half[0].position_b - full.position_b))
+    assert total > 60 and agree >= 0.97 * total
+    assert coarse and np.median(coarse) < 0.005 and max(coarse) < 0.05
+
+
+def test_search_window_is_none_only_out_of_view_and_never_a_sliver():
+    from aerial_recovery_env.sensors.camera import ROI_MIN
+
+    for _, _, full, win in _window_cases(60):
+        if win is None:
+            assert full is None
+        else:
+            assert win[2] - win[0] >= ROI_MIN and win[3] - win[1] >= ROI_MIN

@@ -38,11 +38,30 @@ from ..vision import (
     degrade,
     motion_blur,
     nested_tag_image,
+    pixel_noise_draw,
 )
 from .base import Sensor
 
 EXPOSURE_TIME = 2.0
 """Correlation time (s) of the auto-exposure wander (``camera_exposure_variation``)."""
+
+
+ROI_PAD = 4
+"""Pixels added around the platform's projected outline to make the search window."""
+DECIMATE_SIDE = 64.0
+"""Find quads at half size when the last frame's tag was wider than this (px)."""
+
+
+ROI_MIN = 32
+"""Smallest side (px) of a search window."""
+
+
+def _widen(lo: int, hi: int, size: int) -> tuple[int, int]:
+    """``[lo, hi)`` grown about its middle to at least ``ROI_MIN``, within ``[0, size)``."""
+    if hi - lo >= ROI_MIN:
+        return lo, hi
+    lo = max(0, min((lo + hi - ROI_MIN) // 2, size - ROI_MIN))
+    return lo, min(size, lo + ROI_MIN)
 
 
 class CameraSensor(Sensor):
@@ -98,6 +117,9 @@ class CameraSensor(Sensor):
         self.exposure_gain = 1.0
         self._pending: collections.deque[tuple[float, bool, TagFix | None]] = \
             collections.deque()
+        self._decimate = 1.0
+        h = 0.5 * sc.platform_size
+        self._plate = np.array([[h, h, -h, -h], [h, -h, h, -h], [0.0, 0.0, 0.0, 0.0]])
 
     # ------------------------------------------------------------------------------------
     def render_camera(self) -> NDArray[np.uint8]:
@@ -131,6 +153,60 @@ class CameraSensor(Sensor):
         gray = degrade(self.render_camera(), rng, sc.camera_noise, blur, angle, exposure=gain)
         return gray, self.detector.detect(gray)
 
+    def _frame(self, rng: np.random.Generator) -> tuple[NDArray[np.uint8],
+                                                         list[TagDetection]]:
+        """One frame as :meth:`grab_frame` takes it, but with ``camera_roi`` the detector
+        searches only the platform's projected outline (where the tag can be; nothing when
+        it is out of view), finds quads at half size when the last frame's tag was large
+        (the whole outline again at full size if that finds none), and solves the pose of
+        the one tag it will use (design document, "Speed")."""
+        if not self.scenario.camera_roi:
+            return self.grab_frame(rng)
+        sc = self.scenario
+        gain = self.exposure_gain
+        blur, angle = motion_blur(self.camera_model.fx, sc.camera_exposure_time * gain,
+                                  self.truth.body_rate)
+        gray = degrade(self.render_camera(), rng, sc.camera_noise, blur, angle, exposure=gain)
+        detections: list[TagDetection] = []
+        roi = self.platform_window()
+        if roi is not None:
+            detections = self.detector.detect(gray, roi, self._decimate, best_only=True)
+            if not detections and self._decimate != 1.0:
+                detections = self.detector.detect(gray, roi, 1.0, best_only=True)
+        self._decimate = (2.0 if detections and math.sqrt(detections[0].pixel_area)
+                          > DECIMATE_SIDE else 1.0)
+        return gray, detections
+
+    def platform_in_view(self) -> bool:
+        """Whether any of the platform can be in the frame now."""
+        return self.platform_window() is not None
+
+    def platform_window(self) -> tuple[int, int, int, int] | None:
+        """The image window ``(x0, y0, x1, y1)`` (px) that holds the platform's projected
+        outline now, padded by ``ROI_PAD``; the whole frame when a plate corner is near or
+        behind the camera; None when the outline misses the image (the tag lies inside the
+        plate, so it cannot be seen)."""
+        p, r = self.truth.position, self.truth.rotation
+        p_wc = p + r @ CAMERA_OFFSET_B
+        r_cw = (r @ R_BC).T
+        p_wp, r_wp, _, _ = self.world.platform_pose()
+        corners_c = r_cw @ (p_wp[:, None] + r_wp @ self._plate - p_wc[:, None])
+        z = corners_c[2]
+        cam = self.camera_model
+        w, h = cam.width, cam.height
+        if np.any(z < 0.05):
+            return 0, 0, w, h
+        u = cam.fx * corners_c[0] / z + cam.cx
+        v = cam.fy * corners_c[1] / z + cam.cy
+        x0, x1 = max(0, int(u.min()) - ROI_PAD), min(w, int(math.ceil(u.max())) + ROI_PAD)
+        y0, y1 = max(0, int(v.min()) - ROI_PAD), min(h, int(math.ceil(v.max())) + ROI_PAD)
+        if x1 <= x0 or y1 <= y0:
+            return None
+        # at least ROI_MIN a side (the detector cannot take a sliver of an image)
+        x0, x1 = _widen(x0, x1, w)
+        y0, y1 = _widen(y0, y1, h)
+        return x0, y0, x1, y1
+
     def sense(self, truth: Truth) -> None:
         """Take a frame if one is due (render, degrade, detect) and deliver the results
         whose processing has finished."""
@@ -160,7 +236,14 @@ class CameraSensor(Sensor):
         if sc.camera_dropout > 0.0 and rng.random() < sc.camera_dropout:
             self._pending.append((due, False, None))
             return
-        gray, detections = self.grab_frame(rng)
+        if sc.camera_roi and not self.keep_image and not self.platform_in_view():
+            # nothing to see and no image wanted: the frame's draws, as if it were taken
+            if sc.camera_noise > 0.0:
+                pixel_noise_draw(rng, (sc.camera_resolution, sc.camera_resolution))
+            self.frames += 1
+            self._pending.append((due, False, None))
+            return
+        gray, detections = self._frame(rng)
         self.last_gray = gray
         self.frames += 1
         best = TagDetector.best(detections)

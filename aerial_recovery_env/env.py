@@ -20,7 +20,7 @@ from .actions import CommandLink, CtbrScaling, command_table
 from .config import QuadrotorParams, Scenario, make_scenario, validate
 from .mother import MotherTrajectory
 from .observation import PRIVILEGED_LAYOUT, ObsLayout, privileged_values
-from .outcome import AIRBORNE_HEIGHT, OUTCOMES, ContactZone, TouchdownJudge
+from .outcome import OUTCOMES, ContactZone, TouchdownJudge
 from .plant import Plant, draw_plant
 from .quadrotor import ChildDynamics, RateGyro
 from .randomization import randomize
@@ -306,9 +306,8 @@ class AerialRecoveryEnv(gym.Env):
     def _advance(self, pieces: list[tuple[int, int, list[float]]], n: int,
                  captured: bool) -> None:
         """Run the ``n`` physics steps of the control step, each ``(first, count, action)``
-        piece under its clipped action: the dynamics' wrench, integrated by the world (or, in
-        free flight, by the compiled step), with the contact rules after each physics step
-        (``captured``: as at the step's start)."""
+        piece under its clipped action: in free flight the compiled step, else the world with
+        the contact rules after each physics step (``captured``: as at the step's start)."""
         sc, world, judge = self.scenario, self.world, self.judge
         if self.dynamics.gyro is not None:
             self.dynamics.gyro.draw(n)
@@ -317,17 +316,19 @@ class AerialRecoveryEnv(gym.Env):
                              self._cmds)
         substep = self.dynamics.control_step(cmds, ctbr, self._wind, self.ms, self.air,
                                              sc.platform_size, self.physics_dt, captured)
-        airborne_height = self._rest_height + AIRBORNE_HEIGHT
+        first = 0
         if sc.free_flight and not captured:
-            pos, quat, vel, angw = world.child_state()
-            if not self.contact_zone.possible(n, pos, vel, self.ms):
-                # nothing to touch: the compiled step integrates, PyBullet holds the result
+            body, top, first = self.dynamics.fly(n, *world.child_state(), self.contact_zone.array)
+            if first:
+                # nothing to touch in these: the compiled step flew them, PyBullet holds the
+                # result and the mother where her coasting would have put her
                 if judge.touching:
                     judge.contact_lost()
-                body, top = self.dynamics.fly(n, pos, quat, vel, angw)
-                judge.airborne = judge.airborne or top > airborne_height
+                judge.airborne = judge.airborne or judge.is_airborne_height(top)
                 world.set_child_state(body[0:3], body[3:7], body[7:10], body[10:13])
-                return
+                if first == n:
+                    return
+                world.set_mother_state(*self.ms.coasted(first * self.physics_dt))
         near_h, near_r2 = self.contact_zone.near_h, self.contact_zone.near_r ** 2
 
         def after(out: tuple, pos: tuple, vel: tuple) -> bool:
@@ -335,7 +336,7 @@ class AerialRecoveryEnv(gym.Env):
             # contact checks only where contact is possible (over the platform, the ground)
             near_mother = h_over < near_h and rx * rx + ry * ry < near_r2
             near_ground = pos[2] < near_h
-            if not judge.airborne and pos[2] > airborne_height:
+            if not judge.airborne and judge.is_airborne_height(pos[2]):
                 judge.airborne = True
             if near_mother or near_ground:
                 self._judge_contacts(near_ground, near_mother, vel)
@@ -343,7 +344,7 @@ class AerialRecoveryEnv(gym.Env):
                 judge.contact_lost()
             return judge.failed
 
-        world.advance_child(n, substep, after)
+        world.advance_child(n, substep, after, first)
 
     def _judge_contacts(self, near_ground: bool, near_mother: bool,
                         vel_before: tuple[float, float, float]) -> None:

@@ -57,6 +57,11 @@ AIRC_SIZE = 8
 STEP_SIZE = 19
 # wrench output: force (3, W), torque (3, W), rx, ry (W), height over the platform
 OUT_SIZE = 9
+# contact zone (:class:`.outcome.ContactZone`): the child's box half extents (3), its
+# bounding radius, the rim height, the radius that holds the mother and the child, the
+# largest acceleration, the clearance to keep, the constant slack
+(Z_HX, Z_HY, Z_HZ, Z_R, Z_RIM, Z_FREE_R, Z_ACC, Z_CLEAR, Z_SLACK) = range(9)
+ZONE_SIZE = 9
 
 
 @njit(cache=True)
@@ -287,17 +292,55 @@ def wrench(k: int, body: np.ndarray, act: np.ndarray, veh: np.ndarray, gyro: np.
 
 
 @njit(cache=True)
+def contact_possible(body: np.ndarray, zone: np.ndarray, step: np.ndarray, tk: float,
+                     span: float) -> bool:
+    """Whether the child in state ``body`` could touch anything within ``span`` seconds,
+    ``tk`` into the control step (the platform coasting from the step's start): a bound on
+    the distance its box can close, its speed relative to the surface times the span plus
+    what the largest acceleration adds plus what its turn can lower a corner plus the
+    constant slack, against the clearance to keep from the ground, from the rim height over
+    the platform plane, and from the sphere that holds the mother."""
+    ax, ay, az = body[B_ANG], body[B_ANG + 1], body[B_ANG + 2]
+    turn = math.sqrt(ax * ax + ay * ay + az * az) * span
+    slack = (0.5 * zone[Z_ACC] * span * span + zone[Z_SLACK]
+             + min(turn, 2.0) * zone[Z_R])
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = quat_rows(
+        body[B_QUAT], body[B_QUAT + 1], body[B_QUAT + 2], body[B_QUAT + 3])
+    hx, hy, hz = zone[Z_HX], zone[Z_HY], zone[Z_HZ]
+    vx, vy, vz = body[B_VEL], body[B_VEL + 1], body[B_VEL + 2]
+    # the ground: the box's lowest corner
+    low = abs(r20) * hx + abs(r21) * hy + abs(r22) * hz
+    if body[B_POS + 2] - low - abs(vz) * span - slack <= zone[Z_CLEAR]:
+        return True
+    zx, zy, zz = step[S_ZX], step[S_ZY], step[S_ZZ]
+    rx = body[B_POS] - step[S_PX] - step[S_VX] * tk
+    ry = body[B_POS + 1] - step[S_PY] - step[S_VY] * tk
+    rz = body[B_POS + 2] - step[S_PZ] - step[S_VZ] * tk
+    ux, uy, uz = vx - step[S_VX], vy - step[S_VY], vz - step[S_VZ]
+    margin = math.sqrt(ux * ux + uy * uy + uz * uz) * span + slack
+    # over the platform plane: the box's lowest corner along the platform normal (every
+    # part of the mother lies below the rim's top)
+    low = (abs(r00 * zx + r10 * zy + r20 * zz) * hx + abs(r01 * zx + r11 * zy + r21 * zz) * hy
+           + abs(r02 * zx + r12 * zy + r22 * zz) * hz)
+    if rx * zx + ry * zy + rz * zz - low - margin > zone[Z_RIM] + zone[Z_CLEAR]:
+        return False
+    return math.sqrt(rx * rx + ry * ry + rz * rz) <= zone[Z_FREE_R] + margin
+
+
+@njit(cache=True)
 def fly(n: int, body: np.ndarray, act: np.ndarray, veh: np.ndarray, gyro: np.ndarray,
         gc: np.ndarray, noise: np.ndarray, airc: np.ndarray, step: np.ndarray,
-        cmds: np.ndarray, out: np.ndarray) -> float:
-    """``n`` physics steps of free flight (no contact possible) from ``body``, integrated
-    here; ``body`` is updated in place. Returns the highest height (m, W z) the child
-    started a physics step at."""
+        cmds: np.ndarray, out: np.ndarray, zone: np.ndarray) -> tuple[int, float]:
+    """Physics steps of free flight from ``body``, integrated here (``body`` updated in
+    place), for as many of the ``n`` as no contact is possible in (``zone``, checked before
+    each). Returns how many it flew and the highest height (m, W z) one started at."""
     dt = veh[V_DT]
     m = veh[V_MASS]
     jx, jy, jz = veh[V_IX], veh[V_IY], veh[V_IZ]
     top = -1e300
     for k in range(n):
+        if contact_possible(body, zone, step, k * dt, dt):
+            return k, top
         if body[B_POS + 2] > top:
             top = body[B_POS + 2]
         wrench(k, body, act, veh, gyro, gc, noise, airc, step, cmds, out)
@@ -338,4 +381,4 @@ def fly(n: int, body: np.ndarray, act: np.ndarray, veh: np.ndarray, gyro: np.nda
         norm = math.sqrt(nx * nx + ny * ny + nz * nz + nw * nw)
         body[B_QUAT], body[B_QUAT + 1] = nx / norm, ny / norm
         body[B_QUAT + 2], body[B_QUAT + 3] = nz / norm, nw / norm
-    return top
+    return n, top

@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .config import GRAVITY, MOTHER_MODES, Scenario
-from .rotations import euler_to_quat, euler_to_rot
+from .rotations import euler_to_quat, euler_to_rot, quat_turned
 
 FloatArray = NDArray[np.float64]
 
@@ -71,6 +71,14 @@ class MotherState:
                            self.rotation, self.quaternion, self.angular_velocity,
                            self.platform_offset, self.platform_position + dp,
                            self.platform_velocity + dv)
+
+    def coasted(self, t: float) -> tuple[FloatArray, tuple[float, ...], FloatArray, FloatArray]:
+        """Position, quaternion, velocity and angular velocity after coasting ``t`` seconds
+        at this velocity and angular velocity (as the simulator moves her within a control
+        step)."""
+        return (self.position + self.velocity * t,
+                quat_turned(self.quaternion, self.angular_velocity, t), self.velocity,
+                self.angular_velocity)
 
     def point_velocity(self, point_w: FloatArray) -> FloatArray:
         """Velocity (W) of the mother's material point now at ``point_w`` (W)."""

@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from . import flight
 from .config import GRAVITY, Scenario
 from .geometry import mother_extent
 from .mother import MotherState
@@ -180,46 +181,49 @@ below which contacts are checked every physics step."""
 NEAR_DISTANCE = 1.0
 """Horizontal distance (m) beyond the platform size from its centre within which the
 mother's contacts are checked."""
-FREE_SLACK = 0.02
-"""Extra clearance (m) on the contact-zone test, for the mother's turn over a control step."""
+FREE_SLACK = 0.005
+"""Extra clearance (m) on the contact-zone test (the mother's turn over a physics step moves
+her platform's edge by under a millimetre)."""
+CONTACT_CLEARANCE = 0.02
+"""Gap (m) the child's box must keep from every surface for a physics step to count as
+free: Bullet reports contact points up to about 1 cm before touching (a level box 5 mm over
+the ground or the plate has one, at 10 mm none; over the rim, at 5 mm none; measured), and
+the judge counts any point as a contact."""
 
 
 class ContactZone:
-    """Where a control step cannot touch anything (design document, "Speed"), so the
-    compiled step may integrate it without PyBullet: the child's CoG above ``free_z`` over
-    the ground, and either ``free_h`` over the platform plane or both outside the judge's
-    near zone (``near_r`` horizontally) and ``free_r`` from the platform centre (the
-    mother's shape plus the child's)."""
+    """Where a physics step cannot touch anything (design document, "Speed"), so the
+    compiled step may integrate it without PyBullet: the lowest point of the child's box
+    stays ``CONTACT_CLEARANCE`` above the ground, and either that far above the platform's
+    rim height over the platform plane (every part of the mother lies below it) or the CoG
+    stays outside the sphere that holds the mother's shape plus the child's. In between the
+    judge would find no contact point, so its rules are idle there, as they are here."""
 
     def __init__(self, sc: Scenario, flown: Any, rest_height: float, dt: float) -> None:
-        child_r = math.sqrt(sum(h * h for h in flown.half_extents))
-        self.near_h = near_h = rest_height + NEAR_HEIGHT
+        half = tuple(float(h) for h in flown.half_extents)
+        child_r = math.sqrt(sum(h * h for h in half))
+        self.near_h = rest_height + NEAR_HEIGHT
         """Contacts are checked below this CoG height over the ground or the platform."""
-        self.dt = dt
-        self.free_z = max(near_h, child_r)
-        self.free_h = max(near_h, sc.platform_rim + child_r)
         self.near_r = sc.platform_size + NEAR_DISTANCE
-        self.free_r = mother_extent(sc) + child_r
+        """... and within this horizontal distance of the platform centre (m)."""
+        self.dt = dt
         # the most the child's speed can change over a control step: full thrust, with
         # ground effect and inflow at their caps, plus gravity
-        self.acc = 2.0 * flown.max_thrust / flown.mass + 2.0 * GRAVITY
+        acc = 2.0 * flown.max_thrust / flown.mass + 2.0 * GRAVITY
+        self.array = np.array([*half, child_r, sc.platform_rim,
+                               mother_extent(sc) + child_r + CONTACT_CLEARANCE, acc,
+                               CONTACT_CLEARANCE, FREE_SLACK])
+        """The constants the compiled step checks before each physics step
+        (:func:`aerial_recovery_env.flight.contact_possible`)."""
 
-    def possible(self, count: int, pos: tuple, vel: tuple, ms: MotherState) -> bool:
-        """Whether the child could touch anything, or enter the zone where contacts are
-        checked, within ``count`` physics steps from ``pos`` and ``vel`` (W), the mother
-        in state ``ms`` at their start: a bound on the distance it can close (its speed
-        relative to the platform times the time, plus the most acceleration can add, plus
-        ``FREE_SLACK``)."""
-        span = count * self.dt
-        slack = 0.5 * self.acc * span * span + FREE_SLACK
-        vx, vy, vz = vel
-        if pos[2] <= self.free_z + abs(vz) * span + slack:
-            return True
-        pp, vp, zp = ms.platform_position, ms.platform_velocity, ms.rotation[:, 2]
-        rx, ry, rz = pos[0] - float(pp[0]), pos[1] - float(pp[1]), pos[2] - float(pp[2])
-        ux, uy, uz = vx - float(vp[0]), vy - float(vp[1]), vz - float(vp[2])
-        margin = math.sqrt(ux * ux + uy * uy + uz * uz) * span + slack
-        if rx * float(zp[0]) + ry * float(zp[1]) + rz * float(zp[2]) > self.free_h + margin:
-            return False
-        return not (math.hypot(rx, ry) > self.near_r + margin
-                    and math.sqrt(rx * rx + ry * ry + rz * rz) > self.free_r + margin)
+    def possible(self, count: int, pos: tuple, quat: tuple, vel: tuple, angw: tuple,
+                 ms: MotherState) -> bool:
+        """Whether the child could touch anything within ``count`` physics steps from its
+        state (PyBullet's tuples, W), the mother in state ``ms`` at their start (the
+        compiled step's test, for a span of ``count`` steps)."""
+        step = np.zeros(flight.STEP_SIZE)
+        step[flight.S_PX:flight.S_PZ + 1] = ms.platform_position
+        step[flight.S_VX:flight.S_VZ + 1] = ms.platform_velocity
+        step[flight.S_XX:flight.S_ZZ + 1] = ms.rotation.T.reshape(-1)
+        body = np.array([*pos, *quat, *vel, *angw], dtype=float)
+        return flight.contact_possible(body, self.array, step, 0.0, count * self.dt)

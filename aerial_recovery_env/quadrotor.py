@@ -286,13 +286,14 @@ class ChildDynamics:
 
         return substep
 
-    def fly(self, count: int, pos: tuple, quat: tuple, vel: tuple,
-            angw: tuple) -> tuple[np.ndarray, float]:
-        """Free flight of the control step set up by :meth:`control_step`: ``count`` physics
-        steps from the given state (PyBullet's tuples), integrated by
-        :func:`aerial_recovery_env.flight.fly`. Returns the final state (13 floats: position,
-        quaternion, velocity, angular velocity in W) and the highest height a physics step
-        started at."""
+    def fly(self, count: int, pos: tuple, quat: tuple, vel: tuple, angw: tuple,
+            zone: np.ndarray) -> tuple[np.ndarray, float, int]:
+        """Free flight of the control step set up by :meth:`control_step`: up to ``count``
+        physics steps from the given state (PyBullet's tuples), integrated by
+        :func:`aerial_recovery_env.flight.fly`, stopping before the first in which contact
+        is possible (``zone``, :class:`~aerial_recovery_env.outcome.ContactZone`'s array).
+        Returns the state then (13 floats: position, quaternion, velocity, angular velocity
+        in W), the highest height a physics step started at, and how many it flew."""
         if self._captured:
             raise RuntimeError("a captured child rides on the constraint; it does not fly")
         body = self._body
@@ -300,9 +301,9 @@ class ChildDynamics:
         gyro, quad = self.gyro, self.actuator
         gstate, gconst, noise = ((gyro.state, gyro.const, gyro.block) if gyro is not None
                                  else _NO_GYRO)
-        top = flight.fly(count, body, quad.act, quad.veh, gstate, gconst, noise, self._airc,
-                         self._step, self._cmds, self._out)
-        return body, top
+        flown, top = flight.fly(count, body, quad.act, quad.veh, gstate, gconst, noise,
+                                self._airc, self._step, self._cmds, self._out, zone)
+        return body, top, flown
 
 
 def drag_acceleration(r: ArrayLike, v_rel: ArrayLike, drag: ArrayLike) -> FloatArray:

@@ -112,3 +112,18 @@ def axis_angle_to_rot(rotvec: ArrayLike) -> FloatArray:
         return np.eye(3) + hat(v)
     k = hat(v / angle)
     return np.eye(3) + math.sin(angle) * k + (1.0 - math.cos(angle)) * (k @ k)
+
+
+def quat_turned(q: tuple[float, float, float, float], omega_w: ArrayLike,
+                t: float) -> tuple[float, float, float, float]:
+    """The quaternion ``(x, y, z, w)`` after turning at the constant angular velocity
+    ``omega_w`` (rad/s, W) for ``t`` seconds: ``exp(omega t) q``."""
+    wx, wy, wz = (float(c) for c in omega_w)
+    rate = math.sqrt(wx * wx + wy * wy + wz * wz)
+    if rate * t < 1e-15:
+        return tuple(float(c) for c in q)
+    s = math.sin(0.5 * rate * t) / rate
+    ux, uy, uz, uw = wx * s, wy * s, wz * s, math.cos(0.5 * rate * t)
+    qx, qy, qz, qw = (float(c) for c in q)
+    return (uw * qx + ux * qw + uy * qz - uz * qy, uw * qy - ux * qz + uy * qw + uz * qx,
+            uw * qz + ux * qy - uy * qx + uz * qw, uw * qw - ux * qx - uy * qy - uz * qz)

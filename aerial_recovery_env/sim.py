@@ -215,8 +215,8 @@ class BulletWorld:
 
     def advance_child(self, substeps: int,
                       wrench: Callable[[int, tuple, tuple, tuple, tuple], tuple | None],
-                      after: Callable[[tuple, tuple, tuple], bool]) -> None:
-        """Run ``substeps`` physics steps of the child.
+                      after: Callable[[tuple, tuple, tuple], bool], first: int = 0) -> None:
+        """Run physics steps ``first`` to ``substeps - 1`` of the child.
 
         Each step reads the child's state, asks ``wrench(k, pos, quat, vel, angw)`` for the
         force and torque (W) to apply (None: apply nothing and do not step, the captured
@@ -228,7 +228,7 @@ class BulletWorld:
         get_pose, get_vel = pb.getBasePositionAndOrientation, pb.getBaseVelocity
         apply_force, apply_torque = pb.applyExternalForce, pb.applyExternalTorque
         step_sim, world_frame = pb.stepSimulation, pb.WORLD_FRAME
-        for k in range(substeps):
+        for k in range(first, substeps):
             pos, quat = get_pose(child, physicsClientId=cid)
             vel, angw = get_vel(child, physicsClientId=cid)
             out = wrench(k, pos, quat, vel, angw)

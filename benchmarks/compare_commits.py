@@ -2,7 +2,7 @@
 
     python benchmarks/compare_commits.py BASE [HEAD] [--rounds 5] [--steps 2000]
                                          [--scenarios hover-terminal,circling-terminal,hover]
-                                         [--set camera=False] [--cpu 1]
+                                         [--set camera=False] [--observation state] [--cpu 1]
 
 Checks both commits out as temporary git worktrees and runs this checkout's
 ``benchmarks/env_throughput.py`` against each (``PYTHONPATH`` set to the worktree, so the
@@ -41,7 +41,8 @@ def _run(tree: Path, args: argparse.Namespace) -> dict:
     extra = [x for item in args.set for x in ("--set", item)]
     pin = ["taskset", "-c", str(args.cpu)] if args.cpu is not None else []
     out = subprocess.run([*pin, sys.executable, str(BENCH), "--json", "--repeats", "1",
-                          "--steps", str(args.steps), "--scenarios", args.scenarios, *extra],
+                          "--steps", str(args.steps), "--scenarios", args.scenarios,
+                          "--observation", args.observation, *extra],
                          env=env, cwd=tree, capture_output=True, text=True)
     if out.returncode != 0:
         raise SystemExit(f"the benchmark failed on {tree}:\n{out.stderr[-2000:]}")
@@ -55,6 +56,7 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--scenarios", default="hover-terminal,circling-terminal,hover")
+    ap.add_argument("--observation", default="state", choices=("state", "vision"))
     ap.add_argument("--cpu", type=int, default=None,
                     help="pin every run to this core (taskset), as the README's figures are")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -83,7 +85,7 @@ def main() -> None:
                                     str(tree)], capture_output=True)
     head_label = args.head or "working tree"
     print(f"base {args.base}, head {head_label}: {args.rounds} interleaved rounds of "
-          f"{args.steps} steps {' '.join(args.set)}")
+          f"{args.steps} steps, {args.observation} {' '.join(args.set)}")
     print(f"{'scenario':20s} {'base steps/s':>13s} {'head steps/s':>13s} {'ratio':>6s} "
           f"{'paired':>7s} {'paired min-max':>15s} {'base RTF':>9s} {'head RTF':>9s} "
           f"{'floor RTF':>10s}")

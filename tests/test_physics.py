@@ -234,8 +234,9 @@ def test_free_flight_step_is_bullets_step_to_rounding(make_env):
         dyn.actuator.reset(900.0)
         dyn.control_step(cmds, True, (1.0, 0.0, 0.0), env.ms, env.air,
                          env.scenario.platform_size, env.physics_dt, False)
-        mine, _ = dyn.fly(1, tuple(p0), tuple(q0), tuple(v0), tuple(w0))
-        assert mine.shape == (flight.BODY_SIZE,)
+        mine, _, flown = dyn.fly(1, tuple(p0), tuple(q0), tuple(v0), tuple(w0),
+                                 env.contact_zone.array)
+        assert flown == 1 and mine.shape == (flight.BODY_SIZE,)
         np.testing.assert_allclose(mine, bullet, rtol=0, atol=1e-12)
 
 
@@ -267,39 +268,41 @@ def test_free_flight_trajectory_matches_pybullet_path(make_env, scenario):
 
 @pytest.mark.parametrize("scenario", ["hover", "circling"])
 def test_free_flight_test_never_skips_a_possible_contact(make_env, scenario):
-    """From random states near the platform, the mother and the ground, wherever the
-    environment would integrate a control step itself, PyBullet's own step of it comes
-    nowhere near a contact check and touches nothing."""
+    """From random states (attitude, rates) near the platform, the mother and the ground,
+    wherever the environment would integrate a control step itself, PyBullet's own step of
+    it under full thrust touches nothing: no contact point, so the judge's rules would have
+    nothing to judge."""
     import pybullet as pb
+
+    from aerial_recovery_env.rotations import euler_to_rot, rot_to_quat
 
     env = make_env(scenario=scenario)
     env.reset(seed=1)
     world, sc = env.world, env.scenario
     rng = np.random.default_rng(11)
-    n, near_h = sc.substeps, env.child_params.half_extents[2] + 0.4
-    free_count = 0
-    for _ in range(400):
+    n = sc.substeps
+    free_count = near_ground = 0
+    for _ in range(600):
         ms = env.ms
-        p = ms.platform_position + rng.uniform([-4, -4, -1.5], [4, 4, 1.5])
+        p = ms.platform_position + rng.uniform([-4, -4, -1.0], [4, 4, 1.0])
         if rng.random() < 0.3:
-            p[2] = rng.uniform(0.0, 1.5)  # near the ground
-        v = ms.platform_velocity + rng.uniform(-8, 8, 3)
-        q = (0.0, 0.0, 0.0, 1.0)
-        world.set_child_state(p, q, v, np.zeros(3))
-        if env.contact_zone.possible(n, tuple(p), tuple(v), ms):
+            p[2] = rng.uniform(0.0, 0.8)  # near the ground
+        v = ms.platform_velocity + rng.uniform(-5, 5, 3)
+        q = rot_to_quat(euler_to_rot(*rng.uniform(-0.8, 0.8, 3)))
+        w = rng.uniform(-4, 4, 3)
+        world.set_child_state(p, q, v, w)
+        if env.contact_zone.possible(n, tuple(p), tuple(q), tuple(v), tuple(w), ms):
             continue
         free_count += 1
+        near_ground += p[2] < env.contact_zone.near_h
         cmds = np.tile([env.child_params.max_thrust, 0.0, 0.0, 0.0], (n, 1))
         substep = env.dynamics.control_step(cmds, True, (0.0, 0.0, 0.0), ms, env.air,
                                             sc.platform_size, env.physics_dt, False)
 
         def after(out, pos, vel):
-            rx, ry, h = out[2], out[3], out[4]
-            assert not (h < near_h and rx * rx + ry * ry < (sc.platform_size + 1.0) ** 2)
-            assert pos[2] >= near_h
             assert not pb.getContactPoints(world.child, physicsClientId=world.cid)
             return False
 
         world.set_mother_state(ms.position, ms.quaternion, ms.velocity, ms.angular_velocity)
         world.advance_child(n, substep, after)
-    assert 50 < free_count < 400  # both answers were exercised
+    assert 100 < free_count < 600 and near_ground > 10  # both answers were exercised

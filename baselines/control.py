@@ -84,25 +84,40 @@ def flat_attitude(acc: FloatArray, vel: FloatArray, yaw: float,
                   drag: tuple[float, float, float]) -> tuple[FloatArray, float]:
     """Attitude R_WB and mass-normalised thrust (m/s^2) of the flat outputs with rotor drag."""
     dx, dy, dz = drag
-    g = GRAVITY * Z_W
-    alpha = acc + g + dx * vel
-    beta = acc + g + dy * vel
-    y_c = np.array([-math.sin(yaw), math.cos(yaw), 0.0])
-    x_b = _unit(_cross(y_c, alpha))
-    y_b = _unit(_cross(beta, x_b))
-    z_b = _cross(x_b, y_b)
-    r = np.column_stack([x_b, y_b, z_b])
-    return r, float(z_b @ (acc + g + dz * vel))
+    ax, ay, az = acc.tolist()
+    vx, vy, vz = vel.tolist()
+    az += GRAVITY
+    # plain floats: NumPy's per-call cost dwarfs the arithmetic on 3-vectors
+    alpha = (ax + dx * vx, ay + dx * vy, az + dx * vz)
+    beta = (ax + dy * vx, ay + dy * vy, az + dy * vz)
+    y_c = (-math.sin(yaw), math.cos(yaw), 0.0)
+    x_b = _unit3(_cross3(y_c, alpha))
+    y_b = _unit3(_cross3(beta, x_b))
+    z_b = _cross3(x_b, y_b)
+    r = np.array([[x_b[0], y_b[0], z_b[0]], [x_b[1], y_b[1], z_b[1]],
+                  [x_b[2], y_b[2], z_b[2]]])
+    return r, z_b[0] * (ax + dz * vx) + z_b[1] * (ay + dz * vy) + z_b[2] * (az + dz * vz)
+
+
+def _cross3(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float]:
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _unit3(v: tuple[float, float, float]) -> tuple[float, float, float]:
+    n = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    return (v[0] / n, v[1] / n, v[2] / n) if n > 1e-9 else (0.0, 0.0, 1.0)
 
 
 def flat_body_rates(ref: Reference, drag: tuple[float, float, float],
-                    h: float = 1e-3) -> FloatArray:
-    """Body rates (rad/s) of the flat trajectory through ``ref`` (snap taken as zero)."""
+                    h: float = 1e-3, r0: FloatArray | None = None) -> FloatArray:
+    """Body rates (rad/s) of the flat trajectory through ``ref`` (snap taken as zero);
+    ``r0``: its attitude at ``ref`` if already known."""
     rp, _ = flat_attitude(ref.acceleration + ref.jerk * h, ref.velocity + ref.acceleration * h,
                           ref.yaw + ref.yaw_rate * h, drag)
     rm, _ = flat_attitude(ref.acceleration - ref.jerk * h, ref.velocity - ref.acceleration * h,
                           ref.yaw - ref.yaw_rate * h, drag)
-    r0, _ = flat_attitude(ref.acceleration, ref.velocity, ref.yaw, drag)
+    if r0 is None:
+        r0, _ = flat_attitude(ref.acceleration, ref.velocity, ref.yaw, drag)
     w = r0.T @ (rp - rm) / (2.0 * h)
     return _vee(0.5 * (w - w.T))
 
@@ -142,7 +157,7 @@ class SE3Controller:
         r_des = np.column_stack([x_des, y_des, z_des])
         thrust = self.mass * float(a_des @ r[:, 2])
         e_r = 0.5 * _vee(r_des.T @ r - r.T @ r_des)
-        w_ref = flat_body_rates(ref, self.drag)
+        w_ref = flat_body_rates(ref, self.drag, r0=r_ref)
         omega = -self._kr * e_r + r.T @ r_des @ w_ref
         return Command(max(thrust, 0.0), omega)
 

@@ -40,4 +40,5 @@ def make_time_limited(**kwargs: Any) -> gym.Env:
 
 if ENV_ID not in gym.registry:
     gym.register(id=ENV_ID, entry_point="aerial_recovery_env:make_time_limited",
+                 vector_entry_point="aerial_recovery_env.vector:AerialRecoveryVectorEnv",
                  disable_env_checker=False)

@@ -105,9 +105,10 @@ def test_curriculum_rule():
     assert curriculum_advance([False] * 50 + [True] * 100, 100, 0.8)  # the last window counts
 
 
-@pytest.mark.parametrize("algo,observation", [("ppo", "state"), ("sac", "state"),
-                                              ("ppo", "vision"), ("sac", "vision")])
-def test_tiny_training_saves_loads_resumes_evaluates(tmp_path, algo, observation):
+@pytest.mark.parametrize("algo,observation,vector", [
+    ("ppo", "state", "subproc"), ("ppo", "state", "batched"), ("sac", "state", "subproc"),
+    ("ppo", "vision", "subproc"), ("sac", "vision", "subproc")])
+def test_tiny_training_saves_loads_resumes_evaluates(tmp_path, algo, observation, vector):
     out = tmp_path / f"{algo}-{observation}"
     overrides = {"time_limit": 1.0}
     if observation == "state":
@@ -120,9 +121,10 @@ def test_tiny_training_saves_loads_resumes_evaluates(tmp_path, algo, observation
                                   {"learning_starts": 32, "batch_size": 32})
     cfg_path = tmp_path / "config.json"
     cfg_path.write_text(json.dumps(cfg))
-    common = dict(algo=algo, scenario="hover-terminal", observation=observation, envs=1,
-                  seed=0, out=str(out), eval_freq=64, eval_episodes=1, checkpoint_freq=128,
-                  progress=False, overrides=overrides, device="cpu", config=str(cfg_path))
+    common = dict(algo=algo, scenario="hover-terminal", observation=observation,
+                  envs=2 if vector == "batched" else 1, vector=vector, seed=0, out=str(out),
+                  eval_freq=64, eval_episodes=1, checkpoint_freq=128, progress=False,
+                  overrides=overrides, device="cpu", config=str(cfg_path))
     rec = train(TrainSettings(timesteps=128, **common))
     assert rec["timesteps"] >= 128
     for name in ("best_model.zip", "final_model.zip", "final_model.vecnormalize.pkl",
@@ -241,3 +243,45 @@ def test_shipped_agents_load_and_fly(name, scenario):
     res = run_episode(env, policy, 2000)
     assert res.outcome in ("captured", "timeout", "hard_landing", "crashed_platform")
     env.close()
+
+
+def test_sb3_vector_env_is_sb3s_own_in_process_vec_env():
+    """SB3VectorEnv over the vector entry point hands SB3 what SB3's DummyVecEnv over
+    single environments does: observations, rewards, dones, terminal observations and the
+    time-limit flag, step for step through several auto-resets."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from agents.vec_env import SB3VectorEnv
+
+    kw = dict(scenario="hover-terminal", camera=False, time_limit=0.3)
+    n = 3
+    ours = SB3VectorEnv(gym.make_vec("AerialRecovery-v0", num_envs=n,
+                                     vectorization_mode="vector_entry_point",
+                                     autoreset_mode="SameStep", **kw))
+    theirs = DummyVecEnv([lambda: gym.make("AerialRecovery-v0", **kw) for _ in range(n)])
+    try:
+        ours.seed(7)
+        theirs.seed(7)
+        np.testing.assert_array_equal(ours.reset(), theirs.reset())
+        rng = np.random.default_rng(1)
+        dones = 0
+        for _ in range(70):
+            a = rng.uniform(-1, 1, (n, 4)).astype(np.float32)
+            o1, r1, d1, i1 = ours.step(a)
+            o2, r2, d2, i2 = theirs.step(a)
+            np.testing.assert_array_equal(o1, o2)
+            np.testing.assert_array_equal(r1, r2)
+            np.testing.assert_array_equal(d1, d2)
+            for i in np.flatnonzero(d1):
+                dones += 1
+                np.testing.assert_array_equal(i1[i]["terminal_observation"],
+                                              i2[i]["terminal_observation"])
+                assert i1[i]["TimeLimit.truncated"] == i2[i]["TimeLimit.truncated"]
+                assert i1[i]["outcome"] == i2[i]["outcome"]
+        assert dones >= n
+    finally:
+        ours.close()
+        theirs.close()
+    with pytest.raises(ValueError, match="autoreset_mode"):
+        SB3VectorEnv(gym.make_vec("AerialRecovery-v0", num_envs=1,
+                                  vectorization_mode="vector_entry_point", **kw))

@@ -268,3 +268,48 @@ def test_rgb_array_render(make_env):
     frame = env.render()
     assert frame.shape == (360, 480, 3) and frame.dtype == np.uint8
     assert frame.std() > 5.0  # a scene, not a blank image
+
+
+# --- the vector entry point ---------------------------------------------------------------
+def test_make_vec_gives_the_episodes_of_single_environments_with_autoreset():
+    """``make_vec(..., vectorization_mode="vector_entry_point")`` with ``reset(seed=s)``
+    flies, environment by environment, exactly the episodes of single environments seeded
+    ``s + i`` (reset without a seed when one ends), and autoresets as Gymnasium's next-step
+    mode specifies: the step after an episode ends returns the new episode's first
+    observation with reward 0 and both flags false."""
+    kw = dict(scenario="hover-terminal", camera=False, time_limit=0.3)
+    n, steps = 3, 70
+    venv = gym.make_vec("AerialRecovery-v0", num_envs=n, vectorization_mode="vector_entry_point",
+                        **kw)
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-1, 1, (steps, n, 4)).astype(np.float32)
+    obs, _ = venv.reset(seed=40)
+    singles = [gym.make("AerialRecovery-v0", **kw) for _ in range(n)]
+    try:
+        s_obs = [e.reset(seed=40 + i)[0] for i, e in enumerate(singles)]
+        np.testing.assert_array_equal(obs, np.stack(s_obs))
+        ended = [False] * n
+        resets = 0
+        for k in range(steps):
+            obs, rew, term, trunc, _ = venv.step(actions[k])
+            for i, e in enumerate(singles):
+                if ended[i]:
+                    o, r, t, u = e.reset()[0], 0.0, False, False
+                    resets += 1
+                else:
+                    o, r, t, u, _ = e.step(actions[k, i])
+                ended[i] = t or u
+                np.testing.assert_array_equal(obs[i], o)
+                assert rew[i] == r and term[i] == t and trunc[i] == u
+        assert resets >= n  # every environment went through an autoreset
+    finally:
+        venv.close()
+        for e in singles:
+            e.close()
+
+
+def test_make_vec_rejects_a_bad_num_envs():
+    for bad in (0, -2, 2.5, True):
+        with pytest.raises(ValueError, match="num_envs"):
+            gym.make_vec("AerialRecovery-v0", num_envs=bad,
+                         vectorization_mode="vector_entry_point")

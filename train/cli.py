@@ -177,7 +177,8 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     settings = TrainSettings(
         algo=args.algo, scenario=args.scenario, observation=args.observation,
-        residual=args.residual, timesteps=args.timesteps, envs=args.envs, seed=args.seed,
+        residual=args.residual, timesteps=args.timesteps, envs=args.envs, vector=args.vector,
+        seed=args.seed,
         out=args.out, config=args.config, resume=args.resume, curriculum=args.curriculum,
         curriculum_threshold=args.curriculum_threshold, eval_freq=args.eval_freq,
         eval_episodes=args.eval_episodes, checkpoint_freq=args.checkpoint_freq,
@@ -288,7 +289,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="learn a bounded correction on top of the reference pipeline")
     tr.add_argument("--timesteps", type=int, default=1_000_000,
                     help="agent decisions in total (a resumed run counts from its checkpoint)")
-    tr.add_argument("--envs", type=int, default=4, help="environments in subprocesses")
+    tr.add_argument("--envs", type=int, default=4, help="environments")
+    tr.add_argument("--vector", default="subproc", choices=("subproc", "batched"),
+                    help="subproc: one process per environment; batched: all in this process")
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--out", default="runs/train")
     tr.add_argument("--config", default=None, help="agent config file (default: the shipped "

@@ -59,6 +59,9 @@ EVAL_SEED = 1_000_000
 """First seed of the periodic evaluations during training."""
 
 
+VECTOR_MODES = ("subproc", "batched")
+
+
 @dataclass
 class TrainSettings:
     algo: str = "ppo"
@@ -68,6 +71,11 @@ class TrainSettings:
     timesteps: int = 1_000_000
     """Agent decisions (SB3 timesteps) in total, including those of a resumed run."""
     envs: int = 4
+    vector: str = "subproc"
+    """``subproc``: one process per environment (SB3's SubprocVecEnv; in this process when
+    ``envs`` is 1); ``batched``: all of them in this process
+    (:class:`aerial_recovery_env.vector.AerialRecoveryVectorEnv` through
+    :class:`agents.vec_env.SB3VectorEnv`)."""
     seed: int = 0
     out: str = "runs/train"
     config: str | None = None
@@ -93,6 +101,9 @@ class TrainSettings:
                                  f"got {v!r}")
         if self.envs > 64:
             raise ValueError(f"--envs must be in [1, 64], got {self.envs}")
+        if self.vector not in VECTOR_MODES:
+            raise ValueError(f"--vector must be one of {', '.join(VECTOR_MODES)}, got "
+                             f"{self.vector!r}")
         if not 0.0 < self.curriculum_threshold <= 1.0:
             raise ValueError(f"--curriculum-threshold must be in (0, 1], got "
                              f"{self.curriculum_threshold}")
@@ -157,7 +168,13 @@ class _Trainer:
         self.stage = min(_stage_of(resume_meta), len(self.stages) - 1) if s.curriculum else 0
         fns = [_env_factory(self.stages, s.observation, self.overrides, self.adapter,
                             self.stage) for _ in range(s.envs)]
-        venv = SubprocVecEnv(fns) if s.envs > 1 else DummyVecEnv(fns)
+        if s.vector == "batched":
+            from aerial_recovery_env.vector import AerialRecoveryVectorEnv
+            from agents.vec_env import SB3VectorEnv
+
+            venv = SB3VectorEnv(AerialRecoveryVectorEnv(env_fns=fns, autoreset_mode="SameStep"))
+        else:
+            venv = SubprocVecEnv(fns) if s.envs > 1 else DummyVecEnv(fns)
         venv.seed(s.seed)
         if s.observation == "vision":
             # channel-first images below the normaliser: SB3 would otherwise transpose above

@@ -1,0 +1,107 @@
+"""Vector environment and training throughput.
+
+    python benchmarks/vector.py [--steps 300] [--rounds 3] [--sizes 1,4,16]
+    python benchmarks/vector.py --train [--timesteps 16384] [--runs subproc:2,batched:16]
+
+Without ``--train``: aggregate environment steps per second of
+``gymnasium.make_vec("AerialRecovery-v0", num_envs=N, vectorization_mode="vector_entry_point")``
+(``state``, camera off, ``hover-terminal``, random actions, autoreset) for each N, beside a
+single ``gymnasium.make`` environment, interleaved round by round in this process; pin it
+with ``taskset -c 0`` for a one-core figure. With ``--train``: agent steps (SB3 timesteps) per
+minute of ``aerial-recovery train --algo ppo`` (the shipped PPO configuration, ``state``,
+``hover-terminal``) for each ``vector:envs`` run, wall time including PPO's updates.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+import time
+
+import gymnasium as gym
+import numpy as np
+
+import aerial_recovery_env  # noqa: F401
+
+KW = dict(scenario="hover-terminal", camera=False)
+
+
+def _single(steps: int, seed: int) -> float:
+    env = gym.make("AerialRecovery-v0", **KW)
+    env.reset(seed=seed)
+    env.step(env.action_space.sample())
+    rng = np.random.default_rng(seed)
+    acts = env.unwrapped.hover_action + 0.05 * rng.standard_normal((steps, 4))
+    t0 = time.perf_counter()
+    for a in acts.astype(np.float32):
+        _, _, term, trunc, _ = env.step(a)
+        if term or trunc:
+            env.reset()
+    wall = time.perf_counter() - t0
+    env.close()
+    return steps / wall
+
+
+def _vector(n: int, steps: int, seed: int) -> float:
+    venv = gym.make_vec("AerialRecovery-v0", num_envs=n, vectorization_mode="vector_entry_point",
+                        **KW)
+    venv.reset(seed=seed)
+    hover = venv.envs[0].unwrapped.hover_action
+    venv.step(np.tile(hover, (n, 1)))
+    rng = np.random.default_rng(seed)
+    acts = (hover + 0.05 * rng.standard_normal((steps, n, 4))).astype(np.float32)
+    t0 = time.perf_counter()
+    for a in acts:
+        venv.step(a)
+    wall = time.perf_counter() - t0
+    venv.close()
+    return n * steps / wall
+
+
+def _train(vector: str, envs: int, timesteps: int) -> float:
+    from train.training import TrainSettings, train
+
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        rec = train(TrainSettings(algo="ppo", scenario="hover-terminal", timesteps=timesteps,
+                                  envs=envs, vector=vector, out=tmp, eval_freq=10**9,
+                                  eval_episodes=1, checkpoint_freq=10**9, progress=False,
+                                  device="cpu"))
+        wall = time.perf_counter() - t0
+    return 60.0 * rec["timesteps"] / wall
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=300, help="vector steps per round")
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--sizes", default="1,4,16")
+    ap.add_argument("--train", action="store_true")
+    ap.add_argument("--timesteps", type=int, default=16384)
+    ap.add_argument("--runs", default="subproc:2,batched:16,subproc:16")
+    args = ap.parse_args()
+    if args.train:
+        print(f"{'run':16s} {'agent steps/min':>16s}")
+        for run in args.runs.split(","):
+            vector, envs = run.split(":")
+            rate = _train(vector, int(envs), args.timesteps)
+            print(f"{run:16s} {rate:16.0f}")
+        return
+    sizes = [int(x) for x in args.sizes.split(",")]
+    single: list[float] = []
+    vec: dict[int, list[float]] = {n: [] for n in sizes}
+    for r in range(args.rounds):
+        single.append(_single(args.steps * 4, r))
+        for n in sizes:
+            vec[n].append(_vector(n, args.steps, r))
+    base = statistics.median(single)
+    print(f"single environment: {base:.0f} steps/s (median of {args.rounds})")
+    print(f"{'num_envs':>8s} {'aggregate steps/s':>18s} {'x single':>9s}")
+    for n in sizes:
+        m = statistics.median(vec[n])
+        print(f"{n:8d} {m:18.0f} {m / base:9.2f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -216,11 +216,13 @@ class MPCGenerator:
         self._solver = osqp.OSQP()
         # scaling=0: OSQP's Ruiz equilibration doubles the ADMM iterations on this problem
         # (50 -> 25 median on a circling recovery, 0.63 -> 0.37 ms a solve; measured)
-        # check_termination=5: OSQP tests its residuals every 25 iterations by default, and a
-        # warm-started solve here converges in about 10, so it ran 25 (0.42 -> 0.26 ms a
-        # solve on a circling recovery; the same tolerance, the same outcomes; measured)
+        # OSQP tests its residuals every 25 iterations (its default), so a warm-started solve
+        # that meets the tolerance after ~10 runs on to 25 and is more accurate than asked;
+        # checking every 5 (0.42 -> 0.26 ms a solve) lost 2 of 50 circling recoveries that
+        # the 25-iteration solves land (seeds 2013, 2014), and restoring the accuracy with a
+        # tighter tolerance costs more iterations than it saves: the default stays (measured)
         settings = dict(verbose=False, eps_abs=c.eps, eps_rel=c.eps, max_iter=c.max_iter,
-                        polishing=False, warm_starting=True, scaling=0, check_termination=5)
+                        polishing=False, warm_starting=True, scaling=0)
         settings.update(c.extra)
         self._solver.setup(self._p_mat, self._q, self._a_csc, self._l, self._u, **settings)
 

@@ -1,9 +1,8 @@
 """Vision: the nested AprilTag on the platform, the downward camera and the tag detector.
 
-No PyBullet here: :class:`CameraModel` makes the view and projection matrices, and
-:func:`degrade` and :func:`motion_blur` turn a rendered frame into the camera's grayscale
-image; the simulator module renders and :class:`~aerial_recovery_env.sensors.CameraSensor`
-runs the camera at its rate.
+No PyBullet here: :class:`CameraModel` makes the view and projection matrices (the
+camera's imperfections, noise and motion blur, are in :mod:`.imaging`); the simulator module
+renders and :class:`~aerial_recovery_env.sensors.CameraSensor` runs the camera at its rate.
 
 **Tag layout** (paper Fig 9): the platform floor carries one texture, a ``tag36h11`` tag of
 id :data:`OUTER_ID` whose 10 x 10 cells (6 x 6 data, a black border ring, a white quiet
@@ -27,7 +26,6 @@ pixel quantisation, range, viewing angle and the planar pose ambiguity.
 
 from __future__ import annotations
 
-import functools
 import math
 import os
 import tempfile
@@ -344,47 +342,6 @@ class TagDetector:
         return max(detections, key=lambda d: d.pixel_area) if detections else None
 
 
-def degrade(gray: NDArray[np.uint8], rng: np.random.Generator, noise_std: float,
-            blur_px: float, blur_angle: float, exposure: float = 1.0) -> NDArray[np.uint8]:
-    """Camera imperfections: exposure gain, linear motion blur of ``blur_px`` pixels along
-    ``blur_angle`` (rad, image frame) and Gaussian pixel noise of ``noise_std`` grey levels."""
-    img = gray
-    if exposure != 1.0:
-        img = cv2.convertScaleAbs(img, alpha=exposure)
-    if blur_px >= 1.0:
-        n = int(math.ceil(blur_px)) | 1
-        k = np.zeros((n, n), dtype=np.float32)
-        c = n // 2
-        dx, dy = math.cos(blur_angle), math.sin(blur_angle)
-        for s in np.linspace(-blur_px / 2.0, blur_px / 2.0, 2 * n):
-            k[int(round(c + s * dy)) % n, int(round(c + s * dx)) % n] += 1.0
-        img = cv2.filter2D(img, -1, k / k.sum())
-    if noise_std > 0.0:
-        noisy = np.take(_noise_table(noise_std), pixel_noise_draw(rng, img.shape))
-        noisy += img
-        img = np.clip(noisy, 0.0, 255.0, out=noisy).astype(np.uint8)
-    return img
-
-
-NOISE_LEVELS = 65536
-"""Pixel noise is drawn as a uniform 16-bit index into this many Gaussian quantiles: a
-quarter of the cost of ``standard_normal`` per pixel (0.14 vs 0.58 ms a 256 x 256 frame),
-the CDF right to 1/65536, tails cut at 4.3 sigma (a grey level of 2 then reaches 8.6)."""
-
-
-def pixel_noise_draw(rng: np.random.Generator, shape: tuple[int, ...]) -> NDArray[np.uint16]:
-    """The noise indices of one frame (the camera stream's only per-pixel draw)."""
-    return rng.integers(0, NOISE_LEVELS, size=shape, dtype=np.uint16)
-
-
-@functools.lru_cache(maxsize=8)
-def _noise_table(noise_std: float) -> NDArray[np.float32]:
-    from scipy.special import ndtri
-
-    q = (np.arange(NOISE_LEVELS) + 0.5) / NOISE_LEVELS
-    return (noise_std * ndtri(q)).astype(np.float32)
-
-
 @dataclass(frozen=True)
 class TagFix:
     """The newest tag detection as the onboard computer holds it."""
@@ -394,13 +351,3 @@ class TagFix:
     level: int
     position_b: NDArray[np.float64]
     """Platform centre relative to the child's CoG at ``stamp``, body frame (m)."""
-
-
-def motion_blur(fx: float, exposure: float, omega_b: NDArray) -> tuple[float, float]:
-    """Blur length (px) and direction (rad, image) from body rates during the exposure.
-
-    Rotation about x_B moves the image along its columns (x_C = -y_B), about y_B along its
-    rows; translation blur is small beside it at these heights and is left out."""
-    bx = fx * exposure * float(omega_b[0])   # roll: image motion along x_C
-    by = fx * exposure * float(omega_b[1])   # pitch: along y_C
-    return float(np.hypot(bx, by)), float(np.arctan2(by, bx))

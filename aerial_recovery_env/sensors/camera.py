@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 
 from ..config import QuadrotorParams, Scenario
 from ..geometry import airframe_boxes, platform_boxes
+from ..imaging import degrade, motion_blur, pixel_noise_draw
 from ..observation import NO_MESSAGE_AGE, ObsField
 from ..render import PlanarRenderer
 from ..truth import Truth
@@ -35,10 +36,7 @@ from ..vision import (
     TagDetector,
     TagFix,
     TagLayout,
-    degrade,
-    motion_blur,
     nested_tag_image,
-    pixel_noise_draw,
 )
 from .base import Sensor
 
@@ -145,13 +143,15 @@ class CameraSensor(Sensor):
         generator); :meth:`sense` calls it at the camera rate."""
         if self.detector is None:
             raise RuntimeError("the camera is off (camera=False)")
-        sc = self.scenario
-        rng = np.random.default_rng(0) if rng is None else rng
-        gain = self.exposure_gain
+        gray = self._exposed(np.random.default_rng(0) if rng is None else rng)
+        return gray, self.detector.detect(gray)
+
+    def _exposed(self, rng: np.random.Generator) -> NDArray[np.uint8]:
+        """The true scene now with the exposure's gain, blur and noise."""
+        sc, gain = self.scenario, self.exposure_gain
         blur, angle = motion_blur(self.camera_model.fx, sc.camera_exposure_time * gain,
                                   self.truth.body_rate)
-        gray = degrade(self.render_camera(), rng, sc.camera_noise, blur, angle, exposure=gain)
-        return gray, self.detector.detect(gray)
+        return degrade(self.render_camera(), rng, sc.camera_noise, blur, angle, exposure=gain)
 
     def _frame(self, rng: np.random.Generator) -> tuple[NDArray[np.uint8],
                                                          list[TagDetection]]:
@@ -162,11 +162,7 @@ class CameraSensor(Sensor):
         the one tag it will use (design document, "Speed")."""
         if not self.scenario.camera_roi:
             return self.grab_frame(rng)
-        sc = self.scenario
-        gain = self.exposure_gain
-        blur, angle = motion_blur(self.camera_model.fx, sc.camera_exposure_time * gain,
-                                  self.truth.body_rate)
-        gray = degrade(self.render_camera(), rng, sc.camera_noise, blur, angle, exposure=gain)
+        gray = self._exposed(rng)
         detections: list[TagDetection] = []
         roi = self.platform_window()
         if roi is not None:

@@ -53,6 +53,12 @@ def rotor_speed_commands(a: Sequence[float], max_rotor_speed: float) -> tuple[fl
     return tuple(0.5 * (x + 1.0) * max_rotor_speed for x in a)
 
 
+def clip_rotor_speeds(speeds: Sequence[float], params: Any) -> list[float]:
+    """Rotor-speed commands (rad/s) within the rotor's range of ``params``."""
+    lo, hi = params.min_rotor_speed, params.max_rotor_speed
+    return [min(max(float(s), lo), hi) for s in speeds]
+
+
 def command_table(pieces: list[tuple[int, int, list[float]]], n: int,
                   scaling: CtbrScaling | None, params: Any, out: NDArray[np.float64]
                   ) -> NDArray[np.float64]:
@@ -62,14 +68,13 @@ def command_table(pieces: list[tuple[int, int, list[float]]], n: int,
     commands (rad/s) within the rotor's range (``motors``). Written into ``out`` when it
     has ``n`` rows."""
     cmds = out if len(out) == n else np.empty((n, 4))
-    lo, hi = params.min_rotor_speed, params.max_rotor_speed
     for first, count, al in pieces:
         if scaling is not None:
             thrust, rates = scaling.decode(al)
             cmds[first:first + count] = (thrust, *rates)
         else:
-            cmds[first:first + count] = [min(max(w, lo), hi)
-                                         for w in rotor_speed_commands(al, hi)]
+            cmds[first:first + count] = clip_rotor_speeds(
+                rotor_speed_commands(al, params.max_rotor_speed), params)
     return cmds
 
 

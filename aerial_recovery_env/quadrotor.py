@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import flight
+from .actions import clip_rotor_speeds
 from .config import GRAVITY, QuadrotorParams
 from .rotations import hat
 
@@ -153,8 +154,7 @@ class Quadrotor:
 
     def command_rotor_speeds(self, speeds: tuple[float, ...]) -> None:
         """Direct rotor-speed commands (rad/s), clipped to the rotor's range."""
-        lo, hi = self.params.min_rotor_speed, self.params.max_rotor_speed
-        self.act[flight.A_CMD:flight.A_CMD + 4] = [min(max(float(s), lo), hi) for s in speeds]
+        self.act[flight.A_CMD:flight.A_CMD + 4] = clip_rotor_speeds(speeds, self.params)
 
 
 class RateGyro:
@@ -270,9 +270,7 @@ class ChildDynamics:
         air.constants(self._airc, platform_size)
         self._captured = captured
         self._cmds = cmds
-        gyro = self.gyro
-        gstate, gconst, noise = ((gyro.state, gyro.const, gyro.block) if gyro is not None
-                                 else _NO_GYRO)
+        gstate, gconst, noise = self._gyro_arrays()
         body, out, act, veh, airc = self._body, self._out, quad.act, quad.veh, self._airc
         step_wrench = flight.wrench
 
@@ -286,6 +284,12 @@ class ChildDynamics:
 
         return substep
 
+    def _gyro_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The gyro's state, constants and noise block for the compiled step (zeros, and
+        switched off, without a gyro)."""
+        g = self.gyro
+        return (g.state, g.const, g.block) if g is not None else _NO_GYRO
+
     def fly(self, count: int, pos: tuple, quat: tuple, vel: tuple, angw: tuple,
             zone: np.ndarray) -> tuple[np.ndarray, float, int]:
         """Free flight of the control step set up by :meth:`control_step`: up to ``count``
@@ -296,11 +300,9 @@ class ChildDynamics:
         in W), the highest height a physics step started at, and how many it flew."""
         if self._captured:
             raise RuntimeError("a captured child rides on the constraint; it does not fly")
-        body = self._body
+        body, quad = self._body, self.actuator
         body[0:3], body[3:7], body[7:10], body[10:13] = pos, quat, vel, angw
-        gyro, quad = self.gyro, self.actuator
-        gstate, gconst, noise = ((gyro.state, gyro.const, gyro.block) if gyro is not None
-                                 else _NO_GYRO)
+        gstate, gconst, noise = self._gyro_arrays()
         flown, top = flight.fly(count, body, quad.act, quad.veh, gstate, gconst, noise,
                                 self._airc, self._step, self._cmds, self._out, zone)
         return body, top, flown

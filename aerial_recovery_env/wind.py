@@ -59,7 +59,7 @@ from numpy.typing import NDArray
 from scipy.linalg import expm, solve_discrete_lyapunov
 
 from .config import TURBULENCE_LEVELS
-from .flight import AIRC_SIZE, downwash, ground_effect_ratio, thrust_factor  # noqa: F401  (part of this module's API)
+from .flight import downwash, ground_effect_ratio  # noqa: F401  (part of this module's API)
 
 FloatArray = NDArray[np.float64]
 
@@ -249,8 +249,3 @@ class AirModel:
                   1.0 if self.ground_effect else 0.0, self.rotor_radius, self.kappa, self.v_h,
                   0.5 * platform_size)
 
-    def thrust_factor(self, rotor_height: float, axial_air_speed: float) -> float:
-        """Ground-effect and inflow factor on the collective thrust."""
-        airc = np.zeros(AIRC_SIZE)
-        self.constants(airc, 1.0)
-        return thrust_factor(airc, float(rotor_height), float(axial_air_speed))

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -56,8 +56,7 @@ def _vee(m: FloatArray) -> FloatArray:
 
 def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
     # np.cross costs ~15 us on 3-vectors; the controller takes a dozen a step
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
-                     a[0] * b[1] - a[1] * b[0]])
+    return np.array(_cross3(a, b))
 
 
 @dataclass(frozen=True)
@@ -99,7 +98,7 @@ def flat_attitude(acc: FloatArray, vel: FloatArray, yaw: float,
     return r, z_b[0] * (ax + dz * vx) + z_b[1] * (ay + dz * vy) + z_b[2] * (az + dz * vz)
 
 
-def _cross3(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float]:
+def _cross3(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float]:
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 

@@ -153,18 +153,17 @@ class CameraSensor(Sensor):
                                   self.truth.body_rate)
         return degrade(self.render_camera(), rng, sc.camera_noise, blur, angle, exposure=gain)
 
-    def _frame(self, rng: np.random.Generator) -> tuple[NDArray[np.uint8],
-                                                         list[TagDetection]]:
+    def _frame(self, rng: np.random.Generator, roi: tuple[int, int, int, int] | None
+               ) -> tuple[NDArray[np.uint8], list[TagDetection]]:
         """One frame as :meth:`grab_frame` takes it, but with ``camera_roi`` the detector
-        searches only the platform's projected outline (where the tag can be; nothing when
-        it is out of view), finds quads at half size when the last frame's tag was large
-        (the whole outline again at full size if that finds none), and solves the pose of
-        the one tag it will use (design document, "Speed")."""
+        searches only ``roi``, the platform's projected outline (where the tag can be;
+        nothing when it is out of view), finds quads at half size when the last frame's tag
+        was large (the whole outline again at full size if that finds none), and solves the
+        pose of the one tag it will use (design document, "Speed")."""
         if not self.scenario.camera_roi:
             return self.grab_frame(rng)
         gray = self._exposed(rng)
         detections: list[TagDetection] = []
-        roi = self.platform_window()
         if roi is not None:
             detections = self.detector.detect(gray, roi, self._decimate, best_only=True)
             if not detections and self._decimate != 1.0:
@@ -172,10 +171,6 @@ class CameraSensor(Sensor):
         self._decimate = (2.0 if detections and math.sqrt(detections[0].pixel_area)
                           > DECIMATE_SIDE else 1.0)
         return gray, detections
-
-    def platform_in_view(self) -> bool:
-        """Whether any of the platform can be in the frame now."""
-        return self.platform_window() is not None
 
     def platform_window(self) -> tuple[int, int, int, int] | None:
         """The image window ``(x0, y0, x1, y1)`` (px) that holds the platform's projected
@@ -232,14 +227,15 @@ class CameraSensor(Sensor):
         if sc.camera_dropout > 0.0 and rng.random() < sc.camera_dropout:
             self._pending.append((due, False, None))
             return
-        if sc.camera_roi and not self.keep_image and not self.platform_in_view():
+        roi = self.platform_window() if sc.camera_roi else None
+        if sc.camera_roi and not self.keep_image and roi is None:
             # nothing to see and no image wanted: the frame's draws, as if it were taken
             if sc.camera_noise > 0.0:
                 pixel_noise_draw(rng, (sc.camera_resolution, sc.camera_resolution))
             self.frames += 1
             self._pending.append((due, False, None))
             return
-        gray, detections = self._frame(rng)
+        gray, detections = self._frame(rng, roi)
         self.last_gray = gray
         self.frames += 1
         best = TagDetector.best(detections)

@@ -42,6 +42,10 @@ class PolicyDiagnostics:
     """Mission phase now (the reference's state machine)."""
     reference_position: NDArray[np.float64] | None = None
     """Position (m, W, in the child's navigation frame) the policy tells its tracker to fly."""
+    tracked: bool | None = None
+    """Whether it acquired the platform (the reference's ``track`` phase); None: no notion."""
+    aborts: tuple[str, ...] = ()
+    """Why each landing it began was broken off (the reference's ``tag_lost``, ``drifted``)."""
 
 
 @runtime_checkable

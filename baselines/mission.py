@@ -41,6 +41,10 @@ class Mission:
         self.offset = self.cfg.safe_height
         """Height (m) of the reference over the platform's resting height."""
         self.holding = False
+        self.tracked = False
+        """Whether the tag was acquired (``track`` reached) this episode."""
+        self.aborts: list[str] = []
+        """Why each landing was broken off: ``tag_lost`` or ``drifted``."""
         self._steady = 0.0
         self._supported = 0.0
         self._support_base = math.nan
@@ -63,6 +67,7 @@ class Mission:
         elif self.phase == "approach":
             if (fix_fresh or not cfg.camera) and rel_xy < cfg.acquire_distance:
                 self.phase = "track"
+                self.tracked = True
                 self._steady = 0.0
         elif self.phase in ("track", "climb"):
             self.offset = min(cfg.safe_height, self.offset + cfg.descent_rate * dt)
@@ -84,6 +89,7 @@ class Mission:
             lost = cfg.camera and not fix_fresh and height > cfg.blind_height
             if lost or rel_xy > 2.0 * cfg.steady_error + 0.3:
                 self.phase = "climb"
+                self.aborts.append("tag_lost" if lost else "drifted")
                 self._steady = 0.0
         self.holding = (self.phase == "land" and rel_xy >= cfg.hold_error
                         and height >= cfg.blind_height)

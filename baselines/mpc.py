@@ -114,23 +114,31 @@ class MPCGenerator:
     def ui(self, axis: int, k: int) -> int:
         return self.nx + k * 3 + axis
 
-    def _build(self) -> None:
+    def _cost_diagonal(self, q: tuple[float, ...], q_final: tuple[float, ...]) -> FloatArray:
+        """The diagonal of the cost over ``z`` for state weights ``q`` (steps 1..T-1) and
+        ``q_final`` (step T); the input weights are the configuration's."""
         c, t = self.cfg, self.cfg.horizon
-        n = self.nx + self.nu
-        # cost
-        diag = np.zeros(n)
+        diag = np.zeros(self.nx + self.nu)
         for k in range(1, t + 1):
-            w = c.q_final if k == t else c.q
+            w = q_final if k == t else q
             for i in range(3):
                 for s in range(3):
                     diag[self.xi(i, k, s)] = w[s]
         for k in range(t):
             for i in range(3):
                 diag[self.ui(i, k)] = c.p[i]
+        return diag
+
+    def _build(self) -> None:
+        c, t = self.cfg, self.cfg.horizon
+        n = self.nx + self.nu
+        diag = self._cost_diagonal(c.q, c.q_final)
         self._q_diag = diag
+        self._weights = (tuple(c.q), tuple(c.q_final))
         self._ref_idx = np.array([[[self.xi(i, k, s) for s in range(3)] for i in range(3)]
                                   for k in range(1, t + 1)])
         self._ref_w = -2.0 * diag[self._ref_idx]
+        self._p_nonzero = np.flatnonzero(diag)
         p_mat = sp.diags(2.0 * diag).tocsc()
         rows, cols, vals = [], [], []
         lo, hi = [], []
@@ -226,11 +234,29 @@ class MPCGenerator:
         settings.update(c.extra)
         self._solver.setup(self._p_mat, self._q, self._a_csc, self._l, self._u, **settings)
 
+    def set_weights(self, q: tuple[float, float, float],
+                    q_final: tuple[float, float, float] | None = None) -> None:
+        """Weigh the position, velocity and acceleration errors by ``q`` (and the last step by
+        ``q_final``, default ``q``) from the next solve on; the solver keeps its warm start
+        and refactors once. Every weight must be positive (the cost's pattern is fixed)."""
+        q_final = q if q_final is None else q_final
+        weights = (tuple(float(w) for w in q), tuple(float(w) for w in q_final))
+        if weights == self._weights:
+            return
+        if min(weights[0] + weights[1]) <= 0.0:
+            raise ValueError(f"MPC weights must be positive, got q={q}, q_final={q_final}")
+        diag = self._cost_diagonal(*weights)
+        self._q_diag, self._weights = diag, weights
+        self._ref_w = -2.0 * diag[self._ref_idx]
+        self._solver.update(Px=2.0 * diag[self._p_nonzero])
+
     # ------------------------------------------------------------------------------------
     def reset(self) -> None:
-        """Fresh episode: model state, counters and the solver's warm start, so an episode
-        never depends on the ones before it."""
+        """Fresh episode: model state, counters, the configuration's weights and the solver's
+        warm start, so an episode never depends on the ones before it."""
         self._q[:] = 0.0
+        if self._weights != (tuple(self.cfg.q), tuple(self.cfg.q_final)):
+            self._build()
         self._new_solver()
         self._last_z: FloatArray | None = None
         self._last_origin = np.zeros(3)

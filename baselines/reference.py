@@ -106,7 +106,8 @@ class ReferencePipeline:
         return PolicyDiagnostics(
             attempts=self.mission.attempts, solver_failures=self.mpc.failures,
             phase=self.mission.phase,
-            reference_position=None if log is None else log.reference.position.copy())
+            reference_position=None if log is None else log.reference.position.copy(),
+            tracked=self.mission.tracked, aborts=tuple(self.mission.aborts))
 
     # ------------------------------------------------------------------------------------
     def step(self, o: dict[str, FloatArray]) -> NDArray[np.float32]:
@@ -165,6 +166,10 @@ class ReferencePipeline:
             ref_v[:, 2] = vz_plan - cfg.final_descent_rate
             ref_a[:, 2] = 0.0
             ref_p[:, 2] = self.mpc.state[2, 0] + np.cumsum(ref_v[:, 2]) * dt
+        if cfg.track_q is not None:
+            close = mission.phase in ("track", "land", "climb")
+            self.mpc.set_weights(*((cfg.track_q, cfg.track_q) if close
+                                   else (cfg.mpc.q, cfg.mpc.q_final)))
         out = self.mpc.step(ref_p, ref_v, ref_a, p, v, self._measured_acceleration(r, v))
         if speed > cfg.lead_speed:
             self._yaw = math.atan2(est_v[1], est_v[0])

@@ -152,6 +152,9 @@ class PolicyConfig:
     """Seconds over which the horizontal reference moves from the generator to the estimate."""
     lead_speed: float = 3.0
     """Platform speed (m/s) above which the circling lead is used."""
+    track_q: tuple[float, float, float] | None = None
+    """The generator's position, velocity and acceleration weights from the tag's acquisition
+    on (``track``, ``land``, ``climb``); None = Table 2's (``mpc.q``) throughout, the paper."""
     mpc: MPCConfig = field(default_factory=MPCConfig)
     kalman: KalmanConfig = field(default_factory=KalmanConfig)
 

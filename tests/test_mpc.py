@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
@@ -151,3 +152,26 @@ def test_table2_weights_work_off_offsets_slowly():
     assert 0.05 < _offset_decay(MPCConfig(), 5.0) < 0.2
     light = MPCConfig(q=(6000.0, 1000.0, 100.0), q_final=(6000.0, 1000.0, 100.0))
     assert _offset_decay(light, 2.0) < 0.15
+
+
+def test_set_weights_solves_as_a_generator_built_with_them():
+    """Changing the weights of a live generator gives the plan of one built with the new
+    weights (to the solver's tolerance), and a reset restores the configuration's."""
+    rng = np.random.default_rng(7)
+    light = (6000.0, 600.0, 60.0)
+    live, fresh = MPCGenerator(), MPCGenerator(MPCConfig(q=light, q_final=light))
+    ref = _ref(rng)
+    x0 = np.stack([ref[0][0] - 0.5, ref[1][0], ref[2][0]], axis=-1)
+    live.solve(*ref, x0=x0)                     # warm with Table 2's weights first
+    live.set_weights(light)
+    ok_a, plan_a = live.solve(*ref, x0=x0)
+    ok_b, plan_b = fresh.solve(*ref, x0=x0)
+    assert ok_a and ok_b
+    assert np.max(np.abs(plan_a - plan_b)) < 20 * TOL
+    _, table2 = MPCGenerator().solve(*ref, x0=x0)
+    assert np.max(np.abs(plan_a - table2)) > 0.5  # m/s^3: the weights did change the plan
+    live.reset()
+    _, again = live.solve(*ref, x0=x0)
+    assert np.max(np.abs(again - table2)) < 20 * TOL
+    with pytest.raises(ValueError, match="positive"):
+        live.set_weights((6000.0, 0.0, 60.0))

@@ -4,7 +4,7 @@
     aerial-recovery evaluate --policy reference|random|hover|PATH.zip [--controller se3_drag]
         [--scenario NAME] [--observation state|vision] [--episodes N] [--seed S]
         [--set KEY=VALUE ...] [--ideal] [--reference-set KEY=VALUE ...] [--jobs J] [--out DIR]
-        [--plot] [--plot-episode K] [--video]
+        [--plot] [--plot-episode K] [--video] [--diagnose]
     aerial-recovery reproduce [--only table4,table5,hover,circling,robustness] [--seed S]
         [--jobs J] [--out DIR]
     aerial-recovery train --algo ppo|sac [--scenario NAME] [--observation state|vision]
@@ -95,13 +95,13 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from .evaluate import (
         Trace,
         evaluate,
-        format_table,
         make_env,
         make_policy,
         run_episode,
         summarise,
         write_outputs,
     )
+    from .report import format_breakdown, format_table
 
     spec, overrides = _check(args)
     out = Path(args.out)
@@ -120,6 +120,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                         overrides)
     write_outputs(out, summary, results)
     print(format_table(summary))
+    if args.diagnose:
+        print(format_breakdown(summary))
     if args.plot or args.video:
         env = make_env(args.scenario, args.observation, overrides, render=args.video)
         fps = 20
@@ -215,7 +217,8 @@ def cmd_curve(args: argparse.Namespace) -> int:
 def cmd_compare(args: argparse.Namespace) -> int:
     import json
 
-    from .evaluate import evaluate, format_comparison, summarise
+    from .evaluate import evaluate, summarise
+    from .report import format_comparison
 
     specs = []
     for text in args.policy:
@@ -272,6 +275,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--plot-episode", type=int, default=None)
     ev.add_argument("--video", action="store_true")
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
+    ev.add_argument("--diagnose", action="store_true",
+                    help="print the failures by cause (and by mission drawn, when it varies)")
     ev.set_defaults(func=cmd_evaluate)
 
     rp = sub.add_parser("reproduce", help="the paper's experiments beside its numbers")

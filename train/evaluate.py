@@ -31,6 +31,8 @@ from aerial_recovery_env.policy import DiagnosablePolicy, Policy, PolicyDiagnost
 from baselines.control import CONTROLLERS
 from baselines.reference import PRESETS, PolicyConfig, ReferencePolicy
 
+from .report import breakdown, episode_cause
+
 SATURATION_GRACE_S = 5.0
 """The chase's first seconds, where the paper also sees the rotors at their limit."""
 SATURATION_LEVEL = 0.995
@@ -101,6 +103,12 @@ class EpisodeResult:
     saturated_fraction: float
     mpc_failures: int
     reward: float
+    cause: str = ""
+    """Why it ended (:data:`train.diagnose.CAUSES`)."""
+    mother_mode: str = ""
+    mother_speed: float = math.nan
+    turbulence: str = ""
+    """The mission flown (the episode's draw in a randomised scenario)."""
 
 
 @dataclass
@@ -182,9 +190,11 @@ def run_episode(env: gym.Env, policy: Policy, seed: int, trace: Trace | None = N
     start = True
     info: dict[str, Any] = {}
     k = 0
+    truth = u.truth()
     while True:
         action, _ = policy.predict(obs, episode_start=np.array([start]), deterministic=True)
         start = False
+        before = truth
         obs, r, term, trunc, info = env.step(action)
         total += float(r)
         k += 1
@@ -207,15 +217,20 @@ def run_episode(env: gym.Env, policy: Policy, seed: int, trace: Trace | None = N
     if trace is not None:
         trace.max_rotor_speed = max_rotor
     t_end = float(u.truth().time)
+    outcome = str(info.get("outcome", "timeout"))
+    sc = u.scenario
     return EpisodeResult(
-        seed=seed, outcome=str(info.get("outcome", "timeout")), success=success,
+        seed=seed, outcome=outcome, success=success,
         first_attempt=success and attempts <= 1, attempts=attempts, time_s=t_end,
         time_to_land_s=t_end if success else math.nan,
         landing_error_m=float(info.get("landing_error_m", math.nan)),
         touchdown_speed_mps=float(info.get("touchdown_speed_mps", math.nan)),
         max_rotor_speed=max_rotor,
         saturated_fraction=saturated / steps_after if steps_after else 0.0,
-        mpc_failures=diag.solver_failures, reward=total)
+        mpc_failures=diag.solver_failures, reward=total,
+        cause=episode_cause(outcome, diag, before.velocity, before.mother.platform_velocity),
+        mother_mode=sc.mother_mode, turbulence=sc.turbulence,
+        mother_speed=0.0 if sc.mother_mode == "hover" else float(sc.mother_speed))
 
 
 def diagnostics(policy: Policy) -> PolicyDiagnostics:
@@ -326,6 +341,7 @@ def summarise(results: list[EpisodeResult], spec: PolicySpec, scenario: str,
         "max_rotor_speed_after_grace": max((r.max_rotor_speed for r in results), default=0.0),
         "episodes_with_saturation_after_grace": sum(r.saturated_fraction > 0 for r in results),
         "mpc_failures": sum(r.mpc_failures for r in results),
+        "diagnosis": breakdown(results),
         "wall_time_s": wall,
     }
 
@@ -338,53 +354,3 @@ def write_outputs(out: Path, summary: dict[str, Any], results: list[EpisodeResul
         w.writeheader()
         for r in results:
             w.writerow(asdict(r))
-
-
-def format_table(summary: dict[str, Any]) -> str:
-    def f(stat: dict | None, key: str, fmt: str = "{:.3f}") -> str:
-        return "-" if stat is None else fmt.format(stat[key])
-
-    lo, hi = summary["success_rate_ci95"]
-    rows = [
-        ("policy", summary["policy"]),
-        ("scenario", summary["scenario"]),
-        ("episodes (seeds)", f"{summary['episodes']} ({summary['seed']}.."
-                             f"{summary['seed'] + summary['episodes'] - 1})"),
-        ("success rate [95% CI]", f"{summary['success_rate']:.2%} [{lo:.2%}, {hi:.2%}]"),
-        ("first-attempt success", f"{summary['first_attempt_success_rate']:.2%}"),
-        ("outcomes", ", ".join(f"{k} {v}" for k, v in sorted(summary["outcomes"].items()))),
-        ("landing error m (median / p95 / max)",
-         " / ".join(f(summary["landing_error_m"], k) for k in ("median", "p95", "max"))),
-        ("touchdown speed m/s (median / p95 / max)",
-         " / ".join(f(summary["touchdown_speed_mps"], k) for k in ("median", "p95", "max"))),
-        ("time to land s (median / max)",
-         " / ".join(f(summary["time_to_land_s"], k, "{:.1f}") for k in ("median", "max"))),
-        ("peak rotor speed after 5 s, rad/s", f"{summary['max_rotor_speed_after_grace']:.0f}"),
-        ("episodes saturated after 5 s", str(summary["episodes_with_saturation_after_grace"])),
-        ("wall time s", f"{summary['wall_time_s']:.1f}"),
-    ]
-    width = max(len(k) for k, _ in rows)
-    lines = ["| metric | value |", "| --- | --- |"]
-    lines += [f"| {k:<{width}} | {v} |" for k, v in rows]
-    return "\n".join(lines)
-
-
-def format_comparison(summaries: list[dict[str, Any]]) -> str:
-    """One Markdown table of several policies' summaries (same scenario and seeds)."""
-    def f(stat: dict | None, key: str) -> str:
-        return "-" if stat is None else f"{stat[key]:.3f}"
-
-    lines = ["| policy | scenario | episodes (seeds) | success [95% CI] | landing error m "
-             "(median / p95) | touchdown m/s (median / p95) | time to land s (median) |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
-    for s in summaries:
-        lo, hi = s["success_rate_ci95"]
-        t = s["time_to_land_s"]
-        t_land = "-" if t is None else f"{t['median']:.1f}"
-        lines.append(
-            f"| {s['policy']} | {s['scenario']} | {s['episodes']} ({s['seed']}.."
-            f"{s['seed'] + s['episodes'] - 1}) | {s['success_rate']:.0%} [{lo:.0%}, {hi:.0%}] "
-            f"| {f(s['landing_error_m'], 'median')} / {f(s['landing_error_m'], 'p95')} "
-            f"| {f(s['touchdown_speed_mps'], 'median')} / {f(s['touchdown_speed_mps'], 'p95')} "
-            f"| {t_land} |")
-    return "\n".join(lines)

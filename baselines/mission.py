@@ -46,6 +46,8 @@ class Mission:
         self.aborts: list[str] = []
         """Why each landing was broken off: ``tag_lost`` or ``drifted``."""
         self._steady = 0.0
+        self._xy_lp = math.nan
+        self._speed_lp = math.nan
         self._supported = 0.0
         self._support_base = math.nan
 
@@ -55,12 +57,28 @@ class Mission:
             self.phase = "approach"
 
     def advance(self, p: FloatArray, start_p: FloatArray, rel_xy: float, height: float,
-                since_fix: float, rel_speed: float) -> None:
+                since_fix: float, rel_speed: float, est_std: float = 0.0) -> None:
         """One control step of the machine: own position ``p`` (and where it started), the
         estimated horizontal distance to the platform, the height over it (m over the
-        resting height), seconds since the last tag fix and the relative speed."""
+        resting height), seconds since the last tag fix, the relative speed and the
+        filter's horizontal position standard deviation (m)."""
         cfg, dt = self.cfg, self.dt
         fix_fresh = since_fix < cfg.tag_timeout
+        if cfg.steady_filter > 0.0:
+            # the steady test on the offset and relative speed low-passed: gusts swing the
+            # relative speed by +-0.5 m/s for a second at a time about a steady mean
+            a = min(1.0, dt / cfg.steady_filter)
+            self._xy_lp = rel_xy if math.isnan(self._xy_lp) else self._xy_lp + a * (
+                rel_xy - self._xy_lp)
+            self._speed_lp = rel_speed if math.isnan(self._speed_lp) else self._speed_lp + a * (
+                rel_speed - self._speed_lp)
+            steady_xy, steady_speed = self._xy_lp, self._speed_lp
+        else:
+            steady_xy, steady_speed = rel_xy, rel_speed
+        # the tag counts as lost once no fix is fresh and, with a confidence bound, once the
+        # filter's estimate has also grown too uncertain to land on
+        lost_tag = not fix_fresh and (cfg.lost_std is None or est_std > cfg.lost_std
+                                      or since_fix > cfg.lost_timeout)
         if self.phase == "takeoff":
             if p[2] >= start_p[2] + 0.8 * cfg.takeoff_height:
                 self.phase = "approach"
@@ -74,7 +92,7 @@ class Mission:
             if self.phase == "climb" and self.offset >= cfg.safe_height - 1e-9 and fix_fresh:
                 self.phase = "track"
             if self.phase == "track":
-                steady = rel_xy < cfg.steady_error and rel_speed < cfg.steady_speed
+                steady = steady_xy < cfg.steady_error and steady_speed < cfg.steady_speed
                 steady = steady and (fix_fresh or not cfg.camera)
                 self._steady = self._steady + dt if steady else 0.0
                 if self._steady >= cfg.steady_time:
@@ -86,7 +104,7 @@ class Mission:
             if rel_xy < cfg.hold_error or height < cfg.blind_height:
                 self.offset = max(cfg.touchdown_target,
                                   self.offset - float(self.descent_rate(self.offset)) * dt)
-            lost = cfg.camera and not fix_fresh and height > cfg.blind_height
+            lost = cfg.camera and lost_tag and height > cfg.blind_height
             if lost or rel_xy > 2.0 * cfg.steady_error + 0.3:
                 self.phase = "climb"
                 self.aborts.append("tag_lost" if lost else "drifted")

@@ -127,8 +127,10 @@ class ReferencePipeline:
         rel_xy = float(np.hypot(*(est_p[:2] - p[:2])))
         height = p[2] - est_p[2] - cfg.rest_height
         since_fix = self.t - self.tracker.last_fix_time
+        cov = self.kf.p
         mission.advance(p, self._start_p, rel_xy, height, since_fix,
-                        float(np.linalg.norm(est_v - v)))
+                        float(np.linalg.norm(est_v - v)),
+                        math.sqrt(max(cov[0, 0, 0], cov[1, 0, 0])))
         # the land detector's support: only the landing reads it
         support = (float(self.kf.acceleration[2] - self._measured_acceleration(r, v)[2])
                    if mission.phase == "land" else math.nan)

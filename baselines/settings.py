@@ -1,19 +1,18 @@
 """The reference pipeline's settings: what it knows of the vehicle and the mission, its
-gains and thresholds, and the named presets (the paper's, and the gust settings).
+gains and thresholds, and the named presets (the paper's, the previous releases' and the
+default).
 
 :meth:`PolicyConfig.from_env` reads only the environment's documented static configuration
 (rates, safe height, platform offset, the child's nominal mass, thrust, rate limits and drag)
-and picks the preset from what the scenario declares: :data:`PRESETS` ``"gust"`` when it
-declares wind or turbulence or randomises (:func:`windy`), ``"real-loop"`` when it declares
-the imperfections of a real loop (:func:`real_loop`; the defaults do), else ``"paper"``.
+and picks the preset from what the scenario declares: :data:`PRESETS` ``"tracking-gust"``
+when it declares wind or turbulence or randomises (:func:`windy`), else ``"tracking"``.
+``"paper"`` is the paper's pipeline exactly as it specifies it.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from typing import Any
-
-from aerial_recovery_env.config import IDEAL_LOOP
 
 from .kalman import KalmanConfig
 from .mpc import MPCConfig
@@ -44,22 +43,47 @@ gusts themselves. Tuned on ``circling-gusty`` seeds 3000-3059 (52 of 60 landings
 seeds 2000-2049: 44 of 50 with these, 1 of 20 (2000-2019) with the paper's (on the ideal
 loop of commit d5f1cc6; see the README's scenario suite)."""
 
+TRACKING_SETTINGS: dict[str, Any] = {
+    "track_q": (6000.0, 600.0, 60.0),
+    "steady_filter": 1.0,
+    "lost_std": 0.1,
+    "lost_timeout": 1.0,
+}
+"""What the default reference adds to the real loop's (or the gust) settings (issue 15,
+tuned on seeds 3000-3011 of the suite; README, "The scenario suite"):
 
-PRESETS: dict[str, dict[str, Any]] = {"paper": {}, "real-loop": REAL_LOOP_SETTINGS,
-                                      "gust": GUST_SETTINGS}
-"""Named settings over :class:`PolicyConfig`'s defaults (which are the paper's pipeline)."""
+* the generator weighs velocity and acceleration errors a fifth and a thirtieth as heavily
+  as Table 2 once the tag is acquired (:attr:`PolicyConfig.track_q`). With Table 2's weights
+  any bias of the filter's velocity against its position (a few cm/s) holds the generator
+  0.3-0.6 m off the platform for as long as it lasts, and a 0.5 m offset takes about 5 s to
+  work off; on a 15 m/s circle the landing was never commanded (0 of 12). The approach keeps
+  Table 2's weights: from tens of metres the lighter ones drive the generator into bounds
+  that are not recursively feasible (it crashed on seed 3000).
+* the steady condition judges the offset and relative speed low-passed over 1 s: in
+  turbulence the relative speed swings by +-0.5 m/s for a second at a time, and the raw test
+  took 20-45 s to hold for 1.5 s;
+* a gap in the tag's fixes breaks a landing off only after 1 s or when the filter's
+  horizontal standard deviation passes 0.1 m (it stays near 0.02 m through a 2 s gap with the
+  radio), instead of after 0.4 s: a child tilted 40-60 deg by gusts loses the tag for 0.3-0.5 s
+  at a time and climbed back to the safe height from every such gap."""
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "paper": {},
+    "real-loop": REAL_LOOP_SETTINGS,
+    "gust": GUST_SETTINGS,
+    "tracking": {**REAL_LOOP_SETTINGS, **TRACKING_SETTINGS},
+    "tracking-gust": {**GUST_SETTINGS, **TRACKING_SETTINGS},
+}
+"""Named settings over :class:`PolicyConfig`'s defaults (which are the paper's pipeline).
+The default reference flies ``tracking``, or ``tracking-gust`` on a windy mission; ``paper``
+is the paper's pipeline as it specifies it (what ``aerial-recovery reproduce`` runs);
+``real-loop`` and ``gust`` are the previous release's default references."""
 
 
 def windy(scenario: Any) -> bool:
     """Whether a scenario declares wind or turbulence (or randomises them)."""
     return (scenario.turbulence != "none" or scenario.wind_speed > 0.0
             or any(w != 0.0 for w in scenario.wind_velocity) or scenario.randomize)
-
-
-def real_loop(scenario: Any) -> bool:
-    """Whether a scenario declares the imperfections of a real loop (a model spread, command
-    or vision latency, a gyro model): the documented spread, never the episode's draw."""
-    return any(getattr(scenario, k) != v for k, v in IDEAL_LOOP.items() if k != "capture_rule")
 
 
 @dataclass(frozen=True)
@@ -92,6 +116,16 @@ class PolicyConfig:
     touchdown_target: float = -0.15
     """Final reference height of the CoG relative to its resting height (m): below the
     surface, so the descent ends in contact."""
+    steady_filter: float = 0.0
+    """Time constant (s) of the low-pass on the offset and relative speed that the steady
+    condition judges (0 = the raw values, the paper)."""
+    lost_std: float | None = None
+    """With a bound (m): a landing is broken off for a lost tag only once, besides no fix
+    for ``tag_timeout``, the filter's horizontal position standard deviation exceeds it (or
+    ``lost_timeout`` has passed); the radio and the constant-jerk model carry the estimate
+    through a short gap. None = ``tag_timeout`` alone (the paper)."""
+    lost_timeout: float = 1.0
+    """Seconds without a fix after which the tag is lost whatever the filter's confidence."""
     hold_error: float = 0.3
     """Horizontal error (m) above which the descent pauses."""
     tag_timeout: float = 0.4
@@ -169,7 +203,7 @@ class PolicyConfig:
                   mass=cp.mass, max_thrust=cp.max_thrust, max_body_rate=cp.max_body_rate,
                   drag=cp.rotor_drag, camera=sc.camera)
         if preset is None:
-            preset = "gust" if windy(sc) else "real-loop" if real_loop(sc) else "paper"
+            preset = "tracking-gust" if windy(sc) else "tracking"
         if preset not in PRESETS:
             raise ValueError(f"unknown reference preset {preset!r}; choose one of "
                              f"{', '.join(PRESETS)}")

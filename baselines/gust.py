@@ -27,6 +27,7 @@ from aerial_recovery_env.config import GRAVITY
 from aerial_recovery_env.quadrotor import drag_acceleration
 
 from .control import Command, Reference
+from .mission import blind_sink_rate
 from .settings import PolicyConfig
 
 FloatArray = NDArray[np.float64]
@@ -111,8 +112,8 @@ class DirectTouchdown(Feature):
     generator (:attr:`PolicyConfig.direct_touchdown`)."""
 
     def __init__(self, cfg: PolicyConfig) -> None:
+        self.cfg = cfg
         self.blend = cfg.direct_blend
-        self.sink = cfg.final_descent_rate
         self.dt = 1.0 / cfg.control_hz
         self.reset()
 
@@ -130,7 +131,7 @@ class DirectTouchdown(Feature):
         vel[:2] += w * (est_v[:2] - vel[:2])
         acc[:2] += w * (a[:2] - acc[:2])
         pos[2] = ctx.p[2]  # the rate alone: the relative height is not trusted here
-        vel[2] = est_v[2] - self.sink
+        vel[2] = est_v[2] - blind_sink_rate(self.cfg, ctx.height)
         acc[2] = 0.0
         return pos, vel, acc
 

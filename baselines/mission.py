@@ -27,6 +27,15 @@ SUPPORT_BASE_TIME = 1.0
 PHASES = ("takeoff", "approach", "track", "land", "climb", "landed")
 
 
+def blind_sink_rate(cfg: PolicyConfig, height: float) -> float:
+    """Sink rate (m/s) relative to the platform in the blind final descent at an estimated
+    ``height`` (m over the resting height): ``final_descent_rate``, eased in proportion to
+    the height below ``flare_height`` down to ``flare_floor`` of it (no flare when 0)."""
+    if cfg.flare_height <= 0.0:
+        return cfg.final_descent_rate
+    return cfg.final_descent_rate * min(1.0, max(cfg.flare_floor, height / cfg.flare_height))
+
+
 class Mission:
     """Phase, landing attempts and the height offset over the platform."""
 
@@ -129,7 +138,7 @@ class Mission:
         if math.isnan(self._support_base):
             self._support_base = support
         extra = support - self._support_base
-        held = (self.blind(height) and sink < 0.5 * cfg.final_descent_rate
+        held = (self.blind(height) and sink < 0.5 * blind_sink_rate(cfg, height)
                 and extra > cfg.land_detect_accel)
         if not held:
             a = self.dt / SUPPORT_BASE_TIME

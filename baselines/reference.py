@@ -41,7 +41,7 @@ from aerial_recovery_env.sensors import STATE_LAYOUT
 from .control import Reference, make_controller
 from .gust import StepContext, features_for, model_acceleration
 from .kalman import predict_window
-from .mission import PHASES, Mission
+from .mission import PHASES, Mission, blind_sink_rate
 from .mpc import MPCGenerator
 from .settings import GUST_SETTINGS, PRESETS, PolicyConfig, windy
 from .tracker import PlatformTracker
@@ -165,7 +165,7 @@ class ReferencePipeline:
             # two GPS fixes' fast errors, so sink at a constant rate relative to the
             # platform instead of chasing a height (the reference starts where the
             # generator is, so only the sink rate is tracked)
-            ref_v[:, 2] = vz_plan - cfg.final_descent_rate
+            ref_v[:, 2] = vz_plan - blind_sink_rate(cfg, height)
             ref_a[:, 2] = 0.0
             ref_p[:, 2] = self.mpc.state[2, 0] + np.cumsum(ref_v[:, 2]) * dt
         if cfg.track_q is not None:

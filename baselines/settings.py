@@ -22,8 +22,8 @@ REAL_LOOP_SETTINGS: dict[str, Any] = {
     "disturbance_bandwidth": 10.0,
     "disturbance_freeze_height": 0.0,
 }
-"""The pipeline's settings for a real loop (the scenario declares a model spread, command or
-vision latency, or a gyro model): the vehicle flown is not the nominal one, so the tracking
+"""The pipeline's settings for a real loop (the previous release's default; the base of
+``tracking``): the vehicle flown is not the nominal one, so the tracking
 controller cancels what the model misses (a 20 % rotor-drag error is about 1 m/s^2 at
 11.5 m/s, which the SE(3) position loop alone leaves as a 0.5 m standing error, holding the
 descent forever), and below the blind height it flies the platform estimate itself. Tuned on
@@ -38,7 +38,8 @@ GUST_SETTINGS: dict[str, Any] = {
     "kalman": KalmanConfig(vertical_snap_psd=20.0),
 }
 """The pipeline's settings for a windy mission (wind or turbulence declared, or a randomised
-one), on top of the real loop's: the operator's choice from the forecast, not from the
+one), on top of the real loop's (the previous release's windy default; the base of
+``tracking-gust``): the operator's choice from the forecast, not from the
 gusts themselves. Tuned on ``circling-gusty`` seeds 3000-3059 (52 of 60 landings); scored on
 seeds 2000-2049: 44 of 50 with these, 1 of 20 (2000-2019) with the paper's (on the ideal
 loop of commit d5f1cc6; see the README's scenario suite)."""
@@ -67,11 +68,18 @@ tuned on seeds 3000-3011 of the suite; README, "The scenario suite"):
   radio), instead of after 0.4 s: a child tilted 40-60 deg by gusts loses the tag for 0.3-0.5 s
   at a time and climbed back to the safe height from every such gap."""
 
+CALM_SETTINGS: dict[str, Any] = {"flare_height": 0.4}
+"""And, on a mission without wind or turbulence, the blind descent's sink eased from 0.2 m/s
+below an estimated 0.4 m to half of it at contact: on ``circling`` seeds 3000-3015 the first
+contact's vertical speed fell from 0.22 to 0.15 m/s (median; the largest touchdown 0.40 ->
+0.37 m/s). Not in gusts: on ``hover-gusty`` it landed 5 of 12 against 10 (the slower last
+centimetres meet the mother's downwash and heave longer; the same with a 0.15 m/s sink)."""
+
 PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
     "real-loop": REAL_LOOP_SETTINGS,
     "gust": GUST_SETTINGS,
-    "tracking": {**REAL_LOOP_SETTINGS, **TRACKING_SETTINGS},
+    "tracking": {**REAL_LOOP_SETTINGS, **TRACKING_SETTINGS, **CALM_SETTINGS},
     "tracking-gust": {**GUST_SETTINGS, **TRACKING_SETTINGS},
 }
 """Named settings over :class:`PolicyConfig`'s defaults (which are the paper's pipeline).
@@ -112,6 +120,11 @@ class PolicyConfig:
     """Descent of the reference relative to the platform (m/s) during landing ..."""
     final_descent_rate: float = 0.2
     """... and below ``final_height`` (m over the resting height), for a soft touchdown."""
+    flare_height: float = 0.0
+    """Estimated height (m over the resting height) below which the blind descent's sink
+    eases in proportion to it (0 = a constant ``final_descent_rate`` to contact, ours)..."""
+    flare_floor: float = 0.5
+    """... down to this fraction of ``final_descent_rate``."""
     final_height: float = 1.2
     touchdown_target: float = -0.15
     """Final reference height of the CoG relative to its resting height (m): below the

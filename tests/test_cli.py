@@ -88,3 +88,18 @@ def test_ideal_and_reference_settings_reach_the_episodes(tmp_path):
     s = json.loads((out / "summary.json").read_text())
     assert s["overrides"]["capture_rule"] == "lenient" and s["overrides"]["vision_latency"] == 0
     assert "lead_circling=0.15" in s["policy"] and "preset=gust" in s["policy"]
+
+
+def test_reproduce_flies_the_paper_preset_unless_told_otherwise(capsys, tmp_path):
+    from baselines.settings import PolicyConfig
+    from train.evaluate import make_env, make_policy
+    from train.reproduce import _spec
+
+    env = make_env("circling", "state", {})
+    assert make_policy(_spec("paper"), env).config == PolicyConfig.from_env(env, "paper")
+    default = PolicyConfig.from_env(env)
+    assert default != PolicyConfig.from_env(env, "paper") and default.track_q is not None
+    env.close()
+    with pytest.raises(SystemExit) as e:
+        main(["reproduce", "--only", "hover", "--preset", "fast", "--out", str(tmp_path / "r")])
+    assert e.value.code == 2 and "invalid choice: 'fast'" in capsys.readouterr().err

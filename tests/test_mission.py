@@ -56,3 +56,21 @@ def test_a_short_tag_gap_is_flown_through_while_the_filter_is_confident():
     m = _landing(cfg, 0.6, 0.2)                                   # unsure: broken off
     assert m.phase == "climb" and m.aborts == ["tag_lost"]
     assert _landing(cfg, 1.1, 0.02).phase == "climb"             # too long, however sure
+
+
+def test_the_flare_eases_the_blind_sink_and_the_land_detector_follows_it():
+    from baselines.mission import blind_sink_rate
+
+    cfg = PolicyConfig(flare_height=0.4, flare_floor=0.5)
+    assert blind_sink_rate(cfg, 0.6) == cfg.final_descent_rate
+    assert np.isclose(blind_sink_rate(cfg, 0.3), 0.75 * cfg.final_descent_rate)
+    assert np.isclose(blind_sink_rate(cfg, 0.05), 0.5 * cfg.final_descent_rate)
+    assert blind_sink_rate(PolicyConfig(), 0.05) == PolicyConfig().final_descent_rate
+    # sinking at the eased rate is not a stall: the detector's threshold eases with it
+    m = Mission(cfg)
+    m.phase = "land"
+    support = 0.8 + 2 * cfg.land_detect_accel
+    assert not any(m.touchdown(0.05, 0.8 * blind_sink_rate(cfg, 0.05), 0.8) for _ in range(50))
+    # supported, sinking at 0.06 m/s: slower than half the paper's 0.2, not than half 0.1
+    assert not any(m.touchdown(0.05, 0.06, support) for _ in range(50))
+    assert any(m.touchdown(0.05, 0.0, support) for _ in range(50))

@@ -130,9 +130,14 @@ def test_controllers_by_name_or_instance():
 
 def test_reference_presets_and_their_errors(make_env):
     env = make_env(scenario="circling-gusty", camera=False)
-    assert PolicyConfig.from_env(env).heave_feedforward           # gust preset: windy
-    assert not PolicyConfig.from_env(env, preset="paper").heave_feedforward
-    with pytest.raises(ValueError, match="paper, real-loop, gust"):
+    windy = PolicyConfig.from_env(env)                            # tracking-gust: windy
+    assert windy.heave_feedforward and windy.track_q is not None
+    assert windy == PolicyConfig.from_env(env, preset="tracking-gust")
+    paper = PolicyConfig.from_env(env, preset="paper")
+    assert not paper.heave_feedforward and paper.track_q is None and paper.lost_std is None
+    calm = PolicyConfig.from_env(make_env(scenario="circling", camera=False))
+    assert calm == PolicyConfig.from_env(env, preset="tracking") and not calm.heave_feedforward
+    with pytest.raises(ValueError, match="paper, real-loop, gust, tracking, tracking-gust"):
         PolicyConfig.from_env(env, preset="stormy")
 
 

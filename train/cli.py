@@ -6,7 +6,7 @@
         [--set KEY=VALUE ...] [--ideal] [--reference-set KEY=VALUE ...] [--jobs J] [--out DIR]
         [--plot] [--plot-episode K] [--video] [--diagnose]
     aerial-recovery reproduce [--only table4,table5,hover,circling,robustness] [--seed S]
-        [--jobs J] [--out DIR]
+        [--jobs J] [--out DIR] [--preset paper]
     aerial-recovery train --algo ppo|sac [--scenario NAME] [--observation state|vision]
         [--residual] [--timesteps N] [--envs K] [--seed S] [--out DIR] [--config FILE]
         [--resume CKPT.zip] [--curriculum] [--eval-freq N] [--eval-episodes N]
@@ -34,6 +34,7 @@ from aerial_recovery_env import OBSERVATION_MODES, SCENARIOS, make_scenario
 from aerial_recovery_env.config import IDEAL_LOOP
 from agents.factory import ALGORITHMS
 from baselines.control import CONTROLLERS
+from baselines.settings import PRESETS
 
 
 class CLIError(Exception):
@@ -164,7 +165,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     if args.jobs < 1:
         raise CLIError(f"--jobs must be at least 1, got {args.jobs}")
     out = Path(args.out)
-    reproduce(only, out, seed=args.seed, jobs=args.jobs)
+    reproduce(only, out, seed=args.seed, jobs=args.jobs, preset=args.preset)
     print((out / "report.md").read_text())
     print(f"wrote {out / 'results.json'} and {out / 'report.md'}")
     return 0
@@ -284,6 +285,8 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--seed", type=int, default=0)
     rp.add_argument("--jobs", type=int, default=1)
     rp.add_argument("--out", default="runs/reproduce")
+    rp.add_argument("--preset", default="paper", choices=tuple(PRESETS),
+                    help="the reference's preset the missions fly (default: the paper's)")
     rp.set_defaults(func=cmd_reproduce)
 
     tr = sub.add_parser("train", help="train a PPO or SAC agent")

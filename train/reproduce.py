@@ -7,9 +7,10 @@
 * ``table5``: the same circle through the MPC generator (its reference is the circle itself)
   and the SE(3) controller with drag: the generator's error (its output against the circle)
   and the tracking error (the child against the circle).
-* ``hover`` and ``circling``: one full recovery each with the reference policy (state
-  observation, default sensors): time to land, horizontal error after it first stays under
-  1 m, touchdown relative speed, peak rotor speed after the first 5 s.
+* ``hover`` and ``circling``: one full recovery each with the reference policy's ``paper``
+  preset unless another is named (state observation, default sensors): time to land,
+  horizontal error after it first stays under 1 m, touchdown relative speed, peak rotor
+  speed after the first 5 s.
 * ``robustness``: 20 circling recoveries (seeds S..S+19): landed at the first attempt, after
   a second landing, failed.
 """
@@ -156,8 +157,12 @@ def table5(seconds: float = 30.0, feedback: str = "truth",
             "mpc_failures": r["mpc_failures"]}
 
 
-def mission(scenario: str, seed: int) -> tuple[dict[str, Any], Trace]:
-    spec = PolicySpec("reference")
+def _spec(preset: str) -> PolicySpec:
+    return PolicySpec.parse("reference", settings={"preset": preset})
+
+
+def mission(scenario: str, seed: int, preset: str = "paper") -> tuple[dict[str, Any], Trace]:
+    spec = _spec(preset)
     env = make_env(scenario, "state", {})
     policy = make_policy(spec, env)
     trace = Trace()
@@ -179,8 +184,8 @@ def mission(scenario: str, seed: int) -> tuple[dict[str, Any], Trace]:
             "rotor_limit": 1100.0, "attempts": res.attempts}, trace
 
 
-def robustness(runs: int, seed: int, jobs: int) -> dict[str, Any]:
-    res = evaluate(PolicySpec("reference"), "circling", episodes=runs, seed=seed, jobs=jobs)
+def robustness(runs: int, seed: int, jobs: int, preset: str = "paper") -> dict[str, Any]:
+    res = evaluate(_spec(preset), "circling", episodes=runs, seed=seed, jobs=jobs)
     first = sum(r.success and r.attempts <= 1 for r in res)
     second = sum(r.success and r.attempts > 1 for r in res)
     return {"runs": runs, "seed": seed, "first_attempt": first, "second_attempt": second,
@@ -198,6 +203,8 @@ def _fmt(v: Any) -> str:
 
 def report(results: dict[str, Any]) -> str:
     lines = ["# Reproduction of Du et al. (2023)", ""]
+    if "preset" in results:
+        lines += [f"The missions fly the reference's `{results['preset']}` preset.", ""]
     if "table4" in results:
         lines += ["## Table 4: 10 m/s circle (x / y / z, m; the true position's error, the "
                   "controller fed by the navigation solution, and by the true state)", "",
@@ -241,21 +248,25 @@ def report(results: dict[str, Any]) -> str:
 
 
 def reproduce(only: list[str], out: Path, seed: int = 0, jobs: int = 1,
-              robustness_runs: int = 20) -> dict[str, Any]:
+              robustness_runs: int = 20, preset: str = "paper") -> dict[str, Any]:
+    """The experiments named in ``only``; the missions fly the reference's ``preset``
+    (the paper's pipeline by default)."""
     out.mkdir(parents=True, exist_ok=True)
     results: dict[str, Any] = {}
+    if {"hover", "circling", "robustness"} & set(only):
+        results["preset"] = preset
     if "table4" in only:
         results["table4"] = {fb: table4(feedback=fb) for fb in FEEDBACK}
     if "table5" in only:
         results["table5"] = {fb: table5(feedback=fb) for fb in FEEDBACK}
     for name in ("hover", "circling"):
         if name in only:
-            results[name], trace = mission(name, seed)
+            results[name], trace = mission(name, seed, preset)
             from .plots import plot_episode
 
             plot_episode(trace, out / name, f"reference - {name} - seed {seed}", 1100.0)
     if "robustness" in only:
-        results["robustness"] = robustness(robustness_runs, seed, jobs)
+        results["robustness"] = robustness(robustness_runs, seed, jobs, preset)
     (out / "results.json").write_text(json.dumps(_clean(results), indent=2))
     (out / "report.md").write_text(report(results))
     return results

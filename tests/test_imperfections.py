@@ -171,11 +171,11 @@ def test_the_realistic_loop_is_the_default_and_ideal_loop_switches_each_effect_o
         assert all(getattr(real, k) != v for k, v in off.items()), effect
         assert all(getattr(ideal, k) == v for k, v in off.items()), effect
     assert real.capture_rule == "strict" and ideal.capture_rule == "lenient"
-    # the reference picks its settings from what the scenario declares
+    # the default reference flies the same settings on either loop (it picks its preset by
+    # the wind the scenario declares, not by the imperfections, which it cannot know)
     on = PolicyConfig.from_env(make_env(realistic=True, scenario="circling", camera=False))
     off = PolicyConfig.from_env(make_env(scenario="circling", camera=False, **IDEAL_LOOP))
-    assert on.disturbance_bandwidth > 0.0 and on.direct_touchdown
-    assert off.disturbance_bandwidth == 0.0 and not off.direct_touchdown
+    assert on == off and on.disturbance_bandwidth > 0.0 and on.direct_touchdown
 
 
 def test_a_delayed_fix_is_placed_from_where_the_child_was_at_its_exposure():

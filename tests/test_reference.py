@@ -109,7 +109,7 @@ def test_direct_touchdown_flies_the_estimate_below_the_blind_height(make_env):
     """With ``direct_touchdown`` the last part of the descent tracks the platform estimate
     (horizontally, once blended in) and sinks at the final rate relative to it."""
     env = make_env(scenario="circling-terminal", camera=False)
-    pol = ReferencePolicy.from_env(env, direct_touchdown=True, direct_blend=0.3)
+    pol = ReferencePolicy.from_env(env, direct_touchdown=True, direct_blend=0.3, flare_height=0.0)
     obs, _ = env.reset(seed=4)
     cfg, checked = pol.config, 0
     for _ in range(3000):
@@ -165,3 +165,42 @@ def test_acceptance_realistic_loop_vision(scenario, rate):
     assert s["success_rate"] >= rate
     assert s["landing_error_m"]["median"] <= 0.25
     assert s["touchdown_speed_mps"]["p95"] <= 0.45
+
+
+ISSUE15 = {
+    # scenario: (success, first attempt, median landing error, p95 touchdown speed)
+    "circling": (0.98, 0.95, 0.15, 0.35),
+    "circling-fast": (0.90, None, None, None),
+    "circling-terminal": (0.95, None, None, None),
+    "randomized": (0.90, None, None, None),
+    "circling-gusty": (0.95, None, None, None),
+    "hover-gusty": (0.95, None, None, None),
+    "cruise": (0.95, None, None, None),
+    "hover": (0.99, None, None, None),
+}
+ISSUE15_UNMET = {
+    "circling-gusty": "measured 56 % (d882755): 21 hard touchdowns, 15 of them sliding",
+    "hover-gusty": "measured 76 % (d882755): 12 hard touchdowns",
+    "randomized": "measured 58 % (d882755): 16 hard touchdowns, 4 timeouts",
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", [
+    pytest.param(s, marks=pytest.mark.xfail(reason=ISSUE15_UNMET[s], strict=True))
+    if s in ISSUE15_UNMET else s for s in ISSUE15])
+def test_acceptance_scenario_suite(scenario):
+    """Issue 15's targets for the default reference: vision, seeds 2000-2049 (tuned on
+    3000-3011). The scenarios it does not yet meet are expected to fail, strictly: one that
+    starts to pass must have its mark removed."""
+    success, first, median_error, p95_touchdown = ISSUE15[scenario]
+    spec = PolicySpec("reference")
+    res = evaluate(spec, scenario, "vision", episodes=50, seed=2000, jobs=2)
+    s = summarise(res, spec, scenario, "vision", 2000, 0.0)
+    assert s["success_rate"] >= success, s["diagnosis"]
+    if first is not None:
+        assert s["first_attempt_success_rate"] >= first
+    if median_error is not None:
+        assert s["landing_error_m"]["median"] <= median_error
+    if p95_touchdown is not None:
+        assert s["touchdown_speed_mps"]["p95"] <= p95_touchdown

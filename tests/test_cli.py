@@ -103,3 +103,13 @@ def test_reproduce_flies_the_paper_preset_unless_told_otherwise(capsys, tmp_path
     with pytest.raises(SystemExit) as e:
         main(["reproduce", "--only", "hover", "--preset", "fast", "--out", str(tmp_path / "r")])
     assert e.value.code == 2 and "invalid choice: 'fast'" in capsys.readouterr().err
+
+
+def test_demo_lands_prints_its_score_and_writes_the_plots(tmp_path, capsys):
+    """The README's first command (on a shorter mission)."""
+    out = tmp_path / "demo"
+    assert main(["demo", "--scenario", "hover-terminal", "--seed", "3", "--out", str(out)]) == 0
+    assert "success rate" in capsys.readouterr().out
+    assert json.loads((out / "summary.json").read_text())["success_rate"] == 1.0
+    for name in ("trajectory_3d.png", "position.png", "velocity.png", "rotors.png"):
+        assert (out / name).stat().st_size > 10_000

@@ -150,7 +150,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 def cmd_demo(args: argparse.Namespace) -> int:
     args.policy, args.controller, args.observation = "reference", "se3_drag", "state"
     args.set, args.jobs, args.plot, args.video, args.plot_episode = [], 1, True, False, None
-    args.ideal, args.reference_set = False, []
+    args.ideal, args.reference_set, args.diagnose = False, [], False
     return cmd_evaluate(args)
 
 

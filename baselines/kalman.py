@@ -22,6 +22,7 @@ for the velocity), the standard way to fuse a delayed measurement without a stat
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -186,6 +187,11 @@ class PlatformKalmanFilter:
     @property
     def radio_offset(self) -> FloatArray:
         return self.x[4].copy()
+
+    @property
+    def horizontal_std(self) -> float:
+        """The larger of the x and y position standard deviations (m)."""
+        return math.sqrt(max(self.p[0, 0, 0], self.p[1, 0, 0]))
 
     @property
     def covariance(self) -> FloatArray:

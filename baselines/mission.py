@@ -36,6 +36,11 @@ def blind_sink_rate(cfg: PolicyConfig, height: float) -> float:
     return cfg.final_descent_rate * min(1.0, max(cfg.flare_floor, height / cfg.flare_height))
 
 
+def _low_pass(state: float, x: float, a: float) -> float:
+    """One step of a first-order low-pass (gain ``a``) started at the first sample."""
+    return x if math.isnan(state) else state + a * (x - state)
+
+
 class Mission:
     """Phase, landing attempts and the height offset over the platform."""
 
@@ -77,10 +82,8 @@ class Mission:
             # the steady test on the offset and relative speed low-passed: gusts swing the
             # relative speed by +-0.5 m/s for a second at a time about a steady mean
             a = min(1.0, dt / cfg.steady_filter)
-            self._xy_lp = rel_xy if math.isnan(self._xy_lp) else self._xy_lp + a * (
-                rel_xy - self._xy_lp)
-            self._speed_lp = rel_speed if math.isnan(self._speed_lp) else self._speed_lp + a * (
-                rel_speed - self._speed_lp)
+            self._xy_lp = _low_pass(self._xy_lp, rel_xy, a)
+            self._speed_lp = _low_pass(self._speed_lp, rel_speed, a)
             steady_xy, steady_speed = self._xy_lp, self._speed_lp
         else:
             steady_xy, steady_speed = rel_xy, rel_speed

@@ -133,11 +133,10 @@ class MPCGenerator:
         c, t = self.cfg, self.cfg.horizon
         n = self.nx + self.nu
         diag = self._cost_diagonal(c.q, c.q_final)
-        self._q_diag = diag
-        self._weights = (tuple(c.q), tuple(c.q_final))
         self._ref_idx = np.array([[[self.xi(i, k, s) for s in range(3)] for i in range(3)]
                                   for k in range(1, t + 1)])
-        self._ref_w = -2.0 * diag[self._ref_idx]
+        self._config_weights = (tuple(c.q), tuple(c.q_final))
+        self._use_weights(self._config_weights, diag)
         self._p_nonzero = np.flatnonzero(diag)
         p_mat = sp.diags(2.0 * diag).tocsc()
         rows, cols, vals = [], [], []
@@ -232,7 +231,9 @@ class MPCGenerator:
         settings = dict(verbose=False, eps_abs=c.eps, eps_rel=c.eps, max_iter=c.max_iter,
                         polishing=False, warm_starting=True, scaling=0)
         settings.update(c.extra)
-        self._solver.setup(self._p_mat, self._q, self._a_csc, self._l, self._u, **settings)
+        # a copy of the cost matrix: OSQP writes set_weights' updates into the one it is given
+        self._solver.setup(self._p_mat.copy(), self._q, self._a_csc, self._l, self._u,
+                           **settings)
 
     def set_weights(self, q: tuple[float, float, float],
                     q_final: tuple[float, float, float] | None = None) -> None:
@@ -245,18 +246,25 @@ class MPCGenerator:
             return
         if min(weights[0] + weights[1]) <= 0.0:
             raise ValueError(f"MPC weights must be positive, got q={q}, q_final={q_final}")
-        diag = self._cost_diagonal(*weights)
-        self._q_diag, self._weights = diag, weights
-        self._ref_w = -2.0 * diag[self._ref_idx]
+        diag = self._use_weights(weights)
         self._solver.update(Px=2.0 * diag[self._p_nonzero])
+
+    def _use_weights(self, weights: tuple[tuple[float, ...], tuple[float, ...]],
+                     diag: FloatArray | None = None) -> FloatArray:
+        """The cost's linear term follows ``weights`` (``diag``: their cost diagonal, if
+        already computed); returns the diagonal."""
+        diag = self._cost_diagonal(*weights) if diag is None else diag
+        self._weights = weights
+        self._ref_w = -2.0 * diag[self._ref_idx]
+        return diag
 
     # ------------------------------------------------------------------------------------
     def reset(self) -> None:
         """Fresh episode: model state, counters, the configuration's weights and the solver's
         warm start, so an episode never depends on the ones before it."""
         self._q[:] = 0.0
-        if self._weights != (tuple(self.cfg.q), tuple(self.cfg.q_final)):
-            self._build()
+        if self._weights != self._config_weights:
+            self._use_weights(self._config_weights)   # the fresh workspace has their matrix
         self._new_solver()
         self._last_z: FloatArray | None = None
         self._last_origin = np.zeros(3)

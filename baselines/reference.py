@@ -91,6 +91,8 @@ class ReferencePipeline:
         self._start_p: FloatArray | None = None
         self._last_thrust = 0.0
         self._yaw = 0.0
+        self._close_weights = False
+        """Whether the generator flies ``track_q`` (the MPC's reset restores Table 2's)."""
         self.log: StepLog | None = None
 
     @property
@@ -127,10 +129,8 @@ class ReferencePipeline:
         rel_xy = float(np.hypot(*(est_p[:2] - p[:2])))
         height = p[2] - est_p[2] - cfg.rest_height
         since_fix = self.t - self.tracker.last_fix_time
-        cov = self.kf.p
         mission.advance(p, self._start_p, rel_xy, height, since_fix,
-                        float(np.linalg.norm(est_v - v)),
-                        math.sqrt(max(cov[0, 0, 0], cov[1, 0, 0])))
+                        float(np.linalg.norm(est_v - v)), self.kf.horizontal_std)
         # the land detector's support: only the landing reads it
         support = (float(self.kf.acceleration[2] - self._measured_acceleration(r, v)[2])
                    if mission.phase == "land" else math.nan)
@@ -168,8 +168,9 @@ class ReferencePipeline:
             ref_v[:, 2] = vz_plan - blind_sink_rate(cfg, height)
             ref_a[:, 2] = 0.0
             ref_p[:, 2] = self.mpc.state[2, 0] + np.cumsum(ref_v[:, 2]) * dt
-        if cfg.track_q is not None:
-            close = mission.phase in ("track", "land", "climb")
+        close = cfg.track_q is not None and mission.phase in ("track", "land", "climb")
+        if close != self._close_weights:
+            self._close_weights = close
             self.mpc.set_weights(*((cfg.track_q, cfg.track_q) if close
                                    else (cfg.mpc.q, cfg.mpc.q_final)))
         out = self.mpc.step(ref_p, ref_v, ref_a, p, v, self._measured_acceleration(r, v))

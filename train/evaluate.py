@@ -104,7 +104,7 @@ class EpisodeResult:
     mpc_failures: int
     reward: float
     cause: str = ""
-    """Why it ended (:data:`train.diagnose.CAUSES`)."""
+    """Why it ended (:data:`train.report.CAUSES`)."""
     mother_mode: str = ""
     mother_speed: float = math.nan
     turbulence: str = ""

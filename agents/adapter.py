@@ -7,8 +7,11 @@ an SB3 model, in training (as the :class:`AgentEnv` wrapper) and in evaluation (
 * **features**: chosen fields of the state vector, as the environment scales them, plus
   optionally the reference pipeline's Kalman-filter estimate of the platform relative to the
   child (``platform_estimate``: relative position / 5 m and velocity / 5 m/s, clipped to
-  +-10, and a flag that the filter has started) and, for a residual agent, the reference's
-  own action;
+  +-10, and a flag that the filter has started), optionally its recent past (``history``
+  samples of the relative position and velocity, ``history_stride`` control steps apart: the
+  memory a policy needs to know how long the child has held steady over the platform, which
+  is when the reference commands its landing) and, for a residual agent, the reference's own
+  action;
 * **action**: the agent's ``[-1, 1]^4`` output, optionally low-pass filtered
   (``smoothing``: weight of the previous output), scaled per axis (``action_scale``) and
   added to a base action: the hover command, or the reference pipeline's ``ctbr`` command for a
@@ -58,6 +61,10 @@ class AdapterConfig:
     """The reference pipeline's tracking controller, for a residual agent."""
     action_scale: tuple[float, float, float, float] = (0.3, 0.5, 0.5, 0.3)
     """Agent output +-1 moves the action by this much (thrust, roll, pitch, yaw rates)."""
+    history: int = 0
+    """Past samples of the platform estimate appended (needs ``platform_estimate``)."""
+    history_stride: int = 25
+    """Control steps between two history samples."""
     action_repeat: int = 4
     smoothing: float = 0.0
     """Weight of the previous (filtered) agent output in [0, 1)."""
@@ -78,6 +85,14 @@ class AdapterConfig:
         if not (isinstance(self.action_repeat, int) and 1 <= self.action_repeat <= 50):
             raise ValueError(f"adapter action_repeat must be an integer in [1, 50], got "
                              f"{self.action_repeat!r}")
+        if not (isinstance(self.history, int) and 0 <= self.history <= 40):
+            raise ValueError(f"adapter history must be an integer in [0, 40], got "
+                             f"{self.history!r}")
+        if self.history and not self.platform_estimate:
+            raise ValueError("adapter history needs platform_estimate")
+        if not (isinstance(self.history_stride, int) and 1 <= self.history_stride <= 500):
+            raise ValueError(f"adapter history_stride must be an integer in [1, 500], got "
+                             f"{self.history_stride!r}")
         if not 0.0 <= self.smoothing < 1.0:
             raise ValueError(f"adapter smoothing must lie in [0, 1), got {self.smoothing}")
 
@@ -103,7 +118,8 @@ class AdapterConfig:
     def feature_size(self) -> int:
         n = sum(STATE_LAYOUT.slices[f].stop - STATE_LAYOUT.slices[f].start
                 for f in self.fields)
-        return n + (7 if self.platform_estimate else 0) + (4 if self.residual else 0)
+        return (n + (7 if self.platform_estimate else 0) + 6 * self.history
+                + (4 if self.residual else 0))
 
 
 class Adapter:
@@ -144,6 +160,10 @@ class Adapter:
         self.base = self.hover.copy()
         self.held = np.zeros(4)
         self._first = True
+        c = self.config
+        # the estimate's last history * stride samples, oldest first (zeros before the start)
+        self._past = np.zeros((c.history * c.history_stride, 6))
+        self._k = 0
 
     def observe(self, obs: Any) -> Any:
         """Features of one environment observation (call once per control step)."""
@@ -157,9 +177,17 @@ class Adapter:
             kf = self.tracker.kf
             if kf.initialised:
                 rel = np.concatenate([kf.position - o["position"], kf.velocity - o["velocity"]])
-                parts += [np.clip(rel / ESTIMATE_SCALE, -ESTIMATE_BOUND, ESTIMATE_BOUND), [1.0]]
+                rel = np.clip(rel / ESTIMATE_SCALE, -ESTIMATE_BOUND, ESTIMATE_BOUND)
+                parts += [rel, [1.0]]
             else:
-                parts += [np.zeros(6), [0.0]]
+                rel = np.zeros(6)
+                parts += [rel, [0.0]]
+            if self.config.history:
+                n = len(self._past)
+                lags = self.config.history_stride * np.arange(1, self.config.history + 1)
+                parts.append(self._past[(self._k - lags) % n].reshape(-1))
+                self._past[self._k % n] = rel
+                self._k += 1
         if self.reference is not None:
             self.base = np.asarray(self.reference.predict(state, episode_start=[self._first])[0],
                                    dtype=np.float64)

@@ -117,6 +117,26 @@ class SB3Policy:
         return ad.action(agent_action, decide=decide), None
 
 
+try:
+    from stable_baselines3.common.running_mean_std import RunningMeanStd as _RMS
+except ImportError:  # pragma: no cover  (the rl extra is not installed)
+    _RMS = object
+
+
+class FrozenRunningMeanStd(_RMS):  # type: ignore[misc,valid-type]
+    """Normalisation statistics that ignore updates (a fine-tuned student keeps the input
+    scale it was cloned with); pickles like SB3's own."""
+
+    @classmethod
+    def of(cls, rms: Any) -> FrozenRunningMeanStd:
+        out = cls(shape=rms.mean.shape)
+        out.mean, out.var, out.count = rms.mean.copy(), rms.var.copy(), rms.count
+        return out
+
+    def update(self, arr: Any) -> None:
+        return None
+
+
 def _same_space(model_space: gym.Space, space: gym.Space) -> bool:
     """Equal spaces, allowing SB3's channel-first transposition of image entries."""
     if isinstance(space, gym.spaces.Dict) and isinstance(model_space, gym.spaces.Dict):

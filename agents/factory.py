@@ -37,7 +37,14 @@ def register_algorithm(name: str, class_path: str) -> None:
 OBSERVATIONS = ("state", "vision")
 ACTIVATIONS = ("tanh", "relu", "elu")
 _KEYS = {"format", "version", "algo", "observation", "adapter", "residual_adapter",
-         "train_overrides", "normalize", "policy", "hyperparameters"}
+         "train_overrides", "normalize", "policy", "hyperparameters", "imitation"}
+IMITATION_DEFAULTS: dict[str, Any] = {
+    "demos": 40, "rounds": 4, "round_episodes": 20, "beta": 0.5, "beta_decay": 0.5,
+    "epochs": 30, "round_epochs": 10, "batch_size": 256, "learning_rate": 1e-3}
+"""The ``imitation`` section's settings (:mod:`train.imitate`): demonstration episodes,
+DAgger rounds and episodes per round, the expert's share of the decisions in the first
+round and its decay per round, BC epochs on the demonstrations and per round, batch size
+and learning rate."""
 
 
 def default_config_path(algo: str, observation: str) -> Path:
@@ -76,10 +83,36 @@ def check_config(cfg: Any, where: str = "agent config") -> dict[str, Any]:
     if cfg.get("observation") not in OBSERVATIONS:
         raise ValueError(f"{where}: observation must be one of {', '.join(OBSERVATIONS)}")
     AdapterConfig.from_dict(cfg.get("adapter", {}))
+    imitation_settings(cfg, where)
     act = cfg.get("policy", {}).get("activation", "tanh")
     if act not in ACTIVATIONS:
         raise ValueError(f"{where}: policy.activation must be one of {', '.join(ACTIVATIONS)}")
     return cfg
+
+
+def imitation_settings(cfg: dict[str, Any], where: str = "agent config") -> dict[str, Any]:
+    """The ``imitation`` section with its defaults, checked."""
+    im = cfg.get("imitation", {})
+    unknown = sorted(set(im) - set(IMITATION_DEFAULTS))
+    if unknown:
+        raise ValueError(f"{where}: unknown imitation setting(s) {', '.join(unknown)}; "
+                         f"allowed: {', '.join(IMITATION_DEFAULTS)}")
+    out = {**IMITATION_DEFAULTS, **im}
+    for key in ("demos", "epochs", "batch_size"):
+        if not isinstance(out[key], int) or out[key] < 1:
+            raise ValueError(f"{where}: imitation.{key} must be an integer >= 1, "
+                             f"got {out[key]!r}")
+    for key in ("rounds", "round_episodes", "round_epochs"):
+        if not isinstance(out[key], int) or out[key] < 0:
+            raise ValueError(f"{where}: imitation.{key} must be an integer >= 0, "
+                             f"got {out[key]!r}")
+    for key in ("beta", "beta_decay"):
+        if not 0.0 <= float(out[key]) <= 1.0:
+            raise ValueError(f"{where}: imitation.{key} must lie in [0, 1], got {out[key]!r}")
+    if not 0.0 < float(out["learning_rate"]) <= 1.0:
+        raise ValueError(f"{where}: imitation.learning_rate must lie in (0, 1], "
+                         f"got {out['learning_rate']!r}")
+    return out
 
 
 def adapter_config(cfg: dict[str, Any], residual: bool) -> AdapterConfig:

@@ -163,6 +163,7 @@ class DisturbanceObserver(Feature):
         self.v_hat: FloatArray | None = None
         self.d_hat = np.zeros(3)
         self._a_model_prev = np.zeros(3)
+        self._prev_rv: tuple[FloatArray, FloatArray] | None = None
 
     def correct(self, ctx, ref):
         w, dt, v = self.w, self.dt, ctx.v
@@ -179,6 +180,13 @@ class DisturbanceObserver(Feature):
 
     def after(self, ctx, cmd):
         self._a_model_prev = model_acceleration(ctx.r, ctx.v, cmd.thrust, self.mass, self.drag)
+        self._prev_rv = (ctx.r, ctx.v)
+
+    def executed(self, thrust: float) -> None:
+        """The thrust (N) that actually flew the last step (the labelling mode)."""
+        if self._prev_rv is not None:
+            self._a_model_prev = model_acceleration(*self._prev_rv, thrust, self.mass,
+                                                    self.drag)
 
 
 def features_for(cfg: PolicyConfig) -> list[Feature]:

@@ -64,6 +64,11 @@ class MPCConfig:
     v_max: float = 20.0
     resync_distance: float = 2.0
     """Model-to-vehicle position gap (m) beyond which the model restarts from the vehicle."""
+    anchor_distance: float | None = None
+    """Gap (m) beyond which the model's position and velocity are moved onto the vehicle's,
+    its acceleration, last jerk and plan kept (:meth:`MPCGenerator.anchor`); None: never.
+    The labelling mode for imitation (``baselines.reference.labeller``) sets it, so that the
+    advice follows the state the child is in rather than a plan it has left."""
     eps: float = 1e-3
     """OSQP absolute and relative tolerance. With the paper's weights the problem is poorly
     conditioned (with OSQP's default scaling about 275 iterations a solve at 1e-4, 50 at 1e-3,
@@ -290,6 +295,13 @@ class MPCGenerator:
         self._plan = None
         self.started = True
 
+    def anchor(self, position: FloatArray, velocity: FloatArray) -> None:
+        """Move the model's position and velocity onto the vehicle's, keeping its
+        acceleration, the jerk limiter's memory and the warm start (unlike :meth:`sync`,
+        which restarts all of them)."""
+        self.state[:, 0] = position
+        self.state[:, 1] = np.clip(velocity, -self.cfg.v_max, self.cfg.v_max)
+
     def solve(self, ref_p: FloatArray, ref_v: FloatArray, ref_a: FloatArray,
               x0: FloatArray | None = None) -> tuple[bool, FloatArray]:
         """Solve from ``x0`` (3 axes x [p, v, a]; default: the model state) towards the
@@ -343,6 +355,9 @@ class MPCGenerator:
         c = self.cfg
         if not self.started or np.linalg.norm(self.state[:, 0] - measured_p) > c.resync_distance:
             self.sync(measured_p, measured_v, measured_a)
+        elif (c.anchor_distance is not None
+              and np.linalg.norm(self.state[:, 0] - measured_p) > c.anchor_distance):
+            self.anchor(measured_p, measured_v)
         ok, plan = self.solve(ref_p, ref_v, ref_a)
         if ok:
             self._plan = plan

@@ -49,7 +49,7 @@ from .tracker import PlatformTracker
 FloatArray = NDArray[np.float64]
 
 __all__ = ["GUST_SETTINGS", "PHASES", "PRESETS", "PolicyConfig", "ReferencePipeline",
-           "ReferencePolicy", "StepLog", "windy"]
+           "ReferencePolicy", "StepLog", "labeller", "windy"]
 
 
 @dataclass
@@ -120,6 +120,12 @@ class ReferencePipeline:
             self._start_p = p.copy()
             self._yaw = math.atan2(r[1, 0], r[0, 0])
             mission.start(p)
+        if cfg.follow_executed and self.t > 0.0:
+            thrust = self.scaling.decode(o["last_action"])[0]
+            self._last_thrust = thrust
+            for f in self.features:
+                if hasattr(f, "executed"):
+                    f.executed(thrust)
         self.tracker.step(o, self.t)
         if not self.kf.initialised:
             self.t += dt
@@ -278,3 +284,30 @@ class ReferencePolicy:
         actions = np.stack([self._pipes[i].step(self.layout.decode(batch[i]))
                             for i in range(len(batch))])
         return (actions[0] if single else actions), None
+
+
+LABEL_ANCHOR = 0.2
+"""Gap (m) between the generator's model and the child beyond which the labelling mode
+re-anchors the model on the child (:attr:`~baselines.mpc.MPCConfig.anchor_distance`)."""
+
+
+def labeller(env: Any, controller: Any = "se3_drag", anchor: float = LABEL_ANCHOR,
+             **overrides: Any) -> ReferencePolicy:
+    """The reference in its labelling mode, for imitation (:mod:`agents.imitation`): the
+    scenario's preset with the generator's position and velocity re-anchored on the child's
+    whenever they are more than ``anchor`` apart (its acceleration, jerk memory and the
+    state machine kept), and the thrust that flew read from the observation
+    (:attr:`~baselines.settings.PolicyConfig.follow_executed`), so that its advice on a
+    state a student visits is the advice for that state. Flying alone it lands as the
+    default does: on tuning seeds 3000-3007 (state, camera off) 8 of 8 ``hover`` and 7 of 8
+    ``circling`` episodes; on 3000-3005 re-anchoring at every step (``anchor=0``) landed 5
+    of 6 and 0 of 6."""
+    import dataclasses
+
+    if not anchor >= 0.0:
+        raise ValueError(f"labeller anchor must be a distance >= 0 m, got {anchor}")
+    policy = ReferencePolicy.from_env(env, controller, **{"follow_executed": True,
+                                                           **overrides})
+    policy.config = dataclasses.replace(
+        policy.config, mpc=dataclasses.replace(policy.config.mpc, anchor_distance=anchor))
+    return policy

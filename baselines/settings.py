@@ -202,6 +202,11 @@ class PolicyConfig:
     track_q: tuple[float, float, float] | None = None
     """The generator's position, velocity and acceleration weights from the tag's acquisition
     on (``track``, ``land``, ``climb``); None = Table 2's (``mpc.q``) throughout, the paper."""
+    follow_executed: bool = False
+    """Take the thrust last executed from the observation's ``last_action`` (for the model's
+    acceleration and the disturbance observer) instead of assuming the pipeline's own
+    command flew: the labelling mode (:func:`baselines.reference.labeller`), where a student
+    flies and the pipeline only advises."""
     mpc: MPCConfig = field(default_factory=MPCConfig)
     kalman: KalmanConfig = field(default_factory=KalmanConfig)
 

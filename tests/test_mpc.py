@@ -175,3 +175,38 @@ def test_set_weights_solves_as_a_generator_built_with_them():
     assert np.max(np.abs(again - table2)) < 20 * TOL
     with pytest.raises(ValueError, match="positive"):
         live.set_weights((6000.0, 0.0, 60.0))
+
+
+def test_anchor_moves_position_and_velocity_only():
+    """The labelling mode's re-anchoring keeps the model's acceleration and the jerk
+    limiter's memory (a restart zeroes the jerk), and acts only past its distance."""
+    cfg = MPCConfig(anchor_distance=0.2)
+    gen = MPCGenerator(cfg)
+    t = cfg.horizon
+    ref_p = np.tile([5.0, 0.0, 1.0], (t, 1))
+    zeros = np.zeros((t, 3))
+    p = np.zeros(3)
+    for _ in range(30):
+        out = gen.step(ref_p, zeros, zeros, p, np.zeros(3), np.zeros(3))
+        p = out.position.copy()
+    u_before = gen.u_prev.copy()
+    assert np.abs(u_before).max() > 0.0
+    # 0.1 m off: inside the anchor distance, the model keeps its own position
+    gen.step(ref_p, zeros, zeros, gen.state[:, 0] + [0.1, 0.0, 0.0], np.zeros(3), np.zeros(3))
+    assert gen.started
+    state = gen.state.copy()
+    far = state[:, 0] + [0.0, 0.5, 0.0]
+    gen.anchor(far, np.array([1.0, 0.0, 0.0]))
+    np.testing.assert_array_equal(gen.state[:, 0], far)
+    np.testing.assert_array_equal(gen.state[:, 1], [1.0, 0.0, 0.0])
+    np.testing.assert_array_equal(gen.state[:, 2], state[:, 2])
+    # through step: 0.5 m off anchors (jerk memory kept), 3 m off restarts (jerk zeroed)
+    gen2 = MPCGenerator(cfg)
+    gen2.state, gen2.u_prev, gen2.started = state.copy(), u_before.copy(), True
+    out = gen2.step(ref_p, zeros, zeros, far, np.zeros(3), np.zeros(3))
+    assert np.linalg.norm(out.position - far) < 0.1
+    assert np.abs(out.jerk - u_before).max() <= max(cfg.s) + 1e-12
+    gen3 = MPCGenerator(MPCConfig(anchor_distance=None))
+    gen3.state, gen3.u_prev, gen3.started = state.copy(), u_before.copy(), True
+    out3 = gen3.step(ref_p, zeros, zeros, far, np.zeros(3), np.zeros(3))
+    assert np.linalg.norm(out3.position - state[:, 0]) < 0.1

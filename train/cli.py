@@ -7,10 +7,12 @@
         [--plot] [--plot-episode K] [--video] [--diagnose]
     aerial-recovery reproduce [--only table4,table5,hover,circling,robustness] [--seed S]
         [--jobs J] [--out DIR] [--preset paper]
-    aerial-recovery train --algo ppo|sac [--scenario NAME] [--observation state|vision]
+    aerial-recovery train --algo ppo|sac|bc|dagger [--scenario NAME] [--observation state|vision]
         [--residual] [--timesteps N] [--envs K] [--seed S] [--out DIR] [--config FILE]
-        [--resume CKPT.zip] [--curriculum] [--eval-freq N] [--eval-episodes N]
+        [--resume CKPT.zip | --init-from CKPT.zip [--critic-warmup N]] [--curriculum]
+        [--eval-freq N] [--eval-episodes N]
         [--checkpoint-freq N] [--device auto|cpu|cuda] [--set KEY=VALUE ...]
+        [--demos N] [--rounds R] [--jobs J]     (bc, dagger: train.imitate)
     aerial-recovery curve RUN_DIR [--out PNG]
     aerial-recovery compare --policy P [--policy P ...] [--scenario NAME] [--episodes N]
         [--seed S] [--jobs J] [--set KEY=VALUE ...] [--ideal] [--reference-set KEY=VALUE ...]
@@ -171,11 +173,45 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_imitate(args: argparse.Namespace) -> int:
+    from .imitate import ImitationSettings, imitate
+
+    for flag, given in (("--residual", args.residual), ("--resume", args.resume),
+                        ("--curriculum", args.curriculum)):
+        if given:
+            raise CLIError(f"{flag} does not apply to --algo {args.algo}")
+    settings = ImitationSettings(
+        algo=args.algo, scenario=args.scenario, observation=args.observation, seed=args.seed,
+        out=args.out, config=args.config, demos=args.demos, rounds=args.rounds,
+        jobs=args.jobs, eval_episodes=args.eval_episodes, progress=not args.quiet,
+        overrides=parse_overrides(args.set))
+    return _run_training(imitate, settings, args.out, lambda r, ev: (
+        f"{args.algo}: {r['rows']} labelled decisions in {r['wall_time_s']:.0f} s; final "
+        f"evaluation (round {ev['stage']}): success {ev['success_rate']:.0%} "
+        f"({ev['by_scenario']})"))
+
+
+def _run_training(run: Any, settings: Any, out: str, line: Any) -> int:
+    """Run ``run(settings)``, print ``line(record, final evaluation)`` and the outputs."""
+    try:
+        record = run(settings)
+    except ValueError as e:
+        raise CLIError(str(e)) from None
+    print(line(record, record["final_evaluation"]))
+    print(f"wrote {Path(out) / 'best_model.zip'}, {Path(out) / 'final_model.zip'} "
+          f"and {Path(out) / 'evaluations.csv'}")
+    return 0
+
+
 def cmd_train(args: argparse.Namespace) -> int:
     try:
         import stable_baselines3  # noqa: F401
     except ImportError:
         raise CLIError("training needs the rl extra: pip install '.[rl]'") from None
+    if args.algo in ("bc", "dagger"):
+        return _cmd_imitate(args)
+    if args.demos is not None or args.rounds is not None:
+        raise CLIError("--demos and --rounds apply to --algo bc or dagger")
     from .training import TrainSettings, train
 
     settings = TrainSettings(
@@ -185,18 +221,12 @@ def cmd_train(args: argparse.Namespace) -> int:
         out=args.out, config=args.config, resume=args.resume, curriculum=args.curriculum,
         curriculum_threshold=args.curriculum_threshold, eval_freq=args.eval_freq,
         eval_episodes=args.eval_episodes, checkpoint_freq=args.checkpoint_freq,
-        device=args.device, progress=not args.quiet, overrides=parse_overrides(args.set))
-    try:
-        record = train(settings)
-    except ValueError as e:
-        raise CLIError(str(e)) from None
-    ev = record["final_evaluation"]
-    print(f"trained {record['timesteps']} steps in {record['wall_time_s']:.0f} s; final "
-          f"evaluation on {ev['scenario']} (stage {ev['stage']}): success "
-          f"{ev['success_rate']:.0%}, mean reward {ev['mean_reward']:.1f}")
-    print(f"wrote {Path(args.out) / 'best_model.zip'}, {Path(args.out) / 'final_model.zip'} "
-          f"and {Path(args.out) / 'evaluations.csv'}")
-    return 0
+        device=args.device, progress=not args.quiet, overrides=parse_overrides(args.set),
+        init_from=args.init_from, critic_warmup=args.critic_warmup)
+    return _run_training(train, settings, args.out, lambda r, ev: (
+        f"trained {r['timesteps']} steps in {r['wall_time_s']:.0f} s; final evaluation on "
+        f"{ev['scenario']} (stage {ev['stage']}): success {ev['success_rate']:.0%}, mean "
+        f"reward {ev['mean_reward']:.1f}"))
 
 
 def cmd_curve(args: argparse.Namespace) -> int:
@@ -289,8 +319,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the reference's preset the missions fly (default: the paper's)")
     rp.set_defaults(func=cmd_reproduce)
 
-    tr = sub.add_parser("train", help="train a PPO or SAC agent")
-    tr.add_argument("--algo", required=True, choices=tuple(ALGORITHMS))
+    tr = sub.add_parser("train", help="train a PPO or SAC agent, or clone the reference "
+                        "(bc, dagger)")
+    tr.add_argument("--algo", required=True, choices=(*ALGORITHMS, "bc", "dagger"))
     tr.add_argument("--scenario", default="hover-terminal")
     tr.add_argument("--observation", default="state", choices=("state", "vision"))
     tr.add_argument("--residual", action="store_true",
@@ -305,6 +336,10 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--config", default=None, help="agent config file (default: the shipped "
                     "agents/configs/ALGO-OBSERVATION.json)")
     tr.add_argument("--resume", default=None, metavar="CKPT.zip")
+    tr.add_argument("--init-from", default=None, metavar="CKPT.zip",
+                    help="ppo: start from a cloned student's weights (train.finetune)")
+    tr.add_argument("--critic-warmup", type=int, default=0,
+                    help="ppo --init-from: timesteps in which only the critic learns")
     tr.add_argument("--curriculum", action="store_true")
     tr.add_argument("--curriculum-threshold", type=float, default=0.8)
     tr.add_argument("--eval-freq", type=int, default=50_000)
@@ -313,6 +348,12 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"))
     tr.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     tr.add_argument("--quiet", action="store_true", help="no progress bar")
+    tr.add_argument("--demos", type=int, default=None,
+                    help="bc/dagger: reference episodes recorded (default: the config's)")
+    tr.add_argument("--rounds", type=int, default=None,
+                    help="dagger: rounds of student flights (default: the config's)")
+    tr.add_argument("--jobs", type=int, default=1,
+                    help="bc/dagger: worker processes for the episodes")
     tr.set_defaults(func=cmd_train)
 
     cv = sub.add_parser("curve", help="plot a training run's learning curve")

@@ -104,7 +104,8 @@ def write_video(frames: list, path: Path, fps: int) -> Path:
     return gif
 
 
-def plot_learning_curve(csv_path: Path, out: Path, title: str = "") -> Path:
+def plot_learning_curve(csv_path: Path, out: Path, title: str = "",
+                        xlabel: str = "agent steps (4 control steps each by default)") -> Path:
     """Success rate and mean return of the periodic evaluations against training steps
     (``evaluations.csv`` of a training run) as a PNG; curriculum stage changes are marked."""
     import csv
@@ -124,7 +125,7 @@ def plot_learning_curve(csv_path: Path, out: Path, title: str = "") -> Path:
     minutes = np.array([float(r["wall_time_s"]) for r in rows]) / 60.0
     fig, ax = plt.subplots(figsize=(7, 4))
     ax.plot(steps, 100 * success, "o-", color="tab:blue", label="success rate")
-    ax.set_xlabel("agent steps (4 control steps each by default)")
+    ax.set_xlabel(xlabel)
     ax.set_ylabel("success rate (%)", color="tab:blue")
     ax.set_ylim(-5, 105)
     ax2 = ax.twinx()
@@ -133,9 +134,10 @@ def plot_learning_curve(csv_path: Path, out: Path, title: str = "") -> Path:
     for k in range(1, len(stage)):
         if stage[k] != stage[k - 1]:
             ax.axvline(steps[k], color="tab:red", lw=0.8)
-    top = ax.secondary_xaxis("top", functions=(lambda s: np.interp(s, steps, minutes),
-                                               lambda m: np.interp(m, minutes, steps)))
-    top.set_xlabel("wall time (min)")
+    if len(steps) > 1 and np.all(np.diff(steps) > 0) and np.all(np.diff(minutes) > 0):
+        top = ax.secondary_xaxis("top", functions=(lambda s: np.interp(s, steps, minutes),
+                                                   lambda m: np.interp(m, minutes, steps)))
+        top.set_xlabel("wall time (min)")
     ax.set_title(title, fontsize=9)
     ax.grid(alpha=0.3)
     fig.tight_layout()

@@ -51,14 +51,13 @@ from agents.factory import (
 
 from .curriculum import CURRICULUM_WINDOW, CurriculumEnv, curriculum_advance, curriculum_stages
 from .evaluate import run_episode
+from .finetune import actor_parameters, frozen_statistics, init_meta
 
 __all__ = ["CURRICULUM_WINDOW", "EVAL_SEED", "TrainSettings", "curriculum_advance",
            "curriculum_stages", "train"]
 
 EVAL_SEED = 1_000_000
 """First seed of the periodic evaluations during training."""
-
-
 VECTOR_MODES = ("subproc", "batched")
 
 
@@ -80,6 +79,11 @@ class TrainSettings:
     out: str = "runs/train"
     config: str | None = None
     resume: str | None = None
+    init_from: str | None = None
+    """A checkpoint (e.g. a BC/DAgger student) whose configuration, adapter, weights and
+    observation normalisation a new PPO run starts from; the normalisation stays frozen."""
+    critic_warmup: int = 0
+    """Timesteps at the start during which only the critic learns (the actor is frozen)."""
     curriculum: bool = False
     curriculum_threshold: float = 0.8
     eval_freq: int = 50_000
@@ -111,6 +115,12 @@ class TrainSettings:
             raise ValueError(f"--device must be auto, cpu or cuda, got {self.device!r}")
         if self.curriculum:
             curriculum_stages(self.scenario)
+        if self.init_from is not None and (self.resume or self.algo != "ppo" or self.residual):
+            raise ValueError("--init-from starts a new ppo run from a stand-alone student: "
+                             "not with --resume, --residual or another --algo")
+        if not isinstance(self.critic_warmup, int) or self.critic_warmup < 0:
+            raise ValueError(f"--critic-warmup must be an integer >= 0, got "
+                             f"{self.critic_warmup!r}")
         make_scenario(self.scenario, **self.overrides)
 
 
@@ -155,6 +165,10 @@ class _Trainer:
                 if resume_meta["settings"][key] != getattr(s, key):
                     raise ValueError(f"--resume: the checkpoint was trained with {key}="
                                      f"{resume_meta['settings'][key]!r}, not {getattr(s, key)!r}")
+        elif s.init_from:
+            start = init_meta(s.init_from, s.observation)
+            self.cfg = start["config"]
+            self.adapter = AdapterConfig.from_dict(start["adapter"])
         else:
             path = s.config or default_config_path(s.algo, s.observation)
             self.cfg = load_config(path)
@@ -185,6 +199,10 @@ class _Trainer:
         if s.resume and stats_path(Path(s.resume)) is not None:
             self.venv = VecNormalize.load(str(stats_path(Path(s.resume))), venv)
             self.venv.training = True
+        elif s.init_from and stats_path(Path(s.init_from)) is not None:
+            self.venv = VecNormalize.load(str(stats_path(Path(s.init_from))), venv)
+            self.venv.training = True
+            self.venv.obs_rms = frozen_statistics(self.venv.obs_rms)
         else:
             self.venv = VecNormalize(venv, norm_obs=bool(norm.get("observation", True)),
                                      norm_reward=bool(norm.get("reward", True)),
@@ -201,6 +219,9 @@ class _Trainer:
                 self.model.load_replay_buffer(str(replay))
         else:
             self.model = make_model(self.cfg, self.venv, s.seed, s.device, tb)
+            if s.init_from:
+                init = algo_class("ppo").load(s.init_from, device="cpu")
+                self.model.policy.load_state_dict(init.policy.state_dict())
         self.record: dict[str, Any] = dict((resume_meta or {}).get("record", {}))
         self.record.setdefault("wall_time_s", 0.0)
         self.record.setdefault("stage_changes", [])
@@ -320,6 +341,12 @@ def _callback(tr: _Trainer, bar: Any) -> Any:
             self.next_eval = (n // s.eval_freq + 1) * s.eval_freq
             self.next_ckpt = (n // s.checkpoint_freq + 1) * s.checkpoint_freq
             self.last = n
+
+        def _on_rollout_end(self) -> None:
+            # the critic warm-up: the update that follows moves the actor only after it
+            frozen = self.model.num_timesteps <= s.critic_warmup
+            for p in actor_parameters(self.model.policy):
+                p.requires_grad_(not frozen)
 
         def _on_step(self) -> bool:
             n = self.model.num_timesteps

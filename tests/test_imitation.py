@@ -1,0 +1,199 @@
+"""Imitation of the reference: the recorder, the labelling mode, what a student sees, tiny
+BC and DAgger runs."""
+
+from __future__ import annotations
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from aerial_recovery_env.sensors import STATE_LAYOUT  # noqa: E402
+from agents.adapter import Adapter, AdapterConfig  # noqa: E402
+from agents.checkpoint import load_policy  # noqa: E402
+from agents.factory import CONFIG_DIR, imitation_settings, load_config  # noqa: E402
+from agents.imitation import Demonstrations, label_of, rollout  # noqa: E402
+from baselines.reference import labeller  # noqa: E402
+from train.cli import main  # noqa: E402
+from train.evaluate import PolicySpec, evaluate, run_episode  # noqa: E402
+from train.imitate import ImitationSettings, imitate  # noqa: E402
+
+FAST = {"camera": False}
+TAG_FIELDS = ("tag_detected", "tag_position", "tag_age", "tag_level")
+RADIO_FIELDS = ("mother_relative_position", "mother_velocity", "radio_age")
+
+
+def _adapter_cfg(observation: str) -> AdapterConfig:
+    return AdapterConfig.from_dict(
+        load_config(CONFIG_DIR / f"imitation-{observation}.json")["adapter"])
+
+
+def test_recorder_replays_the_reference_exactly():
+    """A demonstration is the episode the labelling reference flies alone, step for step,
+    and each label maps back through the adapter onto the reference's command."""
+    env = gym.make("AerialRecovery-v0", scenario="hover-terminal", observation="state", **FAST)
+    alone = run_episode(env, labeller(env), 7)
+    end_alone = env.unwrapped.truth().position.copy()
+    adapter = Adapter(_adapter_cfg("state"), env)
+    expert = labeller(env)
+    feats, labels, rec = rollout(env, adapter, expert, 7)
+    end = env.unwrapped.truth().position.copy()
+    assert rec["outcome"] == alone.outcome and rec["success"] == alone.success
+    assert rec["steps"] / env.unwrapped.scenario.control_hz == pytest.approx(alone.time_s)
+    np.testing.assert_array_equal(end, end_alone)
+    # a row per decision until the land detector fires
+    decisions = -(-rec["steps"] // adapter.config.action_repeat)
+    assert len(feats) == len(labels) == rec["rows"]
+    assert decisions - 100 < rec["rows"] <= decisions
+    # a label is the agent output that gives the reference's command back
+    obs, _ = env.reset(seed=7)
+    expert.reset()
+    adapter.reset()
+    command = expert.predict(obs, episode_start=[True])[0]
+    np.testing.assert_allclose(adapter.base + adapter.scale * label_of(adapter, command),
+                               command, atol=1e-6)
+    env.close()
+
+
+def _perturbed(obs: np.ndarray, fields: tuple[str, ...], rng: np.random.Generator):
+    out = obs.copy()
+    for f in fields:
+        s = STATE_LAYOUT.slices[f]
+        out[s] = rng.normal(size=s.stop - s.start)
+    return out
+
+
+@pytest.mark.parametrize("observation", ["state", "vision"])
+def test_student_features_exclude_what_it_must_not_see(observation):
+    """Feeding the student's adapter the same flight with its hidden fields scrambled gives
+    the same features, bit for bit: the state student never reads the tag fields, the vision
+    student neither the tag nor the radio (it sees the platform only in its image). The
+    fields it does read change them (so the check can fail)."""
+    env = gym.make("AerialRecovery-v0", scenario="hover-terminal", observation="state", **FAST)
+    hidden = TAG_FIELDS if observation == "state" else TAG_FIELDS + RADIO_FIELDS
+    cfg = _adapter_cfg(observation)
+    assert not set(cfg.fields) & set(hidden)
+    assert cfg.platform_estimate == (observation == "state")
+    a, b, c = (Adapter(cfg, env) for _ in range(3))
+    rng = np.random.default_rng(0)
+    obs, _ = env.reset(seed=3)
+    expert = labeller(env)
+    for k in range(300):
+        fa = a.observe(obs)
+        fb = b.observe(_perturbed(obs, hidden, rng))
+        fc = c.observe(_perturbed(obs, ("velocity",), rng))
+        np.testing.assert_array_equal(fa, fb)
+        assert k < 5 or not np.array_equal(fa, fc)
+        obs, *_ = env.step(expert.predict(obs, episode_start=[k == 0])[0])
+    env.close()
+
+
+def test_history_features_are_past_estimates():
+    env = gym.make("AerialRecovery-v0", scenario="hover-terminal", observation="state", **FAST)
+    cfg = AdapterConfig(fields=(), history=3, history_stride=4)
+    ad = Adapter(cfg, env)
+    obs, _ = env.reset(seed=1)
+    rows = []
+    for _ in range(30):
+        rows.append(ad.observe(obs))
+        obs, *_ = env.step(env.unwrapped.hover_action)
+    rows = np.array(rows)
+    assert rows.shape[1] == cfg.feature_size == 7 + 18
+    now = rows[:, :6]
+    for j, lag in enumerate((4, 8, 12)):
+        past = rows[:, 7 + 6 * j: 13 + 6 * j]
+        np.testing.assert_array_equal(past[lag:], now[:-lag])
+        assert not past[:lag].any()
+    with pytest.raises(ValueError, match="history"):
+        AdapterConfig(platform_estimate=False, history=2)
+    env.close()
+
+
+def test_demonstrations_round_trip_and_bad_files(tmp_path):
+    d = Demonstrations(np.arange(12, dtype=np.float32).reshape(3, 4),
+                       np.zeros((3, 4), np.float32), np.array([0, 0, 1]),
+                       [{"seed": 1}, {"seed": 2}], {"scenario": "hover"})
+    d2 = Demonstrations.load(d.save(tmp_path / "demo"))
+    np.testing.assert_array_equal(d2.obs, d.obs)
+    assert d2.episodes == d.episodes and d2.meta == d.meta
+    d2.extend(d)
+    assert len(d2) == 6 and list(d2.episode) == [0, 0, 1, 2, 2, 3]
+    (tmp_path / "bad.npz").write_bytes(b"not a zip")
+    (tmp_path / "bad.json").write_text("{}")
+    with pytest.raises(ValueError, match="not a demonstration set"):
+        Demonstrations.load(tmp_path / "bad.npz")
+
+
+def test_imitation_settings_are_checked():
+    cfg = load_config(CONFIG_DIR / "imitation-state.json")
+    assert imitation_settings(cfg)["rounds"] >= 1
+    for key, value, msg in (("rounds", -1, "rounds"), ("beta", 1.5, "beta"),
+                            ("warp", 1, "unknown imitation setting")):
+        bad = json.loads(json.dumps(cfg))
+        bad["imitation"][key] = value
+        with pytest.raises(ValueError, match=msg):
+            imitation_settings(bad)
+    with pytest.raises(ValueError, match="unknown scenario"):
+        ImitationSettings(scenario="hover,warp").check()
+    with pytest.raises(ValueError, match="bc or dagger"):
+        ImitationSettings(algo="ppo").check()
+
+
+def test_tiny_bc_and_dagger_train_save_load_evaluate(tmp_path, capsys):
+    out = tmp_path / "dagger"
+    rec = imitate(ImitationSettings(algo="dagger", scenario="hover-terminal", demos=1,
+                                    rounds=1, eval_episodes=1, out=str(out), progress=False,
+                                    overrides={"time_limit": 4.0}))
+    assert [r["stage"] for r in rec["rounds"]] == [0, 1]
+    assert rec["rounds"][1]["beta"] == pytest.approx(0.5)
+    meta = json.loads((out / "agent.json").read_text())
+    assert meta["record"]["rows"] == rec["rows"] > 0
+    demos = Demonstrations.load(out / "demonstrations.npz")
+    assert len(demos) == rec["rows"]
+    assert [e["seed"] for e in demos.episodes][:1] == [500_000]
+    # the student is an ordinary checkpoint: the harness loads and scores it
+    res = evaluate(PolicySpec.parse(str(out / "final_model.zip")), "hover-terminal", "state",
+                   1, 2000, {"camera": False, "time_limit": 2.0})
+    assert len(res) == 1 and res[0].outcome
+    env = gym.make("AerialRecovery-v0", scenario="hover-terminal", observation="state", **FAST)
+    pol = load_policy(out / "best_model.zip", env)
+    assert pol.adapter.config.history == _adapter_cfg("state").history
+    env.close()
+    # bc through the command line
+    rc = main(["train", "--algo", "bc", "--scenario", "hover-terminal", "--demos", "1",
+               "--eval-episodes", "1", "--out", str(tmp_path / "bc"), "--quiet",
+               "--set", "time_limit=3.0"])
+    assert rc == 0 and (tmp_path / "bc" / "final_model.zip").is_file()
+    assert "bc: " in capsys.readouterr().out
+    for argv, msg in ((["--algo", "bc", "--residual"], "--residual does not apply"),
+                      (["--algo", "ppo", "--demos", "3"], "--demos and --rounds apply"),
+                      (["--algo", "dagger", "--rounds", "-1"], "--rounds must be")):
+        assert main(["train", *argv, "--out", str(tmp_path / "x")]) == 2
+        assert msg in capsys.readouterr().err
+
+
+def test_labeller_reads_the_thrust_that_flew():
+    """Where a student's thrust differs from the advice, the labelling mode's disturbance
+    observer estimates the disturbance, not the student's difference (the default
+    pipeline, which assumes its own command flew, takes the difference for a disturbance)."""
+    def d_hat_z(follow: bool, extra: float) -> float:
+        env = gym.make("AerialRecovery-v0", scenario="hover-terminal", observation="state",
+                       camera=False)
+        pol = labeller(env, follow_executed=follow)
+        obs, _ = env.reset(seed=5)
+        est = []
+        for k in range(300):
+            a = pol.predict(obs, episode_start=[k == 0])[0].copy()
+            a[0] += extra
+            obs, *_ = env.step(a)
+            dob = [f for f in pol.pipeline(0).features if hasattr(f, "d_hat")][0]
+            est.append(dob.d_hat[2])
+        env.close()
+        return float(np.mean(est[200:]))
+
+    base = d_hat_z(True, 0.0)
+    assert abs(d_hat_z(True, 0.03) - base) < 0.1
+    assert abs(d_hat_z(False, 0.03) - base) > 0.3

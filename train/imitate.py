@@ -1,0 +1,275 @@
+"""``aerial-recovery train --algo bc|dagger``: a student cloned from the reference pipeline.
+
+``bc`` records ``demos`` reference episodes and regresses the student on them; ``dagger``
+then runs ``rounds`` rounds in which the student flies ``round_episodes`` episodes (the
+reference taking each decision with probability ``beta * beta_decay ** (round - 1)``), the
+reference in its labelling mode labels every state visited, the rows join the data set and
+the student is trained further on all of it (:mod:`agents.imitation`). The settings come from
+the configuration's ``imitation`` section (``agents/configs/imitation-{observation}.json``)
+and the command line.
+
+Several scenarios (``--scenario hover,circling``) share the episodes in turn. Seeds:
+demonstration ``k`` flies seed ``DEMO_SEED + 100000 * seed + k`` and the rounds continue the
+count, so no training episode meets the README's seeds (2000-2099) or the evaluations'
+(``EVAL_SEED ..``).
+
+Output folder (``--out DIR``)::
+
+    agent.json                     configuration, adapter, settings and the training record
+    demonstrations.npz / .json     every labelled row, with each episode's seed and round
+    checkpoints/round_<r>.zip (+ .vecnormalize.pkl)
+    best_model.zip / final_model.zip (+ .vecnormalize.pkl)
+    evaluations.csv, learning_curve.png   success after each round
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import shutil
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from aerial_recovery_env import SCENARIOS, make_scenario
+from agents.adapter import AdapterConfig
+from agents.checkpoint import AGENT_FILE
+from agents.factory import CONFIG_DIR, imitation_settings, load_config, make_model
+
+from .evaluate import PolicySpec, evaluate
+from .training import EVAL_SEED
+
+DEMO_SEED = 500_000
+IMITATION_ALGOS = ("bc", "dagger")
+
+
+@dataclass
+class ImitationSettings:
+    algo: str = "dagger"
+    scenario: str = "hover"
+    """A scenario, or several separated by commas."""
+    observation: str = "state"
+    seed: int = 0
+    out: str = "runs/imitate"
+    config: str | None = None
+    demos: int | None = None
+    rounds: int | None = None
+    """None: the configuration's (``bc``: always 0)."""
+    jobs: int = 1
+    eval_episodes: int = 10
+    """Per scenario, after the demonstrations and after every round."""
+    overrides: dict[str, Any] = field(default_factory=dict)
+    progress: bool = True
+
+    @property
+    def scenarios(self) -> list[str]:
+        return [s.strip() for s in self.scenario.split(",") if s.strip()]
+
+    def check(self) -> None:
+        if self.algo not in IMITATION_ALGOS:
+            raise ValueError(f"imitation algo must be bc or dagger, got {self.algo!r}")
+        if not self.scenarios:
+            raise ValueError("--scenario names no scenario")
+        for name in self.scenarios:
+            if name not in SCENARIOS:
+                raise ValueError(f"unknown scenario {name!r}; choose one of "
+                                 f"{', '.join(SCENARIOS)}")
+            make_scenario(name, **self.overrides)
+        if self.observation not in ("state", "vision"):
+            raise ValueError(f"--observation must be state or vision, got "
+                             f"{self.observation!r}")
+        for name, lo in (("demos", 1), ("rounds", 0)):
+            v = getattr(self, name)
+            if v is not None and (not isinstance(v, int) or v < lo):
+                raise ValueError(f"--{name} must be an integer >= {lo}, got {v!r}")
+        for name in ("jobs", "eval_episodes"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or v < 1:
+                raise ValueError(f"--{name.replace('_', '-')} must be an integer >= 1, "
+                                 f"got {v!r}")
+
+
+class _Run:
+    def __init__(self, s: ImitationSettings) -> None:
+        import gymnasium as gym
+        from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize, VecTransposeImage
+
+        from agents.adapter import AgentEnv
+
+        self.s = s
+        self.out = Path(s.out)
+        (self.out / "checkpoints").mkdir(parents=True, exist_ok=True)
+        self.cfg = load_config(s.config or CONFIG_DIR / f"imitation-{s.observation}.json")
+        if self.cfg["algo"] != "ppo" or self.cfg["observation"] != s.observation:
+            raise ValueError(f"an imitation config must be for ppo/{s.observation} (the "
+                             f"student's policy class), not {self.cfg['algo']}/"
+                             f"{self.cfg['observation']}")
+        self.im = imitation_settings(self.cfg)
+        if s.demos is not None:
+            self.im["demos"] = s.demos
+        if s.algo == "bc":
+            self.im["rounds"] = 0
+        elif s.rounds is not None:
+            self.im["rounds"] = s.rounds
+        self.adapter = AdapterConfig.from_dict(self.cfg.get("adapter", {}))
+        if self.adapter.residual:
+            raise ValueError("an imitation student acts alone: adapter.residual must be false")
+        self.overrides = {**self.cfg.get("train_overrides", {}), **s.overrides}
+        first = s.scenarios[0]
+
+        def make() -> gym.Env:
+            return AgentEnv(gym.make("AerialRecovery-v0", scenario=first,
+                                     observation=s.observation, **self.overrides),
+                            self.adapter)
+
+        norm = self.cfg.get("normalize", {})
+        vision = s.observation == "vision"
+        venv = VecTransposeImage(DummyVecEnv([make])) if vision else DummyVecEnv([make])
+        self.venv = VecNormalize(venv, norm_obs=True,
+                                 norm_reward=bool(norm.get("reward", True)),
+                                 clip_obs=float(norm.get("clip", 10.0)),
+                                 gamma=float(self.cfg["hyperparameters"].get("gamma", 0.99)),
+                                 norm_obs_keys=["state"] if vision else None)
+        self.obs_rms = self.venv.obs_rms["state"] if vision else self.venv.obs_rms
+        self.model = make_model(self.cfg, self.venv, s.seed, "cpu")
+        self.next_seed = DEMO_SEED + 100_000 * s.seed
+        self.record: dict[str, Any] = {"rounds": [], "wall_time_s": 0.0,
+                                       "imitation": dict(self.im)}
+        self.t0 = time.perf_counter()
+        self.best: tuple[float, int] = (-1.0, -1)
+
+    def jobs_for(self, episodes: int, beta: float, student: str | None, rnd: int) -> list:
+        from agents.imitation import CollectJob
+
+        seeds = list(range(self.next_seed, self.next_seed + episodes))
+        self.next_seed += episodes
+        names = self.s.scenarios
+        by_scenario = {n: [sd for k, sd in enumerate(seeds) if k % len(names) == i]
+                       for i, n in enumerate(names)}
+        jobs = []
+        for name, ss in by_scenario.items():
+            # one job per seed: the pool keeps both cores busy, the order stays fixed
+            jobs += [CollectJob(name, self.s.observation, self.overrides,
+                                self.adapter.to_dict(), (sd,), beta, student,
+                                rng_seed=1000 * self.s.seed + rnd) for sd in ss]
+        return jobs
+
+    def save(self, path: Path) -> None:
+        self.model.save(str(path))
+        self.venv.save(str(path.with_name(f"{path.stem}.vecnormalize.pkl")))
+        (self.out / AGENT_FILE).write_text(json.dumps(self.meta(), indent=2))
+
+    def meta(self) -> dict[str, Any]:
+        import stable_baselines3
+        import torch
+
+        self.record["wall_time_s"] = time.perf_counter() - self.t0
+        return {"config": self.cfg, "adapter": self.adapter.to_dict(),
+                "settings": {**asdict(self.s), "residual": False}, "command": sys.argv,
+                "record": self.record,
+                "versions": {"python": sys.version.split()[0],
+                             "stable_baselines3": stable_baselines3.__version__,
+                             "torch": torch.__version__, "numpy": np.__version__}}
+
+    def evaluate(self, path: Path, rnd: int, rows: int, beta: float, loss: float,
+                 collected: dict[str, float]) -> dict[str, Any]:
+        results = []
+        per: dict[str, float] = {}
+        for name in self.s.scenarios:
+            res = evaluate(PolicySpec.parse(str(path)), name, self.s.observation,
+                           self.s.eval_episodes, EVAL_SEED, self.overrides, self.s.jobs)
+            per[name] = sum(r.success for r in res) / len(res)
+            results += res
+        ok = [r for r in results if r.success]
+
+        def med(xs: list[float]) -> float:
+            return float(np.median(xs)) if xs else math.nan
+
+        row = {"timesteps": rows, "wall_time_s": time.perf_counter() - self.t0,
+               "stage": rnd, "scenario": self.s.scenario, "beta": beta,
+               "success_rate": len(ok) / len(results),
+               "mean_reward": float(np.mean([r.reward for r in results])),
+               "landing_error_m": med([r.landing_error_m for r in ok]),
+               "touchdown_speed_mps": med([r.touchdown_speed_mps for r in ok]),
+               "train_loss": loss,
+               "collected_success": collected.get("success", math.nan),
+               "by_scenario": ";".join(f"{k}={v:.2f}" for k, v in per.items()),
+               "outcomes": ";".join(sorted({r.outcome for r in results}))}
+        path_csv = self.out / "evaluations.csv"
+        new = not path_csv.is_file()
+        with open(path_csv, "a", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(row))
+            if new:
+                w.writeheader()
+            w.writerow(row)
+        self.record["rounds"].append(row)
+        return row
+
+
+def imitate(s: ImitationSettings, log: Any = None) -> dict[str, Any]:
+    """Run behaviour cloning (and DAgger rounds); returns the training record."""
+    from agents.imitation import collect, fit
+
+    s.check()
+    say = log or (lambda msg: print(msg, file=sys.stderr) if s.progress else None)
+    run = _Run(s)
+    im = run.im
+    (run.out / "evaluations.csv").unlink(missing_ok=True)
+    data = collect(run.jobs_for(im["demos"], 1.0, None, 0), s.jobs)
+    say(f"demonstrations: {im['demos']} episodes, {len(data)} rows, reference success "
+        f"{np.mean([e['success'] for e in data.episodes]):.2f}")
+    mean = data.obs.mean(axis=0).astype(np.float64)
+    std = data.obs.std(axis=0).astype(np.float64) + 1e-3
+    # the student's normalisation is fixed from the demonstrations (and saved with it)
+    run.obs_rms.mean, run.obs_rms.var = mean, std**2 - 1e-8
+    run.obs_rms.count = float(len(data))
+    path = run.out / "checkpoints" / "round_0.zip"
+    for rnd in range(im["rounds"] + 1):
+        beta = 1.0 if rnd == 0 else im["beta"] * im["beta_decay"] ** (rnd - 1)
+        collected: dict[str, float] = {}
+        if rnd > 0:
+            new = collect(run.jobs_for(im["round_episodes"], beta, str(path), rnd), s.jobs)
+            collected = {"success": float(np.mean([e["success"] for e in new.episodes]))}
+            for e in new.episodes:
+                e["round"] = rnd
+            data.extend(new)
+        losses = fit(run.model.policy, mean, std, data,
+                     im["epochs"] if rnd == 0 else im["round_epochs"], im["batch_size"],
+                     im["learning_rate"], seed=1000 * s.seed + rnd,
+                     clip=float(run.venv.clip_obs))
+        path = run.out / "checkpoints" / f"round_{rnd}.zip"
+        run.save(path)
+        row = run.evaluate(path, rnd, len(data), beta, losses[-1] if losses else math.nan,
+                           collected)
+        say(f"round {rnd}: beta {beta:.3f}, {len(data)} rows, loss {row['train_loss']:.4f}, "
+            f"success {row['success_rate']:.2f} ({row['by_scenario']})")
+        if (row["success_rate"], rnd) > run.best:
+            run.best = (row["success_rate"], rnd)
+            _copy_checkpoint(path, run.out / "best_model.zip")
+            run.record["best"] = {"round": rnd, "success_rate": row["success_rate"]}
+    _copy_checkpoint(path, run.out / "final_model.zip")
+    data.meta = {"scenarios": s.scenarios, "observation": s.observation,
+                 "overrides": run.overrides, "adapter": run.adapter.to_dict(),
+                 "seed": s.seed, "imitation": im}
+    data.save(run.out / "demonstrations.npz")
+    run.record["rows"] = len(data)
+    run.record["final_evaluation"] = run.record["rounds"][-1]
+    (run.out / AGENT_FILE).write_text(json.dumps(run.meta(), indent=2))
+    run.venv.close()
+    from .plots import plot_learning_curve
+
+    plot_learning_curve(run.out / "evaluations.csv", run.out / "learning_curve.png",
+                        f"{s.algo} {s.observation} on {s.scenario}",
+                        xlabel="labelled decisions (demonstrations, then each round's)")
+    return run.record
+
+
+def _copy_checkpoint(src: Path, dst: Path) -> None:
+    shutil.copyfile(src, dst)
+    shutil.copyfile(src.with_name(f"{src.stem}.vecnormalize.pkl"),
+                    dst.with_name(f"{dst.stem}.vecnormalize.pkl"))

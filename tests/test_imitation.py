@@ -197,3 +197,47 @@ def test_labeller_reads_the_thrust_that_flew():
     base = d_hat_z(True, 0.0)
     assert abs(d_hat_z(True, 0.03) - base) < 0.1
     assert abs(d_hat_z(False, 0.03) - base) > 0.3
+
+
+def test_ppo_fine_tuning_starts_from_the_student(tmp_path):
+    """--init-from: PPO starts from the student's weights and frozen input statistics;
+    during the critic warm-up only the critic moves."""
+    import pickle
+
+    from agents.factory import algo_class
+    from agents.imitation import actor_parameters
+    from train.training import TrainSettings, train
+
+    student = tmp_path / "bc"
+    imitate(ImitationSettings(algo="bc", scenario="hover-terminal", demos=1, eval_episodes=1,
+                              out=str(student), progress=False, overrides={"time_limit": 3.0}))
+    meta = json.loads((student / "agent.json").read_text())
+    meta["config"]["hyperparameters"].update({"n_steps": 64, "batch_size": 32})
+    (student / "agent.json").write_text(json.dumps(meta))
+    src = algo_class("ppo").load(student / "final_model.zip", device="cpu")
+
+    def fine_tune(name: str, warmup: int):
+        out = tmp_path / name
+        train(TrainSettings(algo="ppo", scenario="hover-terminal", timesteps=128, envs=1,
+                            out=str(out), eval_freq=128, eval_episodes=1, progress=False,
+                            device="cpu", overrides={"camera": False, "time_limit": 1.0},
+                            init_from=str(student / "final_model.zip"),
+                            critic_warmup=warmup))
+        return out, algo_class("ppo").load(out / "final_model.zip", device="cpu")
+
+    def same(a, b) -> list[bool]:
+        return [np.array_equal(p.detach().numpy(), q.detach().numpy()) for p, q in zip(a, b)]
+
+    out, warm = fine_tune("warm", 10_000)
+    assert all(same(actor_parameters(src.policy), actor_parameters(warm.policy)))
+    assert not all(same(src.policy.value_net.parameters(), warm.policy.value_net.parameters()))
+    with open(student / "final_model.vecnormalize.pkl", "rb") as f:
+        before = pickle.load(f).obs_rms
+    with open(out / "final_model.vecnormalize.pkl", "rb") as f:
+        after = pickle.load(f).obs_rms
+    np.testing.assert_array_equal(before.mean, after.mean)
+    np.testing.assert_array_equal(before.var, after.var)
+    _, cold = fine_tune("cold", 0)
+    assert not all(same(actor_parameters(src.policy), actor_parameters(cold.policy)))
+    with pytest.raises(ValueError, match="not with --resume"):
+        TrainSettings(algo="sac", init_from=str(student / "final_model.zip")).check()

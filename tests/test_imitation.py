@@ -241,3 +241,21 @@ def test_ppo_fine_tuning_starts_from_the_student(tmp_path):
     assert not all(same(actor_parameters(src.policy), actor_parameters(cold.policy)))
     with pytest.raises(ValueError, match="not with --resume"):
         TrainSettings(algo="sac", init_from=str(student / "final_model.zip")).check()
+
+
+def test_tiny_vision_student_learns_from_images(tmp_path):
+    """The vision student's demonstrations carry the camera images, its checkpoint is a
+    CNN policy on image + own state that the harness scores with the camera on."""
+    out = tmp_path / "vision"
+    imitate(ImitationSettings(algo="bc", scenario="hover-terminal", observation="vision",
+                              demos=1, eval_episodes=1, out=str(out), progress=False,
+                              overrides={"time_limit": 1.0}))
+    demos = Demonstrations.load(out / "demonstrations.npz")
+    assert demos.images is not None and demos.images.shape[0] == len(demos)
+    assert demos.images.shape[1:] == (96, 96, 1) and demos.images.max() > 0
+    env = gym.make("AerialRecovery-v0", scenario="hover-terminal", observation="vision",
+                   time_limit=1.0)
+    pol = load_policy(out / "final_model.zip", env)
+    assert "image" in pol.model.observation_space.spaces
+    assert pol.model.observation_space["state"].shape == (_adapter_cfg("vision").feature_size,)
+    env.close()

@@ -91,6 +91,11 @@ class Mission:
         # filter's estimate has also grown too uncertain to land on
         lost_tag = not fix_fresh and (cfg.lost_std is None or est_std > cfg.lost_std
                                       or since_fix > cfg.lost_timeout)
+        if (cfg.reapproach_distance is not None and self.phase in ("track", "land", "climb")
+                and rel_xy > cfg.reapproach_distance):
+            self.phase = "approach"
+            self.offset = cfg.safe_height
+            self._steady = 0.0
         if self.phase == "takeoff":
             if p[2] >= start_p[2] + 0.8 * cfg.takeoff_height:
                 self.phase = "approach"

@@ -291,6 +291,12 @@ LABEL_ANCHOR = 0.2
 re-anchors the model on the child (:attr:`~baselines.mpc.MPCConfig.anchor_distance`)."""
 
 
+LABEL_REAPPROACH = 6.0
+"""Estimated distance (m) beyond which the labelling mode's state machine goes back to the
+approach (:attr:`~baselines.settings.PolicyConfig.reapproach_distance`): twice the
+distance at which it starts tracking."""
+
+
 def labeller(env: Any, controller: Any = "se3_drag", anchor: float = LABEL_ANCHOR,
              **overrides: Any) -> ReferencePolicy:
     """The reference in its labelling mode, for imitation (:mod:`agents.imitation`): the
@@ -306,8 +312,8 @@ def labeller(env: Any, controller: Any = "se3_drag", anchor: float = LABEL_ANCHO
 
     if not anchor >= 0.0:
         raise ValueError(f"labeller anchor must be a distance >= 0 m, got {anchor}")
-    policy = ReferencePolicy.from_env(env, controller, **{"follow_executed": True,
-                                                           **overrides})
+    policy = ReferencePolicy.from_env(env, controller, **{
+        "follow_executed": True, "reapproach_distance": LABEL_REAPPROACH, **overrides})
     policy.config = dataclasses.replace(
         policy.config, mpc=dataclasses.replace(policy.config.mpc, anchor_distance=anchor))
     return policy

@@ -202,6 +202,12 @@ class PolicyConfig:
     track_q: tuple[float, float, float] | None = None
     """The generator's position, velocity and acceleration weights from the tag's acquisition
     on (``track``, ``land``, ``climb``); None = Table 2's (``mpc.q``) throughout, the paper."""
+    reapproach_distance: float | None = None
+    """Estimated horizontal distance (m) beyond which a tracking, landing or climbing machine
+    goes back to ``approach`` (and the generator to Table 2's weights); None: never (the
+    reference itself never strays that far once tracking). The labelling mode sets it: a
+    student that overshoots the platform by tens of metres is in a state where the tracking
+    phase's light weights give poor advice."""
     follow_executed: bool = False
     """Take the thrust last executed from the observation's ``last_action`` (for the model's
     acceleration and the disturbance observer) instead of assuming the pipeline's own

@@ -74,3 +74,20 @@ def test_the_flare_eases_the_blind_sink_and_the_land_detector_follows_it():
     # supported, sinking at 0.06 m/s: slower than half the paper's 0.2, not than half 0.1
     assert not any(m.touchdown(0.05, 0.06, support) for _ in range(50))
     assert any(m.touchdown(0.05, 0.0, support) for _ in range(50))
+
+
+def test_the_labelling_mode_reapproaches_a_platform_left_far_behind():
+    """Tracking 10 m off the platform: the default machine keeps tracking; with
+    ``reapproach_distance`` (the labelling mode) it flies the approach again."""
+    for phase in ("track", "land", "climb"):
+        m = _tracking(PolicyConfig())
+        m.phase = phase
+        m.advance(P, P, 10.0, 2.5, 0.0, 0.1)
+        assert m.phase != "approach"
+        m = _tracking(PolicyConfig(reapproach_distance=6.0))
+        m.phase, m.offset = phase, 0.5
+        m.advance(P, P, 10.0, 2.5, 0.0, 0.1)
+        assert m.phase == "approach" and m.offset == m.cfg.safe_height
+    m = _tracking(PolicyConfig(reapproach_distance=6.0))
+    m.advance(P, P, 5.0, 2.5, 0.0, 0.1)
+    assert m.phase == "track"

@@ -12,6 +12,10 @@ an SB3 model, in training (as the :class:`AgentEnv` wrapper) and in evaluation (
   memory a policy needs to know how long the child has held steady over the platform, which
   is when the reference commands its landing) and, for a residual agent, the reference's own
   action;
+* optionally all of it in the child's **heading frame** (``heading_frame``: world vectors
+  turned by minus the child's yaw, the attitude as roll and pitch only), so that a policy
+  flying a circle, whose heading turns through every angle, meets the same situation at
+  every heading instead of having to learn the rotation itself;
 * **action**: the agent's ``[-1, 1]^4`` output, optionally low-pass filtered
   (``smoothing``: weight of the previous output), scaled per axis (``action_scale``) and
   added to a base action: the hover command, or the reference pipeline's ``ctbr`` command for a
@@ -43,6 +47,8 @@ from baselines.tracker import PlatformTracker
 ESTIMATE_SCALE = 5.0
 """Scale (m, m/s) of the platform-estimate features."""
 ESTIMATE_BOUND = 10.0
+WORLD_VECTORS = ("position", "velocity", "mother_relative_position", "mother_velocity")
+"""The state's fields that are 3-vectors in the world frame (turned by ``heading_frame``)."""
 
 
 @dataclass(frozen=True)
@@ -61,6 +67,8 @@ class AdapterConfig:
     """The reference pipeline's tracking controller, for a residual agent."""
     action_scale: tuple[float, float, float, float] = (0.3, 0.5, 0.5, 0.3)
     """Agent output +-1 moves the action by this much (thrust, roll, pitch, yaw rates)."""
+    heading_frame: bool = False
+    """Turn the world-frame vectors (and the attitude) into the child's heading frame."""
     history: int = 0
     """Past samples of the platform estimate appended (needs ``platform_estimate``)."""
     history_stride: int = 25
@@ -172,20 +180,27 @@ class Adapter:
         o = self.layout.decode(state)
         self.tracker.step(o, self.t)
         self.t += self.dt
+        turn = self._heading(o["rotation"]) if self.config.heading_frame else None
         parts = [state[s] for s in self._slices]
+        if turn is not None:
+            for i, name in enumerate(self.config.fields):
+                if name in WORLD_VECTORS:
+                    parts[i] = turn @ parts[i]
+                elif name == "rotation":
+                    parts[i] = (turn @ parts[i].reshape(3, 3)).reshape(-1)
         if self.config.platform_estimate:
             kf = self.tracker.kf
             if kf.initialised:
                 rel = np.concatenate([kf.position - o["position"], kf.velocity - o["velocity"]])
                 rel = np.clip(rel / ESTIMATE_SCALE, -ESTIMATE_BOUND, ESTIMATE_BOUND)
-                parts += [rel, [1.0]]
             else:
                 rel = np.zeros(6)
-                parts += [rel, [0.0]]
+            parts += [self._turned(rel, turn), [1.0 if kf.initialised else 0.0]]
             if self.config.history:
+                # kept in the world frame, turned into the heading frame of now
                 n = len(self._past)
                 lags = self.config.history_stride * np.arange(1, self.config.history + 1)
-                parts.append(self._past[(self._k - lags) % n].reshape(-1))
+                parts.append(self._turned(self._past[(self._k - lags) % n], turn).reshape(-1))
                 self._past[self._k % n] = rel
                 self._k += 1
         if self.reference is not None:
@@ -197,6 +212,21 @@ class Adapter:
         if self.vision:
             return {"state": feats, "image": obs["image"]}
         return feats
+
+    @staticmethod
+    def _heading(rotation: NDArray) -> NDArray[np.float64]:
+        """The world-to-heading rotation (minus the yaw of ``rotation``, R_WB row-major)."""
+        r = np.asarray(rotation, dtype=np.float64).reshape(3, 3)
+        yaw = np.arctan2(r[1, 0], r[0, 0])
+        c, s = np.cos(yaw), np.sin(yaw)
+        return np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+
+    @staticmethod
+    def _turned(rows: NDArray, turn: NDArray | None) -> NDArray:
+        """Rows of [position, velocity] 6-vectors (or one) turned by ``turn``."""
+        if turn is None:
+            return rows
+        return (rows.reshape(-1, 2, 3) @ turn.T).reshape(rows.shape)
 
     def action(self, agent_action: Any, decide: bool = True) -> NDArray[np.float32]:
         """The environment action: ``decide`` takes a new agent output, else the held one."""

@@ -259,3 +259,32 @@ def test_tiny_vision_student_learns_from_images(tmp_path):
     assert "image" in pol.model.observation_space.spaces
     assert pol.model.observation_space["state"].shape == (_adapter_cfg("vision").feature_size,)
     env.close()
+
+
+def test_heading_frame_features_do_not_depend_on_the_heading():
+    """The same flight turned about the vertical by any yaw gives the same heading-frame
+    features (and different world-frame ones)."""
+    from aerial_recovery_env.rotations import euler_to_rot
+
+    env = gym.make("AerialRecovery-v0", scenario="hover-terminal", observation="state", **FAST)
+    fields = ("position", "velocity", "rotation", "body_rate")
+    rng = np.random.default_rng(2)
+    base = np.zeros(env.observation_space.shape, np.float64)
+    r0 = euler_to_rot(0.2, -0.1, 0.4)
+    v0, p0 = rng.normal(size=3), rng.normal(size=3)
+
+    def features(yaw: float, heading: bool) -> np.ndarray:
+        rz = euler_to_rot(0.0, 0.0, yaw)
+        obs = base.copy()
+        obs[STATE_LAYOUT.slices["position"]] = rz @ p0
+        obs[STATE_LAYOUT.slices["velocity"]] = rz @ v0
+        obs[STATE_LAYOUT.slices["rotation"]] = (rz @ r0).reshape(-1)
+        obs[STATE_LAYOUT.slices["body_rate"]] = [0.1, 0.2, 0.3]
+        ad = Adapter(AdapterConfig(fields=fields, platform_estimate=False,
+                                   heading_frame=heading), env)
+        return ad.observe(obs.astype(np.float32))
+
+    for yaw in (0.7, -2.0, 3.0):
+        np.testing.assert_allclose(features(yaw, True), features(0.0, True), atol=1e-5)
+        assert not np.allclose(features(yaw, False), features(0.0, False), atol=1e-3)
+    env.close()

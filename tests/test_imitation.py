@@ -288,3 +288,21 @@ def test_heading_frame_features_do_not_depend_on_the_heading():
         np.testing.assert_allclose(features(yaw, True), features(0.0, True), atol=1e-5)
         assert not np.allclose(features(yaw, False), features(0.0, False), atol=1e-3)
     env.close()
+
+
+@pytest.mark.parametrize("name,scenario", [("dagger-hover", "hover")])
+def test_shipped_students_load_and_fly(name, scenario):
+    from pathlib import Path
+
+    folder = Path(__file__).parent.parent / "agents" / "trained" / name
+    meta = json.loads((folder / "agent.json").read_text())
+    assert meta["settings"]["algo"] in ("bc", "dagger") and meta["record"]["wall_time_s"] > 0
+    assert [r["stage"] for r in meta["record"]["rounds"]] == list(
+        range(meta["record"]["imitation"]["rounds"] + 1))
+    provenance = json.loads((folder / "demonstrations.json").read_text())
+    assert provenance["rows"] == meta["record"]["rows"]
+    env = gym.make("AerialRecovery-v0", scenario=scenario, observation="state", camera=False,
+                   time_limit=3.0)
+    res = run_episode(env, load_policy(folder / "best_model.zip", env), 2000)
+    assert res.outcome == "timeout" and res.time_s == pytest.approx(3.0)
+    env.close()

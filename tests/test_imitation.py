@@ -290,7 +290,8 @@ def test_heading_frame_features_do_not_depend_on_the_heading():
     env.close()
 
 
-@pytest.mark.parametrize("name,scenario", [("dagger-hover", "hover")])
+@pytest.mark.parametrize("name,scenario", [("dagger-hover", "hover"),
+                                           ("dagger-circling", "circling")])
 def test_shipped_students_load_and_fly(name, scenario):
     from pathlib import Path
 

@@ -290,9 +290,10 @@ def test_heading_frame_features_do_not_depend_on_the_heading():
     env.close()
 
 
-@pytest.mark.parametrize("name,scenario", [("dagger-hover", "hover"),
-                                           ("dagger-circling", "circling")])
-def test_shipped_students_load_and_fly(name, scenario):
+@pytest.mark.parametrize("name,scenario,observation", [
+    ("dagger-hover", "hover", "state"), ("dagger-circling", "circling", "state"),
+    ("dagger-vision-hover-terminal", "hover-terminal", "vision")])
+def test_shipped_students_load_and_fly(name, scenario, observation):
     from pathlib import Path
 
     folder = Path(__file__).parent.parent / "agents" / "trained" / name
@@ -302,8 +303,8 @@ def test_shipped_students_load_and_fly(name, scenario):
         range(meta["record"]["imitation"]["rounds"] + 1))
     provenance = json.loads((folder / "demonstrations.json").read_text())
     assert provenance["rows"] == meta["record"]["rows"]
-    env = gym.make("AerialRecovery-v0", scenario=scenario, observation="state", camera=False,
-                   time_limit=3.0)
+    env = gym.make("AerialRecovery-v0", scenario=scenario, observation=observation,
+                   time_limit=3.0, **({"camera": False} if observation == "state" else {}))
     res = run_episode(env, load_policy(folder / "best_model.zip", env), 2000)
     assert res.outcome == "timeout" and res.time_s == pytest.approx(3.0)
     env.close()

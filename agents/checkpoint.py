@@ -53,6 +53,18 @@ def stats_path(path: Path) -> Path | None:
     return None
 
 
+def versions() -> dict[str, str]:
+    """The library versions a training run records in its ``agent.json``."""
+    import platform
+
+    import stable_baselines3
+    import torch
+
+    return {"python": platform.python_version(),
+            "stable_baselines3": stable_baselines3.__version__,
+            "torch": torch.__version__, "numpy": np.__version__}
+
+
 def read_agent_file(path: Path) -> dict[str, Any] | None:
     """``agent.json`` beside checkpoint ``path`` or one folder up; None if there is none."""
     for p in (path.parent / AGENT_FILE, path.parent.parent / AGENT_FILE):

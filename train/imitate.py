@@ -38,7 +38,7 @@ import numpy as np
 
 from aerial_recovery_env import SCENARIOS, make_scenario
 from agents.adapter import AdapterConfig
-from agents.checkpoint import AGENT_FILE
+from agents.checkpoint import AGENT_FILE, versions
 from agents.factory import CONFIG_DIR, imitation_settings, load_config, make_model
 
 from .evaluate import PolicySpec, evaluate
@@ -165,16 +165,10 @@ class _Run:
         (self.out / AGENT_FILE).write_text(json.dumps(self.meta(), indent=2))
 
     def meta(self) -> dict[str, Any]:
-        import stable_baselines3
-        import torch
-
         self.record["wall_time_s"] = time.perf_counter() - self.t0
         return {"config": self.cfg, "adapter": self.adapter.to_dict(),
                 "settings": {**asdict(self.s), "residual": False}, "command": sys.argv,
-                "record": self.record,
-                "versions": {"python": sys.version.split()[0],
-                             "stable_baselines3": stable_baselines3.__version__,
-                             "torch": torch.__version__, "numpy": np.__version__}}
+                "record": self.record, "versions": versions()}
 
     def evaluate(self, path: Path, rnd: int, rows: int, beta: float, loss: float,
                  collected: dict[str, float]) -> dict[str, Any]:

@@ -26,7 +26,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-import platform
 import sys
 import time
 from dataclasses import asdict, dataclass, field
@@ -39,7 +38,7 @@ import numpy as np
 import aerial_recovery_env  # noqa: F401  (registers the environment)
 from aerial_recovery_env import SCENARIOS, make_scenario
 from agents.adapter import Adapter, AdapterConfig
-from agents.checkpoint import AGENT_FILE, SB3Policy, read_agent_file, stats_path
+from agents.checkpoint import AGENT_FILE, SB3Policy, read_agent_file, stats_path, versions
 from agents.factory import (
     adapter_config,
     algo_class,
@@ -238,18 +237,12 @@ class _Trainer:
 
     # ---------------------------------------------------------------------------------
     def meta(self) -> dict[str, Any]:
-        import stable_baselines3
-        import torch
-
         self.record["wall_time_s"] = self._wall0 + time.perf_counter() - self._t0
         self.record["timesteps"] = int(self.model.num_timesteps)
         self.record["stage"] = self.stage
         return {"config": self.cfg, "adapter": self.adapter.to_dict(),
                 "settings": asdict(self.s), "command": sys.argv,
-                "record": self.record,
-                "versions": {"python": platform.python_version(),
-                             "stable_baselines3": stable_baselines3.__version__,
-                             "torch": torch.__version__, "numpy": np.__version__}}
+                "record": self.record, "versions": versions()}
 
     def save(self, path: Path, replay: bool = False) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)

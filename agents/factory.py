@@ -19,6 +19,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from baselines.mission import PHASES
+
 from .adapter import AdapterConfig
 
 CONFIG_FORMAT = "aerial-recovery-agent"
@@ -40,11 +42,12 @@ _KEYS = {"format", "version", "algo", "observation", "adapter", "residual_adapte
          "train_overrides", "normalize", "policy", "hyperparameters", "imitation"}
 IMITATION_DEFAULTS: dict[str, Any] = {
     "demos": 40, "rounds": 4, "round_episodes": 20, "beta": 0.5, "beta_decay": 0.5,
-    "epochs": 30, "round_epochs": 10, "batch_size": 256, "learning_rate": 1e-3}
+    "epochs": 30, "round_epochs": 10, "batch_size": 256, "learning_rate": 1e-3,
+    "phase_weights": {}}
 """The ``imitation`` section's settings (:mod:`train.imitate`): demonstration episodes,
 DAgger rounds and episodes per round, the expert's share of the decisions in the first
 round and its decay per round, BC epochs on the demonstrations and per round, batch size
-and learning rate."""
+and learning rate, and the loss's weight per reference phase (``{"land": 4}``; others 1)."""
 
 
 def default_config_path(algo: str, observation: str) -> Path:
@@ -112,6 +115,17 @@ def imitation_settings(cfg: dict[str, Any], where: str = "agent config") -> dict
     if not 0.0 < float(out["learning_rate"]) <= 1.0:
         raise ValueError(f"{where}: imitation.learning_rate must lie in (0, 1], "
                          f"got {out['learning_rate']!r}")
+    weights = out["phase_weights"]
+    if not isinstance(weights, dict):
+        raise ValueError(f"{where}: imitation.phase_weights must map phases to weights, "
+                         f"got {weights!r}")
+    for name, weight in weights.items():
+        if name not in PHASES[:-1]:
+            raise ValueError(f"{where}: imitation.phase_weights: unknown phase {name!r}; "
+                             f"allowed: {', '.join(PHASES[:-1])}")
+        if not isinstance(weight, (int, float)) or not 0.0 < weight <= 1000.0:
+            raise ValueError(f"{where}: imitation.phase_weights.{name} must lie in "
+                             f"(0, 1000], got {weight!r}")
     return out
 
 

@@ -37,6 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 import aerial_recovery_env  # noqa: F401  (registers the environment)
+from baselines.mission import PHASES
 from baselines.reference import labeller
 
 from .adapter import Adapter, AdapterConfig
@@ -57,6 +58,13 @@ class Demonstrations:
     meta: dict[str, Any] = field(default_factory=dict)
     images: NDArray[np.uint8] | None = None
     """The camera images (rows, H, W, C) of a ``vision`` student; None for ``state``."""
+    phase: NDArray[np.int8] | None = None
+    """The reference's mission phase at each row: an index into
+    :data:`baselines.mission.PHASES` (-1: unknown, a set saved before phases were kept)."""
+
+    def __post_init__(self) -> None:
+        if self.phase is None:
+            self.phase = np.full(len(self.labels), -1, np.int8)
 
     def __len__(self) -> int:
         return len(self.labels)
@@ -74,6 +82,7 @@ class Demonstrations:
             self.images = np.concatenate([self.images, other.images])
         self.obs = np.concatenate([self.obs, other.obs])
         self.labels = np.concatenate([self.labels, other.labels])
+        self.phase = np.concatenate([self.phase, other.phase])
         self.episode = np.concatenate([self.episode, other.episode + len(self.episodes)])
         self.episodes += other.episodes
 
@@ -83,7 +92,7 @@ class Demonstrations:
         path.parent.mkdir(parents=True, exist_ok=True)
         extra = {} if self.images is None else {"images": self.images}
         np.savez_compressed(path, obs=self.obs, labels=self.labels, episode=self.episode,
-                            **extra)
+                            phase=self.phase, **extra)
         path.with_suffix(".json").write_text(json.dumps(
             {"format": DEMO_FORMAT, "rows": len(self), "meta": self.meta,
              "episodes": self.episodes}, indent=1))
@@ -97,7 +106,8 @@ class Demonstrations:
             arrays = np.load(path)
             d = Demonstrations(arrays["obs"], arrays["labels"], arrays["episode"],
                                head["episodes"], head["meta"],
-                               arrays["images"] if "images" in arrays.files else None)
+                               arrays["images"] if "images" in arrays.files else None,
+                               arrays["phase"] if "phase" in arrays.files else None)
         except (OSError, KeyError, ValueError, TypeError) as e:
             raise ValueError(f"{path}: not a demonstration set ({type(e).__name__}: {e})"
                              ) from None
@@ -113,10 +123,11 @@ def label_of(adapter: Adapter, command: NDArray) -> NDArray[np.float64]:
 
 def rollout(env: gym.Env, adapter: Adapter, expert: Any, seed: int, beta: float = 1.0,
             student: Any = None, rng: np.random.Generator | None = None
-            ) -> tuple[list, list, dict[str, Any]]:
-    """One episode (see the module's description); returns the features and labels of every
-    decision and the episode's record. ``student``: an :class:`~agents.checkpoint.SB3Policy`
-    whose model acts on the adapter's features (None: the expert flies throughout)."""
+            ) -> tuple[list, list, list[int], dict[str, Any]]:
+    """One episode (see the module's description); returns the features, labels and
+    reference phases (indices into ``PHASES``) of every decision and the episode's record.
+    ``student``: an :class:`~agents.checkpoint.SB3Policy` whose model acts on the adapter's
+    features (None: the expert flies throughout)."""
     if adapter.config.residual:
         raise ValueError("imitation trains a stand-alone student, not a residual agent")
     if student is not None and rng is None:
@@ -124,7 +135,7 @@ def rollout(env: gym.Env, adapter: Adapter, expert: Any, seed: int, beta: float 
     obs, _ = env.reset(seed=seed)
     adapter.reset()
     expert.reset()
-    feats_out, labels_out = [], []
+    feats_out, labels_out, phases_out = [], [], []
     repeat = adapter.config.action_repeat
     k, expert_flies, info = 0, True, {}
     while True:
@@ -132,9 +143,11 @@ def rollout(env: gym.Env, adapter: Adapter, expert: Any, seed: int, beta: float 
         command = expert.predict(obs, episode_start=[k == 0])[0]
         if k % repeat == 0:
             label = label_of(adapter, command)
-            if expert.diagnostics().phase != "landed":
+            phase = expert.diagnostics().phase
+            if phase != "landed":
                 feats_out.append(feats)
                 labels_out.append(label)
+                phases_out.append(PHASES.index(phase))
             expert_flies = student is None or rng.random() < beta
             if expert_flies:
                 adapter.held = label
@@ -151,7 +164,7 @@ def rollout(env: gym.Env, adapter: Adapter, expert: Any, seed: int, beta: float 
     record = {"seed": int(seed), "beta": float(beta), "steps": k, "rows": len(labels_out),
               "outcome": str(info.get("outcome", "timeout")),
               "success": bool(info.get("is_success", False))}
-    return feats_out, labels_out, record
+    return feats_out, labels_out, phases_out, record
 
 
 @dataclass(frozen=True)
@@ -169,7 +182,7 @@ class CollectJob:
     rng_seed: int = 0
 
 
-def _collect(job: CollectJob) -> tuple[list, list, list[dict]]:
+def _collect(job: CollectJob) -> tuple[list, list, list, list[dict]]:
     from .checkpoint import load_policy
 
     try:
@@ -185,14 +198,15 @@ def _collect(job: CollectJob) -> tuple[list, list, list[dict]]:
         adapter = student.adapter if student is not None else Adapter(
             AdapterConfig.from_dict(job.adapter), env)
         expert = labeller(env)
-        obs, labels, records = [], [], []
+        obs, labels, phases, records = [], [], [], []
         for i, seed in enumerate(job.seeds):
             rng = np.random.default_rng([job.rng_seed, seed])
-            f, lab, rec = rollout(env, adapter, expert, seed, job.beta, student, rng)
+            f, lab, ph, rec = rollout(env, adapter, expert, seed, job.beta, student, rng)
             obs += f
             labels += lab
+            phases += ph
             records.append({**rec, "scenario": job.scenario, "index": i})
-        return obs, labels, records
+        return obs, labels, phases, records
     finally:
         env.close()
 
@@ -206,7 +220,7 @@ def collect(jobs_list: list[CollectJob], processes: int = 1) -> Demonstrations:
     else:
         parts = [_collect(j) for j in jobs_list]
     out: Demonstrations | None = None
-    for obs, labels, records in parts:
+    for obs, labels, phases, records in parts:
         if not obs:
             continue
         images = None
@@ -215,7 +229,8 @@ def collect(jobs_list: list[CollectJob], processes: int = 1) -> Demonstrations:
             obs = [o["state"] for o in obs]
         arr = np.asarray(obs, np.float32)
         ep = np.repeat(np.arange(len(records)), [r["rows"] for r in records])
-        part = Demonstrations(arr, np.asarray(labels, np.float32), ep, records, images=images)
+        part = Demonstrations(arr, np.asarray(labels, np.float32), ep, records, images=images,
+                              phase=np.asarray(phases, np.int8))
         if out is None:
             out = Demonstrations.empty(arr.shape[1],
                                        None if images is None else images.shape[1:])
@@ -234,11 +249,13 @@ def actor_parameters(policy: Any) -> list[Any]:
 
 def fit(policy: Any, obs_mean: NDArray, obs_std: NDArray, data: Demonstrations, epochs: int,
         batch_size: int = 256, learning_rate: float = 1e-3, seed: int = 0,
-        clip: float = 10.0) -> list[float]:
+        clip: float = 10.0, phase_weights: dict[str, float] | None = None) -> list[float]:
     """Regress ``policy``'s (an SB3 ``ActorCriticPolicy``) action mean on the labels by mean
     squared error on observations normalised with ``obs_mean`` / ``obs_std``, each action
     axis's error in units of its labels' standard deviation (the yaw command varies a tenth
-    as much as the thrust); returns each epoch's mean loss."""
+    as much as the thrust); returns each epoch's mean loss. ``phase_weights``: a weight per
+    reference phase (``PHASES``; unnamed phases weigh 1), the rows' weights scaled to a
+    mean of 1, so that the few seconds of a landing count as much as the long approach."""
     import torch
 
     gen = torch.Generator().manual_seed(seed)
@@ -249,6 +266,10 @@ def fit(policy: Any, obs_mean: NDArray, obs_std: NDArray, data: Demonstrations, 
            else torch.as_tensor(np.ascontiguousarray(np.moveaxis(data.images, -1, 1))))
     y = torch.as_tensor(data.labels, dtype=torch.float32)
     w = 1.0 / (y.std(dim=0) + 1e-3) ** 2
+    rw = np.ones(len(data), np.float32)
+    for name, weight in (phase_weights or {}).items():
+        rw[data.phase == PHASES.index(name)] = weight
+    rw_t = torch.as_tensor(rw / rw.mean())[:, None]
     opt = torch.optim.Adam(actor_parameters(policy), lr=learning_rate)
     policy.set_training_mode(True)
     losses = []
@@ -259,7 +280,7 @@ def fit(policy: Any, obs_mean: NDArray, obs_std: NDArray, data: Demonstrations, 
             idx = order[i:i + batch_size]
             batch = x[idx] if img is None else {"state": x[idx], "image": img[idx].float()}
             mean = policy.get_distribution(batch).distribution.mean
-            loss = torch.mean(w * (mean - y[idx]) ** 2)
+            loss = torch.mean(rw_t[idx] * w * (mean - y[idx]) ** 2)
             opt.zero_grad()
             loss.backward()
             opt.step()

@@ -16,6 +16,7 @@ from agents.adapter import Adapter, AdapterConfig  # noqa: E402
 from agents.checkpoint import load_policy  # noqa: E402
 from agents.factory import CONFIG_DIR, imitation_settings, load_config  # noqa: E402
 from agents.imitation import Demonstrations, label_of, rollout  # noqa: E402
+from baselines.mission import PHASES  # noqa: E402
 from baselines.reference import labeller  # noqa: E402
 from train.cli import main  # noqa: E402
 from train.evaluate import PolicySpec, evaluate, run_episode  # noqa: E402
@@ -39,14 +40,15 @@ def test_recorder_replays_the_reference_exactly():
     end_alone = env.unwrapped.truth().position.copy()
     adapter = Adapter(_adapter_cfg("state"), env)
     expert = labeller(env)
-    feats, labels, rec = rollout(env, adapter, expert, 7)
+    feats, labels, phases, rec = rollout(env, adapter, expert, 7)
     end = env.unwrapped.truth().position.copy()
     assert rec["outcome"] == alone.outcome and rec["success"] == alone.success
     assert rec["steps"] / env.unwrapped.scenario.control_hz == pytest.approx(alone.time_s)
     np.testing.assert_array_equal(end, end_alone)
     # a row per decision until the land detector fires
     decisions = -(-rec["steps"] // adapter.config.action_repeat)
-    assert len(feats) == len(labels) == rec["rows"]
+    assert len(feats) == len(labels) == len(phases) == rec["rows"]
+    assert PHASES.index("land") in phases and min(phases) >= 0
     assert decisions - 100 < rec["rows"] <= decisions
     # a label is the agent output that gives the reference's command back
     obs, _ = env.reset(seed=7)
@@ -115,9 +117,11 @@ def test_history_features_are_past_estimates():
 def test_demonstrations_round_trip_and_bad_files(tmp_path):
     d = Demonstrations(np.arange(12, dtype=np.float32).reshape(3, 4),
                        np.zeros((3, 4), np.float32), np.array([0, 0, 1]),
-                       [{"seed": 1}, {"seed": 2}], {"scenario": "hover"})
+                       [{"seed": 1}, {"seed": 2}], {"scenario": "hover"},
+                       phase=np.array([1, 2, 3], np.int8))
     d2 = Demonstrations.load(d.save(tmp_path / "demo"))
     np.testing.assert_array_equal(d2.obs, d.obs)
+    np.testing.assert_array_equal(d2.phase, d.phase)
     assert d2.episodes == d.episodes and d2.meta == d.meta
     d2.extend(d)
     assert len(d2) == 6 and list(d2.episode) == [0, 0, 1, 2, 2, 3]
@@ -127,11 +131,42 @@ def test_demonstrations_round_trip_and_bad_files(tmp_path):
         Demonstrations.load(tmp_path / "bad.npz")
 
 
+def test_phase_weights_steer_the_fit():
+    """Rows of a heavily weighted phase pull the regression onto their labels: the same
+    input labelled -0.5 in ``track`` and +0.5 in ``land``."""
+    import torch
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    from agents.imitation import fit
+
+    torch.manual_seed(0)
+    space = gym.spaces.Box(-1.0, 1.0, (3,))
+    n = 64
+    data = Demonstrations(np.ones((n, 3), np.float32),
+                          np.where(np.arange(n)[:, None] % 2 == 0, -0.5, 0.5
+                                   ).astype(np.float32).repeat(4, axis=1),
+                          np.zeros(n, np.int64), [{"seed": 0}],
+                          phase=np.where(np.arange(n) % 2 == 0, PHASES.index("track"),
+                                         PHASES.index("land")).astype(np.int8))
+    out = {}
+    for weights in ({}, {"land": 9.0}):
+        policy = ActorCriticPolicy(space, gym.spaces.Box(-1.0, 1.0, (4,)), lambda _: 1e-3)
+        fit(policy, np.zeros(3), np.ones(3), data, epochs=150, batch_size=64,
+            learning_rate=1e-2, phase_weights=weights)
+        with torch.no_grad():
+            out[len(weights)] = policy.get_distribution(
+                torch.ones(1, 3)).distribution.mean.numpy()[0]
+    np.testing.assert_allclose(out[0], 0.0, atol=0.05)  # the plain mean of the labels
+    np.testing.assert_allclose(out[1], 0.4, atol=0.05)  # (9 * 0.5 - 0.5) / 10
+
+
 def test_imitation_settings_are_checked():
     cfg = load_config(CONFIG_DIR / "imitation-state.json")
     assert imitation_settings(cfg)["rounds"] >= 1
     for key, value, msg in (("rounds", -1, "rounds"), ("beta", 1.5, "beta"),
-                            ("warp", 1, "unknown imitation setting")):
+                            ("warp", 1, "unknown imitation setting"),
+                            ("phase_weights", {"lnd": 2}, "unknown phase 'lnd'"),
+                            ("phase_weights", {"land": 0}, r"land must lie in \(0, 1000\]")):
         bad = json.loads(json.dumps(cfg))
         bad["imitation"][key] = value
         with pytest.raises(ValueError, match=msg):

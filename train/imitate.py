@@ -40,6 +40,7 @@ from aerial_recovery_env import SCENARIOS, make_scenario
 from agents.adapter import AdapterConfig
 from agents.checkpoint import AGENT_FILE, versions
 from agents.factory import CONFIG_DIR, imitation_settings, load_config, make_model
+from baselines.mission import PHASES
 
 from .evaluate import PolicySpec, evaluate
 from .training import EVAL_SEED
@@ -216,7 +217,8 @@ def imitate(s: ImitationSettings, log: Any = None) -> dict[str, Any]:
     (run.out / "evaluations.csv").unlink(missing_ok=True)
     data = collect(run.jobs_for(im["demos"], 1.0, None, 0), s.jobs)
     say(f"demonstrations: {im['demos']} episodes, {len(data)} rows, reference success "
-        f"{np.mean([e['success'] for e in data.episodes]):.2f}")
+        f"{np.mean([e['success'] for e in data.episodes]):.2f}; rows by phase: "
+        + ", ".join(f"{p} {int(np.sum(data.phase == i))}" for i, p in enumerate(PHASES[:-1])))
     mean = data.obs.mean(axis=0).astype(np.float64)
     std = data.obs.std(axis=0).astype(np.float64) + 1e-3
     # the student's normalisation is fixed from the demonstrations (and saved with it)
@@ -235,7 +237,7 @@ def imitate(s: ImitationSettings, log: Any = None) -> dict[str, Any]:
         losses = fit(run.model.policy, mean, std, data,
                      im["epochs"] if rnd == 0 else im["round_epochs"], im["batch_size"],
                      im["learning_rate"], seed=1000 * s.seed + rnd,
-                     clip=float(run.venv.clip_obs))
+                     clip=float(run.venv.clip_obs), phase_weights=im["phase_weights"])
         path = run.out / "checkpoints" / f"round_{rnd}.zip"
         run.save(path)
         row = run.evaluate(path, rnd, len(data), beta, losses[-1] if losses else math.nan,

@@ -59,16 +59,20 @@ def default_config_path(algo: str, observation: str) -> Path:
     return CONFIG_DIR / f"{algo}-{observation}.json"
 
 
-def load_config(path: str | Path) -> dict[str, Any]:
-    """Read and check an agent configuration file."""
+def read_json(path: str | Path, what: str) -> Any:
+    """The JSON document at ``path``; a clear ValueError naming ``what`` it should be."""
     path = Path(path)
     try:
-        cfg = json.loads(path.read_text())
+        return json.loads(path.read_text())
     except OSError as e:
-        raise ValueError(f"cannot read agent config {path}: {e}") from None
+        raise ValueError(f"cannot read {what} {path}: {e}") from None
     except json.JSONDecodeError as e:
-        raise ValueError(f"agent config {path} is not valid JSON: {e}") from None
-    return check_config(cfg, str(path))
+        raise ValueError(f"{what} {path} is not valid JSON: {e}") from None
+
+
+def load_config(path: str | Path) -> dict[str, Any]:
+    """Read and check an agent configuration file."""
+    return check_config(read_json(path, "agent config"), str(path))
 
 
 def check_config(cfg: Any, where: str = "agent config") -> dict[str, Any]:

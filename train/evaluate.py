@@ -2,8 +2,8 @@
 
 Episode ``k`` of a run with ``seed=S`` is reset with seed ``S + k``, so two policies scored
 with the same seed meet the same episodes (the same mother motion, sensor noise and start).
-Episodes are independent, so ``jobs > 1`` runs them in worker processes with identical
-per-episode results.
+Episodes are independent, so ``jobs > 1`` runs them in worker processes, and a Ray backend
+(:mod:`train.backend`) as tasks on a cluster, with identical per-episode results.
 
 Metrics of an episode: ``outcome``, ``success``, ``first_attempt`` (the reference policy
 counts its landing attempts; for a policy without that notion a success counts as a first
@@ -17,8 +17,8 @@ from __future__ import annotations
 import csv
 import json
 import math
-import multiprocessing as mp
 from collections.abc import Callable
+from contextlib import nullcontext
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -31,6 +31,7 @@ from aerial_recovery_env.policy import DiagnosablePolicy, Policy, PolicyDiagnost
 from baselines.control import CONTROLLERS
 from baselines.reference import PRESETS, PolicyConfig, ReferencePolicy
 
+from .backend import Backend
 from .report import breakdown, episode_cause
 
 SATURATION_GRACE_S = 5.0
@@ -273,12 +274,18 @@ def _worker(args: tuple) -> list[dict]:
 def evaluate(spec: PolicySpec, scenario: str, observation: str = "state", episodes: int = 10,
              seed: int = 0, overrides: dict[str, Any] | None = None, jobs: int = 1,
              progress: Callable[[int], None] | None = None, trace: Trace | None = None,
-             trace_episode: int = 0) -> list[EpisodeResult]:
-    """Run ``episodes`` episodes (seeds ``seed .. seed + episodes - 1``). With ``trace`` (and
-    ``jobs == 1``) episode ``trace_episode`` is recorded into it."""
+             trace_episode: int = 0, backend: Backend | None = None,
+             batch: int | None = None) -> list[EpisodeResult]:
+    """Run ``episodes`` episodes (seeds ``seed .. seed + episodes - 1``), in this process
+    (``jobs == 1``), in ``jobs`` worker processes or as Ray tasks (``backend``, an entered
+    :class:`~train.backend.Backend`; it replaces ``jobs``), ``batch`` seeds per task (default:
+    1 locally; on Ray enough for about two tasks per worker, at most 10). The results are the
+    same on every backend. With ``trace`` (in this process) episode ``trace_episode`` is
+    recorded into it."""
     overrides = overrides or {}
     seeds = [seed + k for k in range(episodes)]
-    if jobs <= 1:
+    b = backend or Backend("local", jobs)
+    if b.name == "local" and b.jobs <= 1:
         env = make_env(scenario, observation, overrides)
         policy = make_policy(spec, env)
         results = []
@@ -288,16 +295,22 @@ def evaluate(spec: PolicySpec, scenario: str, observation: str = "state", episod
                 progress(1)
         env.close()
         return results
-    chunks = [[s] for s in seeds]
-    ctx = mp.get_context("spawn")
-    results_d: list[dict] = []
-    with ctx.Pool(jobs) as pool:
-        for part in pool.imap(_worker, [(spec, scenario, observation, overrides, c)
-                                        for c in chunks]):
-            results_d.extend(part)
-            if progress:
-                progress(len(part))
-    return [EpisodeResult(**d) for d in results_d]
+    with nullcontext(b) if backend is not None else b:
+        if batch is None:
+            batch = 1 if b.name == "local" else min(10, -(-episodes // (2 * b.workers)))
+        if batch < 1:
+            raise ValueError(f"batch must be >= 1, got {batch}")
+        chunks = [seeds[i:i + batch] for i in range(0, episodes, batch)]
+        parts = b.map(_worker, [(spec, scenario, observation, overrides, c) for c in chunks],
+                      progress=(lambda part: progress(len(part))) if progress else None,
+                      describe=_describe)
+    return [EpisodeResult(**d) for part in parts for d in part]
+
+
+def _describe(args: tuple) -> str:
+    spec, scenario, _, _, seeds = args
+    what = f"seed {seeds[0]}" if len(seeds) == 1 else f"seeds {seeds[0]}-{seeds[-1]}"
+    return f"{spec.label} on {scenario}, {what}"
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:

@@ -16,6 +16,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from .names import did_you_mean
+
 GRAVITY = 9.81
 """Gravitational acceleration (m/s^2)."""
 
@@ -383,13 +385,15 @@ def make_scenario(name: str | Scenario = "hover", **overrides: Any) -> Scenario:
         base = name
     else:
         if name not in SCENARIOS:
-            raise ValueError(f"unknown scenario {name!r}; choose one of {', '.join(SCENARIOS)}")
+            raise ValueError(f"unknown scenario {name!r}{did_you_mean(name, SCENARIOS) or '.'}"
+                             f" Choose one of {', '.join(SCENARIOS)}")
         base = SCENARIOS[name]
     fields = {f.name: f for f in dataclasses.fields(Scenario)}
     unknown = sorted(set(overrides) - set(fields) - {"name"})
     if unknown:
-        raise ValueError(f"unknown scenario setting(s) {', '.join(unknown)}; allowed: "
-                         f"{', '.join(n for n in fields if n != 'name')}")
+        raise ValueError(f"unknown scenario setting(s) {', '.join(unknown)}"
+                         f"{''.join(did_you_mean(u, fields) for u in unknown)} (aerial-recovery"
+                         f" scenarios --settings lists all {len(fields) - 1}, units and ranges)")
     coerced = {k: _coerce(fields[k], v) for k, v in overrides.items()}
     scenario = dataclasses.replace(base, **coerced)
     validate(scenario)

@@ -8,7 +8,6 @@ rules (:mod:`.outcome`), the reward (:mod:`.reward`) and the action scaling (:mo
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import gymnasium as gym
@@ -16,17 +15,18 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-from .actions import CommandLink, CtbrScaling, command_table
+from .actions import CommandLink, CtbrScaling, command_table, parse_action
 from .config import QuadrotorParams, Scenario, make_scenario, validate
+from .lifecycle import PicklesByArguments, RealTimeClock
 from .mother import MotherTrajectory
-from .observation import PRIVILEGED_LAYOUT, ObsLayout, privileged_values
+from .observation import ObsLayout, privileged_values
 from .outcome import OUTCOMES, ContactZone, TouchdownJudge
 from .plant import Plant, draw_plant
 from .quadrotor import ChildDynamics, RateGyro
 from .randomization import randomize
 from .reward import Reward
 from .rotations import quat_to_rot, quat_to_rot_rows, rot_to_quat
-from .sensors import SENSORS, Sensor, state_layout
+from .sensors import SENSORS, Sensor, observation_layout
 from .sim import BulletWorld
 from .start import start_state
 from .truth import Truth
@@ -34,6 +34,7 @@ from .wind import AirModel
 
 OBSERVATION_MODES = ("state", "vision", "privileged")
 ACTION_MODES = ("ctbr", "motors")
+RENDER_MODES = (None, "rgb_array", "human")
 STREAMS = ("mother", "navigation", "radio", "start", "camera", "wind", "randomization",
            "command", "gyro", "plant")
 """The episode's named random streams, drawn in this order from the reset seed (a sensor
@@ -42,7 +43,7 @@ registered later with a new stream name gets one appended, leaving these alone).
 __all__ = ["ACTION_MODES", "OBSERVATION_MODES", "OUTCOMES", "STREAMS", "AerialRecoveryEnv"]
 
 
-class AerialRecoveryEnv(gym.Env):
+class AerialRecoveryEnv(PicklesByArguments, gym.Env):
     """Land the child quadrotor on the recovery platform on top of the flying mother UAV.
 
     The child takes off from the ground (or, in the ``*-terminal`` scenarios, starts at the
@@ -88,36 +89,37 @@ class AerialRecoveryEnv(gym.Env):
     speed at first platform contact, else NaN).
 
     ## Ground truth
-    :meth:`truth` returns a frozen :class:`~aerial_recovery_env.truth.Truth` of the true state
-    after the last ``reset``/``step``: for scoring, plots and tests, never for a policy.
-    ``env.sensors`` holds the sensor objects by name (e.g. ``env.sensors["navigation"].solution``;
-    ``env.sensors["camera"].grab_frame()`` renders and decodes a frame of the scene now).
+    :meth:`truth`: a frozen :class:`~aerial_recovery_env.truth.Truth` of the true state (for
+    scoring, plots and tests, never for a policy). ``env.sensors``: the sensors by name.
 
     ## Arguments
     ``scenario`` (a name in :data:`aerial_recovery_env.SCENARIOS` or a ``Scenario``),
-    ``observation``, ``action``, ``render_mode`` (``"rgb_array"``: a chase-camera frame),
-    ``child`` (a ``QuadrotorParams``), and any ``Scenario`` field as a keyword override.
+    ``observation``, ``action``, ``render_mode`` (``"rgb_array"``: a chase-camera frame per
+    step, ``render_fps`` = ``control_hz``; ``"human"``: PyBullet's GUI window, the camera
+    following the child, in real time), ``child`` (a ``QuadrotorParams``), and any
+    ``Scenario`` field as a keyword override. It pickles as these arguments
+    (:mod:`~aerial_recovery_env.lifecycle`).
 
     ## Version history
     * v0: first release.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 100}
 
     def __init__(self, scenario: str | Scenario = "hover", observation: str = "state",
                  action: str = "ctbr", render_mode: str | None = None,
                  child: QuadrotorParams | None = None, **overrides: Any) -> None:
         super().__init__()
+        self._init_args = {"scenario": scenario, "observation": observation, "action": action,
+                           "render_mode": render_mode, "child": child, **overrides}
         self.scenario = make_scenario(scenario, **overrides)
         self.base_scenario = self.scenario
-        if observation not in OBSERVATION_MODES:
-            raise ValueError(f"unknown observation mode {observation!r}; choose one of "
-                             f"{', '.join(OBSERVATION_MODES)}")
-        if action not in ACTION_MODES:
-            raise ValueError(f"unknown action mode {action!r}; choose one of "
-                             f"{', '.join(ACTION_MODES)}")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"unknown render_mode {render_mode!r}; choose 'rgb_array' or None")
+        for setting, value, allowed in (("observation mode", observation, OBSERVATION_MODES),
+                                        ("action mode", action, ACTION_MODES),
+                                        ("render_mode", render_mode, RENDER_MODES)):
+            if value not in allowed:
+                raise ValueError(f"unknown {setting} {value!r}; choose one of "
+                                 f"{', '.join(map(str, allowed))}")
         self.child_params = child if child is not None else QuadrotorParams()
         """The nominal vehicle: what a policy may know (the vehicle flown is drawn around it
         per episode: ``truth().plant``)."""
@@ -128,21 +130,16 @@ class AerialRecoveryEnv(gym.Env):
         sc = self.scenario
         if observation == "vision" and not sc.camera:
             raise ValueError("observation='vision' needs the camera; do not set camera=False")
-        self.layout: ObsLayout = (PRIVILEGED_LAYOUT if observation == "privileged"
-                                  else state_layout())
-        if observation == "vision":
-            n = sc.image_size
-            self.observation_space = spaces.Dict({
-                "state": self.layout.space(),
-                "image": spaces.Box(0, 255, shape=(n, n, 1), dtype=np.uint8)})
-        else:
-            self.observation_space = self.layout.space()
+        self.layout: ObsLayout
+        self.layout, self.observation_space = observation_layout(observation, sc.image_size)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
 
         self.control_dt = 1.0 / sc.control_hz
         self.physics_dt = 1.0 / sc.physics_hz
-        self.world = BulletWorld(sc, self.child_params,
+        self.metadata = {**self.metadata, "render_fps": sc.control_hz}
+        self.world = BulletWorld(sc, self.child_params, gui=render_mode == "human",
                                  renderer="egl" if sc.camera_renderer == "egl" else "tiny")
+        self._clock = RealTimeClock()
         self.sensors: dict[str, Sensor] = {}
         for name, cls in SENSORS.items():
             sensor = cls()
@@ -177,6 +174,7 @@ class AerialRecoveryEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None,
               options: dict[str, Any] | None = None) -> tuple[Any, dict]:
+        self.world.check_open()
         super().reset(seed=seed)
         # one stream per subsystem, so switching a feature on leaves the others' draws alone
         seeds = self.np_random.integers(0, 2**63 - 1, size=len(self._streams))
@@ -215,6 +213,8 @@ class AerialRecoveryEnv(gym.Env):
         for sensor in self.sensors.values():
             sensor.reset(sc, rngs.get(sensor.stream or "", None), self._truth)
             sensor.sense(self._truth)
+        if self.render_mode == "human":
+            self.render()
         return self._observation(), {"time_s": 0.0}
 
     def _set_mother(self) -> None:
@@ -257,15 +257,10 @@ class AerialRecoveryEnv(gym.Env):
 
     # ------------------------------------------------------------------------------------
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
+        self.world.check_open()
         if not self._started:
             raise RuntimeError("call reset() before step()")
-        al = np.asarray(action, dtype=np.float64).reshape(-1).tolist()
-        if len(al) != 4:
-            raise ValueError(f"action must have 4 entries, got shape {np.shape(action)}")
-        if not all(map(math.isfinite, al)):
-            raise ValueError(f"action must be finite; got {al} (NaN or inf); each entry "
-                             "must lie in [-1, 1] (larger finite values are clipped)")
-        al = [-1.0 if x < -1.0 else 1.0 if x > 1.0 else x for x in al]
+        al = parse_action(action)
         a = np.array(al)
         self._wind = tuple(self.air.step().tolist())
         if not self.judge.failed:  # a failed episode is over; keep the world frozen
@@ -297,10 +292,9 @@ class AerialRecoveryEnv(gym.Env):
         truncated = not terminated and self.steps >= self._max_steps
         info: dict[str, Any] = {"time_s": self.t, "reward_terms": terms}
         if terminated or truncated:
-            outcome = judge.outcome if terminated else "timeout"
-            info.update(is_success=outcome == "captured", outcome=outcome,
-                        landing_error_m=judge.landing_error,
-                        touchdown_speed_mps=judge.touchdown_speed)
+            info.update(judge.final_info())
+        if self.render_mode == "human":
+            self.render()
         return self._observation(), reward, terminated, truncated, info
 
     def _advance(self, pieces: list[tuple[int, int, list[float]]], n: int,
@@ -389,11 +383,17 @@ class AerialRecoveryEnv(gym.Env):
 
     # ------------------------------------------------------------------------------------
     def render(self) -> NDArray[np.uint8] | None:
-        if self.render_mode != "rgb_array":
-            return None
+        """``rgb_array``: the chase camera's frame; ``human`` (called by ``step``): the
+        window's camera follows the child, in real time."""
+        self.world.check_open()
         p = self._p if self._started else np.zeros(3)
         r = self._r if self._started else np.eye(3)
-        return self.world.render_chase(p, r)
+        if self.render_mode == "rgb_array":
+            return self.world.render_chase(p, r)
+        if self.render_mode == "human":
+            self.world.show(p, r)
+            self._clock.hold(self.t if self._started else 0.0)
+        return None
 
     def close(self) -> None:
         if hasattr(self, "world"):

@@ -80,6 +80,14 @@ class TouchdownJudge:
         """The airframe's collision box half sizes (m), for the strict rule's footprint."""
         self.reset(airborne=False)
 
+    def final_info(self) -> dict[str, Any]:
+        """The end-of-episode ``info`` entries (an episode still on at the time limit:
+        ``timeout``)."""
+        outcome = self.outcome or "timeout"
+        return {"is_success": outcome == "captured", "outcome": outcome,
+                "landing_error_m": self.landing_error,
+                "touchdown_speed_mps": self.touchdown_speed}
+
     def reset(self, airborne: bool, scenario: Scenario | None = None) -> None:
         if scenario is not None:
             self.scenario = scenario

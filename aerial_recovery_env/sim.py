@@ -26,14 +26,40 @@ Modelling choices, and why:
 from __future__ import annotations
 
 import math
+import os
+import sys
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
-import pybullet as pb
 
+from .chase import chase_angles, chase_eye
 from .config import QuadrotorParams, Scenario
 from .geometry import GROUND_RGB, Box, airframe_boxes, platform_boxes
 from .vision import tag_assets
+
+
+def _import_pybullet() -> Any:
+    """PyBullet, imported with stderr closed: its import prints its build time there, on
+    every command and worker process."""
+    try:
+        saved = os.dup(2)
+    except OSError:  # no file descriptor 2 (an embedded interpreter): import as is
+        import pybullet
+
+        return pybullet
+    null = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(null, 2)
+        import pybullet
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(null)
+    return pybullet
+
+
+pb = _import_pybullet()
 
 MOTHER_CONTACT_MASS = 1000.0
 """Mass (kg) the contact solver sees for the mother; see the module docstring."""
@@ -46,14 +72,35 @@ def _floats(v: np.ndarray | tuple | list) -> list[float] | tuple:
     return v.tolist() if isinstance(v, np.ndarray) else v
 
 
+def _connect_gui() -> int:
+    """PyBullet's GUI client, or a clear error where there is no display for it."""
+    if sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
+        raise RuntimeError("render_mode='human' opens PyBullet's GUI window and needs a "
+                           "display, but DISPLAY is not set. Run under a virtual display "
+                           "(xvfb-run python ...) or use render_mode='rgb_array' (frames, e.g. "
+                           "for gymnasium.wrappers.RecordVideo).")
+    cid = pb.connect(pb.GUI, options="--width=960 --height=720")
+    if cid < 0:
+        raise RuntimeError("could not open PyBullet's GUI window (a process can hold one GUI "
+                           "client: close the other human-mode environment first)")
+    for flag in (pb.COV_ENABLE_GUI, pb.COV_ENABLE_SHADOWS):
+        pb.configureDebugVisualizer(flag, 0, physicsClientId=cid)
+    return cid
+
+
 class BulletWorld:
-    """One PyBullet DIRECT client with the ground, the child and the mother."""
+    """One PyBullet client with the ground, the child and the mother: DIRECT, or with
+    ``gui`` PyBullet's GUI window (the same physics, drawn in a window: ``render_mode=
+    "human"``)."""
 
     def __init__(self, scenario: Scenario, child: QuadrotorParams,
-                 renderer: str = "tiny") -> None:
-        self.cid = pb.connect(pb.DIRECT)
-        if self.cid < 0:
-            raise RuntimeError("could not start a PyBullet DIRECT client")
+                 renderer: str = "tiny", gui: bool = False) -> None:
+        if gui:
+            self.cid = _connect_gui()
+        else:
+            self.cid = pb.connect(pb.DIRECT)
+            if self.cid < 0:
+                raise RuntimeError("could not start a PyBullet DIRECT client")
         self.closed = False
         self.renderer = pb.ER_TINY_RENDERER
         if renderer == "egl":
@@ -291,15 +338,18 @@ class BulletWorld:
     def render_chase(self, position: np.ndarray, rotation: np.ndarray, width: int = 480,
                      height: int = 360) -> np.ndarray:
         """A chase-camera RGB frame: 5 m behind the child along its heading, 2.5 m up."""
-        fwd = np.array([rotation[0, 0], rotation[1, 0], 0.0])
-        n = np.linalg.norm(fwd)
-        fwd = fwd / n if n > 1e-6 else np.array([1.0, 0.0, 0.0])
-        eye = position - 5.0 * fwd + np.array([0.0, 0.0, 2.5])
+        eye = chase_eye(position, rotation)
         view = pb.computeViewMatrix(eye.tolist(), position.tolist(), [0, 0, 1],
                                     physicsClientId=self.cid)
         proj = pb.computeProjectionMatrixFOV(60.0, width / height, 0.1, 300.0,
                                              physicsClientId=self.cid)
         return self.render(width, height, view, proj)
+
+    def show(self, position: np.ndarray, rotation: np.ndarray) -> None:
+        """Point the GUI window's camera as the chase camera (``gui`` worlds only)."""
+        dist, yaw, pitch = chase_angles(rotation)
+        pb.resetDebugVisualizerCamera(dist, yaw, pitch, _floats(position),
+                                      physicsClientId=self.cid)
 
     def bare_step_seconds(self, n: int = 5000, repeats: int = 5) -> float:
         """Median wall time (s) of one bare ``stepSimulation`` of this world (``repeats`` runs
@@ -314,6 +364,10 @@ class BulletWorld:
                 step_sim(physicsClientId=cid)
             runs.append((time.perf_counter() - t0) / n)
         return statistics.median(runs)
+
+    def check_open(self) -> None:
+        if self.closed:
+            raise RuntimeError("this environment was closed; make a new one")
 
     def num_bodies(self) -> int:
         return pb.getNumBodies(physicsClientId=self.cid)

@@ -51,6 +51,9 @@ def test_jobs_do_not_change_results(tmp_path):
     (["--policy", "reference", "--reference-set", "blind=1"], "unknown reference setting"),
     (["--policy", "reference", "--reference-set", "preset=stormy"], "unknown reference preset"),
     (["--policy", "hover", "--reference-set", "blind_height=1"], "--policy reference only"),
+    (["--policy", "dager-hover"], "did you mean dagger-hover"),
+    (["--policy", "reference", "--set", "mother_sped=3"], "did you mean mother_speed"),
+    (["--policy", "reference", "--scenario", "circlng"], "did you mean circling"),
 ])
 def test_bad_input_exits_with_one_clear_line(args, message, capsys, tmp_path):
     assert main(["evaluate", *args, "--out", str(tmp_path / "x")]) == 2
@@ -113,3 +116,48 @@ def test_demo_lands_prints_its_score_and_writes_the_plots(tmp_path, capsys):
     assert json.loads((out / "summary.json").read_text())["success_rate"] == 1.0
     for name in ("trajectory_3d.png", "position.png", "velocity.png", "rotors.png"):
         assert (out / name).stat().st_size > 10_000
+
+
+def test_the_cli_explains_itself(capsys):
+    from aerial_recovery_env import SCENARIOS, __version__
+    from agents.shipped import shipped
+
+    with pytest.raises(SystemExit):
+        main(["--version"])
+    assert capsys.readouterr().out.strip() == f"aerial-recovery {__version__}"
+    with pytest.raises(SystemExit):
+        main(["evaluate", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert all(name in text.replace("- ", "-") for name in SCENARIOS)
+    assert "(default: circling)" in text and "(default: None)" not in text
+    assert main(["agents"]) == 0
+    out = capsys.readouterr().out
+    assert {line.split(" | ")[0].strip("| ") for line in out.splitlines()[2:]
+            if line.startswith("| ")} == set(shipped())
+    assert main(["scenarios", "--settings"]) == 0
+    out = capsys.readouterr().out
+    assert "| mother_speed | m/s | [0.0, 30.0] | 11.5 |" in out
+    assert all(f"| {name} |" in out for name in SCENARIOS)
+
+
+def test_compare_shows_outcomes_and_short_names(tmp_path, capsys):
+    assert main(["compare", "--policy", "reference", "--policy", "ppo-hover-terminal",
+                 "--episodes", "1", "--out", str(tmp_path), *TINY[:-1]]) == 0
+    table = capsys.readouterr().out
+    assert "| outcomes |" in table and "| ppo-hover-terminal | hover-terminal |" in table
+    assert "timeout 1" in table or "captured 1" in table
+
+
+def test_shipped_agents_load_by_name():
+    import gymnasium as gym
+
+    import agents
+
+    env = gym.make("AerialRecovery-v0", scenario="hover-terminal", camera=False)
+    policy = agents.load("dagger-hover", env)
+    obs, _ = env.reset(seed=0)
+    action, _ = policy.predict(obs)
+    assert env.action_space.contains(action.astype(env.action_space.dtype))
+    with pytest.raises(ValueError, match="did you mean dagger-hover"):
+        agents.load("daggerhover", env)
+    env.close()

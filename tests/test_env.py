@@ -119,7 +119,7 @@ def test_bad_actions_raise(make_env):
     for bad in ([np.nan, 0, 0, 0], [0, np.inf, 0, 0]):
         with pytest.raises(ValueError, match="finite"):
             env.step(np.array(bad, dtype=np.float32))
-    with pytest.raises(ValueError, match="4 entries"):
+    with pytest.raises(ValueError, match=r"shape \(4,\), got \(3,\)"):
         env.step(np.zeros(3))
     # finite values outside the box are clipped, not rejected
     env.step(np.array([5.0, -5.0, 0.0, 0.0]))
@@ -313,3 +313,35 @@ def test_make_vec_rejects_a_bad_num_envs():
         with pytest.raises(ValueError, match="num_envs"):
             gym.make_vec("AerialRecovery-v0", num_envs=bad,
                          vectorization_mode="vector_entry_point")
+
+
+def test_pickled_environment_gives_the_same_episode():
+    """The environment pickles as its constructor arguments (spawn-based vector envs, Ray):
+    the copy, reset with the same seed, flies the same episode bit for bit."""
+    import pickle
+
+    env = gym.make("AerialRecovery-v0", scenario="hover-terminal", camera=False,
+                   mother_speed=3.0)
+    env.reset(seed=5)
+    env.step(np.zeros(4))  # an episode under way is not carried: the copy must be reset
+    copy = pickle.loads(pickle.dumps(env))
+    assert copy.unwrapped.scenario == env.unwrapped.scenario
+    a, _, _ = _rollout(env, 5, steps=60)
+    b, _, _ = _rollout(copy, 5, steps=60)
+    np.testing.assert_array_equal(a, b)
+    env.close()
+    copy.close()
+
+
+def test_batched_action_and_step_after_close_are_clear_errors():
+    env = gym.make("AerialRecovery-v0", scenario="hover-terminal", camera=False)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"shape \(4,\), got \(1, 4\).*action\[0\]"):
+        env.step(np.zeros((1, 4)))
+    with pytest.raises(ValueError, match=r"shape \(4,\), got \(5,\)"):
+        env.step(np.zeros(5))
+    env.close()
+    with pytest.raises(RuntimeError, match="closed; make a new one"):
+        env.step(np.zeros(4))
+    with pytest.raises(RuntimeError, match="closed; make a new one"):
+        env.reset(seed=0)

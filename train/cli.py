@@ -41,6 +41,7 @@ from baselines.control import CONTROLLERS
 from baselines.settings import PRESETS
 
 from .backend import BACKENDS, Backend
+from .cli_info import add_info_parsers
 from .cli_train import add_sweep_parser, add_train_parser
 from .cliutil import CLIError, parse_overrides
 
@@ -50,9 +51,6 @@ __all__ = ["CLIError", "build_parser", "main", "parse_overrides"]
 def _check(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     from .evaluate import PolicySpec
 
-    if args.scenario not in SCENARIOS:
-        raise CLIError(f"unknown scenario {args.scenario!r}; choose one of "
-                       f"{', '.join(SCENARIOS)}")
     if args.observation not in ("state", "vision"):
         raise CLIError(f"--observation must be state or vision, got {args.observation!r}")
     if args.episodes < 1:
@@ -232,12 +230,14 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 def _scoring_options(p: argparse.ArgumentParser, scenario: str, episodes: int) -> None:
     """The options ``evaluate`` and ``compare`` share."""
-    p.add_argument("--controller", default="se3_drag", choices=CONTROLLERS)
-    p.add_argument("--scenario", default=scenario)
-    p.add_argument("--observation", default="state", choices=("state", "vision"))
-    p.add_argument("--episodes", type=int, default=episodes)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--controller", default="se3_drag", choices=CONTROLLERS,
+                   help="the reference's tracking controller")
+    p.add_argument("--scenario", default=scenario, help=SCENARIO_HELP)
+    p.add_argument("--observation", default="state", choices=("state", "vision"),
+                   help="what the policy is given (vision: the camera image too)")
+    p.add_argument("--episodes", type=int, default=episodes, help="episodes per policy")
+    p.add_argument("--seed", type=int, default=0, help="episode k is reset with seed + k")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
     p.add_argument("--ideal", action="store_true",
                    help="switch every imperfection of a real loop off (IDEAL_LOOP)")
     p.add_argument("--reference-set", action="append", default=[], metavar="KEY=VALUE",
@@ -249,41 +249,75 @@ def _scoring_options(p: argparse.ArgumentParser, scenario: str, episodes: int) -
                    help="--backend ray: an existing cluster's address (default: start one)")
 
 
+class _Help(argparse.HelpFormatter):
+    """Help with each option's default (where it has one worth saying)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        if (default is None or default is False or default == [] or "default" in text
+                or default is argparse.SUPPRESS or not action.option_strings):
+            return text
+        return f"{text} (default: {default})" if text else f"default: {default}"
+
+
+POLICY_HELP = ("reference, random, hover, a shipped agent (aerial-recovery agents lists them) "
+               "or the path of a Stable-Baselines3 .zip checkpoint")
+SCENARIO_HELP = f"one of: {', '.join(SCENARIOS)} (aerial-recovery scenarios describes them)"
+SET_HELP = ("a scenario setting, repeatable (aerial-recovery scenarios --settings lists them "
+            "with units and ranges)")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="aerial-recovery", description=__doc__.splitlines()[0])
+    from aerial_recovery_env import __version__
+
+    from .reproduce import EXPERIMENTS
+
+    ap = argparse.ArgumentParser(prog="aerial-recovery", formatter_class=_Help,
+                                 description=__doc__.splitlines()[0].replace("``", ""))
+    ap.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = ap.add_subparsers(dest="command", required=True)
+    parser = sub.add_parser
+
+    def add(name: str, **kw: Any) -> argparse.ArgumentParser:
+        return parser(name, formatter_class=_Help, **kw)
+
+    sub.add_parser = add  # every command's help shows its defaults
 
     demo = sub.add_parser("demo", help="the reference pipeline lands on a circling mother")
     demo.add_argument("--scenario", default="circling")
-    demo.add_argument("--episodes", type=int, default=1)
-    demo.add_argument("--seed", type=int, default=0)
-    demo.add_argument("--out", default="runs/demo")
+    demo.add_argument("--episodes", type=int, default=1, help="episodes")
+    demo.add_argument("--seed", type=int, default=0, help="episode k is reset with seed + k")
+    demo.add_argument("--out", default="runs/demo", help="output folder")
     demo.add_argument("--quiet", action="store_true")
     demo.set_defaults(func=cmd_demo)
 
     ev = sub.add_parser("evaluate", help="score a policy on seeded episodes")
-    ev.add_argument("--policy", required=True)
+    ev.add_argument("--policy", required=True, help=POLICY_HELP)
     _scoring_options(ev, "circling", 10)
-    ev.add_argument("--out", default="runs/eval")
-    ev.add_argument("--plot", action="store_true")
-    ev.add_argument("--plot-episode", type=int, default=None)
-    ev.add_argument("--video", action="store_true")
+    ev.add_argument("--out", default="runs/eval", help="output folder")
+    ev.add_argument("--plot", action="store_true", help="the mission plots of one episode")
+    ev.add_argument("--plot-episode", type=int, default=None,
+                    help="which episode --plot and --video show (default: the first)")
+    ev.add_argument("--video", action="store_true", help="an MP4 of that episode")
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.add_argument("--diagnose", action="store_true",
                     help="print the failures by cause (and by mission drawn, when it varies)")
     ev.set_defaults(func=cmd_evaluate)
 
     rp = sub.add_parser("reproduce", help="the paper's experiments beside its numbers")
-    rp.add_argument("--only", default="table4,table5,hover,circling,robustness")
-    rp.add_argument("--seed", type=int, default=0)
-    rp.add_argument("--jobs", type=int, default=1)
-    rp.add_argument("--out", default="runs/reproduce")
+    rp.add_argument("--only", default=",".join(EXPERIMENTS),
+                    help=f"a comma-separated subset of {', '.join(EXPERIMENTS)}")
+    rp.add_argument("--seed", type=int, default=0, help="the first episode's seed")
+    rp.add_argument("--jobs", type=int, default=1, help="worker processes")
+    rp.add_argument("--out", default="runs/reproduce", help="output folder")
     rp.add_argument("--preset", default="paper", choices=tuple(PRESETS),
                     help="the reference's preset the missions fly (default: the paper's)")
     rp.set_defaults(func=cmd_reproduce)
 
     add_train_parser(sub)
     add_sweep_parser(sub)
+    add_info_parsers(sub)
 
     cv = sub.add_parser("curve", help="plot a training run's learning curve")
     cv.add_argument("run", help="the training folder (holds evaluations.csv)")
@@ -292,9 +326,10 @@ def build_parser() -> argparse.ArgumentParser:
     cv.set_defaults(func=cmd_curve)
 
     cp = sub.add_parser("compare", help="several policies on the same seeded episodes")
-    cp.add_argument("--policy", action="append", required=True)
+    cp.add_argument("--policy", action="append", required=True,
+                    help=POLICY_HELP + "; repeat for each policy")
     _scoring_options(cp, "hover-terminal", 20)
-    cp.add_argument("--out", default="runs/compare")
+    cp.add_argument("--out", default="runs/compare", help="output folder")
     cp.set_defaults(func=cmd_compare)
     return ap
 

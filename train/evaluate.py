@@ -27,6 +27,7 @@ import gymnasium as gym
 import numpy as np
 
 import aerial_recovery_env  # noqa: F401  (registers the environment)
+from aerial_recovery_env.names import did_you_mean
 from aerial_recovery_env.policy import DiagnosablePolicy, Policy, PolicyDiagnostics
 from baselines.control import CONTROLLERS
 from baselines.reference import PRESETS, PolicyConfig, ReferencePolicy
@@ -42,8 +43,8 @@ SATURATION_LEVEL = 0.995
 
 @dataclass(frozen=True)
 class PolicySpec:
-    """What to evaluate: ``reference`` (with ``controller``), ``random``, ``hover`` or the path
-    of a Stable-Baselines3 checkpoint."""
+    """What to evaluate: ``reference`` (with ``controller``), ``random``, ``hover``, a shipped
+    agent by name (:mod:`agents.shipped`) or the path of a Stable-Baselines3 checkpoint."""
 
     kind: str
     controller: str = "se3_drag"
@@ -52,6 +53,8 @@ class PolicySpec:
     """The reference's :class:`~baselines.settings.PolicyConfig` overrides (name, value), and
     ``preset``: a name in :data:`~baselines.settings.PRESETS` instead of the one the
     scenario calls for."""
+    name: str | None = None
+    """A shipped agent's name (its label)."""
 
     @staticmethod
     def parse(text: str, controller: str = "se3_drag",
@@ -78,15 +81,29 @@ class PolicySpec:
             if not p.is_file():
                 raise ValueError(f"checkpoint {text!r} does not exist")
             return PolicySpec("sb3", controller, str(p))
-        raise ValueError(f"unknown policy {text!r}; use reference, random, hover or the path "
-                         "of a Stable-Baselines3 .zip checkpoint")
+        from agents.shipped import shipped
+
+        agents = shipped()
+        if text in agents:
+            return PolicySpec("sb3", controller, str(agents[text].checkpoint), name=text)
+        names = ("reference", "random", "hover", *agents)
+        hint = did_you_mean(text, names) or "."
+        raise ValueError(f"unknown policy {text!r}{hint} Use reference, "
+                         f"random, hover, a shipped agent ({', '.join(agents)}; "
+                         "aerial-recovery agents lists them) or the path of a "
+                         "Stable-Baselines3 .zip checkpoint")
 
     @property
     def label(self) -> str:
         if self.kind == "reference":
             extra = "".join(f", {k}={v}" for k, v in self.settings)
             return f"reference[{self.controller}{extra}]"
-        return self.path if self.kind == "sb3" else self.kind
+        if self.kind != "sb3":
+            return self.kind
+        if self.name:
+            return self.name
+        p = Path(str(self.path))  # the run folder and the file: "ppo-run/best_model"
+        return f"{p.parent.name}/{p.stem}" if p.parent.name else p.stem
 
 
 @dataclass
@@ -365,5 +382,6 @@ def write_outputs(out: Path, summary: dict[str, Any], results: list[EpisodeResul
     with open(out / "episodes.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(asdict(results[0]).keys()))
         w.writeheader()
-        for r in results:
-            w.writerow(asdict(r))
+        for r in results:  # 9.700000000000001 (a sum of 0.01 s steps) written as 9.7
+            w.writerow({k: round(v, 9) if isinstance(v, float) else v
+                        for k, v in asdict(r).items()})

@@ -27,28 +27,35 @@ def plot_episode(trace: Trace, out: Path, title: str, rotor_limit: float) -> lis
     fig = plt.figure(figsize=(7, 6))
     ax = fig.add_subplot(projection="3d")
     ax.plot(*pl.T, label="platform", color="tab:orange")
-    if np.isfinite(ref).any():
-        ax.plot(*ref.T, label="MPC reference", color="tab:green", lw=0.8, ls="--")
-    ax.plot(*c.T, label="child", color="tab:blue")
-    ax.scatter(*c[-1], color="red", s=30, label="landing point")
+    ax.plot(*c.T, label="child", color="tab:blue", lw=1.0)
+    if np.isfinite(ref).any():  # drawn over the child's line, which it mostly hugs
+        ax.plot(*ref.T, label="MPC reference", color="tab:green", lw=1.4, ls="--", zorder=5)
+    ax.scatter(*c[-1], color="red", s=30, label="end point")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")
+    pts = np.vstack([c, pl])  # equal scales: a circle looks like a circle
+    centre, half = (pts.max(0) + pts.min(0)) / 2, max(np.ptp(pts, axis=0).max() / 2, 1.0)
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    ax.set_zlim(max(0.0, centre[2] - half), max(0.0, centre[2] - half) + 2 * half)
+    ax.set_box_aspect((1, 1, 1))
     ax.set_title(title)
     ax.legend()
     paths.append(out / "trajectory_3d.png")
     fig.savefig(paths[-1], dpi=110, bbox_inches="tight")
     plt.close(fig)
 
-    def per_axis(child, platform, unit, error, limit, error_label, name):
+    def per_axis(child, platform, unit, error, limit, limit_label, error_label, name):
         fig, axes = plt.subplots(4, 1, figsize=(8, 9), sharex=True)
         for i, axis in enumerate("xyz"):
             axes[i].plot(t, platform[:, i], label="platform", color="tab:orange")
             axes[i].plot(t, child[:, i], label="child", color="tab:blue")
             axes[i].set_ylabel(f"{unit.format(axis)}")
         axes[0].legend(loc="best")
-        axes[3].plot(t, error, color="tab:red")
-        axes[3].axhline(limit, color="k", ls=":", lw=0.8)
+        axes[3].plot(t, error, color="tab:red", label=error_label.split(" [")[0])
+        axes[3].axhline(limit, color="k", ls=":", lw=0.8, label=limit_label)
+        axes[3].legend(loc="upper right", fontsize=8)
         axes[3].set_ylabel(error_label)
         axes[3].set_yscale("log")
         axes[3].set_xlabel("t [s]")
@@ -57,10 +64,10 @@ def plot_episode(trace: Trace, out: Path, title: str, rotor_limit: float) -> lis
         fig.savefig(paths[-1], dpi=110, bbox_inches="tight")
         plt.close(fig)
 
-    per_axis(c, pl, "{} [m]", np.hypot(*(c - pl)[:, :2].T), 1.0, "horizontal error [m]",
-             "position.png")
+    per_axis(c, pl, "{} [m]", np.hypot(*(c - pl)[:, :2].T), 1.0,
+             "capture radius 1 m", "horizontal error [m]", "position.png")
     per_axis(cv, pv, "v{} [m/s]", np.linalg.norm(cv - pv, axis=1), 0.5,
-             "relative speed [m/s]", "velocity.png")
+             "touchdown speed limit 0.5 m/s", "relative speed [m/s]", "velocity.png")
 
     fig, ax = plt.subplots(figsize=(8, 4))
     for i, name in enumerate(("FL", "FR", "RR", "RL")):
@@ -115,7 +122,8 @@ def plot_learning_curve(csv_path: Path, out: Path, title: str = "",
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = list(csv.DictReader(open(csv_path)))
+    with open(csv_path, newline="") as f:
+        rows = list(csv.DictReader(f))
     if not rows:
         raise ValueError(f"{csv_path} has no evaluations")
     steps = np.array([float(r["timesteps"]) for r in rows])
@@ -124,6 +132,8 @@ def plot_learning_curve(csv_path: Path, out: Path, title: str = "",
     stage = np.array([int(r["stage"]) for r in rows])
     minutes = np.array([float(r["wall_time_s"]) for r in rows]) / 60.0
     fig, ax = plt.subplots(figsize=(7, 4))
+    if len(steps) == 1:  # one evaluation: a point, and a range around it to draw it in
+        ax.set_xlim(steps[0] - 1.0 - 0.1 * abs(steps[0]), steps[0] + 1.0 + 0.1 * abs(steps[0]))
     ax.plot(steps, 100 * success, "o-", color="tab:blue", label="success rate")
     ax.set_xlabel(xlabel)
     ax.set_ylabel("success rate (%)", color="tab:blue")

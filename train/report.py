@@ -160,8 +160,8 @@ def format_comparison(summaries: list[dict[str, Any]]) -> str:
         return "-" if stat is None else f"{stat[key]:.3f}"
 
     lines = ["| policy | scenario | episodes (seeds) | success [95% CI] | landing error m "
-             "(median / p95) | touchdown m/s (median / p95) | time to land s (median) |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
+             "(median / p95) | touchdown m/s (median / p95) | time to land s (median) | "
+             "outcomes |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for s in summaries:
         lo, hi = s["success_rate_ci95"]
         t = s["time_to_land_s"]
@@ -171,5 +171,5 @@ def format_comparison(summaries: list[dict[str, Any]]) -> str:
             f"{s['seed'] + s['episodes'] - 1}) | {s['success_rate']:.0%} [{lo:.0%}, {hi:.0%}] "
             f"| {f(s['landing_error_m'], 'median')} / {f(s['landing_error_m'], 'p95')} "
             f"| {f(s['touchdown_speed_mps'], 'median')} / {f(s['touchdown_speed_mps'], 'p95')} "
-            f"| {t_land} |")
+            f"| {t_land} | {', '.join(f'{k} {n}' for k, n in sorted(s['outcomes'].items()))} |")
     return "\n".join(lines)

@@ -343,8 +343,8 @@ def _callback(tr: _Trainer, bar: Any) -> Any:
 
         def _on_step(self) -> bool:
             n = self.model.num_timesteps
-            if bar is not None:
-                bar.update(n - self.last)
+            if bar is not None:  # SB3 finishes its last rollout past the total: stop at it
+                bar.update(max(0, min(n, bar.total) - max(self.last, bar.n)))
             self.last = n
             tr.on_episodes(self.locals.get("infos", []), self.locals.get("dones", []))
             if n >= self.next_eval:

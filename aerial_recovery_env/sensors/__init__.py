@@ -9,6 +9,10 @@ its random stream to the environment's streams.
 
 from __future__ import annotations
 
+from typing import Any
+
+import numpy as np
+
 from ..observation import ObsField, ObsLayout
 from .action import LastAction
 from .base import GaussMarkov, Sensor
@@ -48,6 +52,20 @@ def state_layout() -> ObsLayout:
     return ObsLayout(state_fields())
 
 
+def observation_layout(observation: str, image_size: int) -> tuple[ObsLayout, Any]:
+    """The layout of an observation mode's vector (``privileged``: the truth's) and its
+    Gymnasium space (``vision``: a dict of that vector and the camera image)."""
+    from gymnasium import spaces
+
+    from ..observation import PRIVILEGED_LAYOUT
+
+    layout = PRIVILEGED_LAYOUT if observation == "privileged" else state_layout()
+    if observation != "vision":
+        return layout, layout.space()
+    return layout, spaces.Dict({"state": layout.space(), "image": spaces.Box(
+        0, 255, shape=(image_size, image_size, 1), dtype=np.uint8)})
+
+
 STATE_FIELDS = state_fields()
 """What the onboard computer has: no ground truth (the built-in sensors)."""
 STATE_LAYOUT = ObsLayout(STATE_FIELDS)
@@ -55,5 +73,6 @@ STATE_LAYOUT = ObsLayout(STATE_FIELDS)
 __all__ = [
     "FAST_ERROR_TIME", "SENSORS", "STATE_FIELDS", "STATE_LAYOUT", "CameraSensor",
     "GaussMarkov", "LastAction", "NavSolution", "NavigationSensor", "RadioLink",
-    "RadioMessage", "Sensor", "register_sensor", "state_fields", "state_layout",
+    "RadioMessage", "Sensor", "observation_layout", "register_sensor", "state_fields",
+    "state_layout",
 ]

@@ -12,6 +12,7 @@ refused with the reason.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 from pathlib import Path
 from typing import Any
@@ -20,6 +21,7 @@ import gymnasium as gym
 import numpy as np
 
 from baselines.mission import PHASES
+from baselines.settings import PolicyConfig
 
 from .adapter import AdapterConfig
 
@@ -43,11 +45,12 @@ _KEYS = {"format", "version", "algo", "observation", "adapter", "residual_adapte
 IMITATION_DEFAULTS: dict[str, Any] = {
     "demos": 40, "rounds": 4, "round_episodes": 20, "beta": 0.5, "beta_decay": 0.5,
     "epochs": 30, "round_epochs": 10, "batch_size": 256, "learning_rate": 1e-3,
-    "phase_weights": {}}
+    "phase_weights": {}, "labeller": {}}
 """The ``imitation`` section's settings (:mod:`train.imitate`): demonstration episodes,
 DAgger rounds and episodes per round, the expert's share of the decisions in the first
 round and its decay per round, BC epochs on the demonstrations and per round, batch size
-and learning rate, and the loss's weight per reference phase (``{"land": 4}``; others 1)."""
+and learning rate, the loss's weight per reference phase (``{"land": 4}``; others 1), and
+settings of the labelling reference (``PolicyConfig`` fields, ``{"steady_time": 0.5}``)."""
 
 
 def default_config_path(algo: str, observation: str) -> Path:
@@ -119,6 +122,12 @@ def imitation_settings(cfg: dict[str, Any], where: str = "agent config") -> dict
     if not 0.0 < float(out["learning_rate"]) <= 1.0:
         raise ValueError(f"{where}: imitation.learning_rate must lie in (0, 1], "
                          f"got {out['learning_rate']!r}")
+    allowed = {f.name for f in dataclasses.fields(PolicyConfig)} - {"mpc", "kalman"}
+    lab = out["labeller"]
+    bad = sorted(set(lab) - allowed) if isinstance(lab, dict) else ["(not a mapping)"]
+    if bad:
+        raise ValueError(f"{where}: imitation.labeller: unknown reference setting(s) "
+                         f"{', '.join(bad)}; allowed: {', '.join(sorted(allowed))}")
     weights = out["phase_weights"]
     if not isinstance(weights, dict):
         raise ValueError(f"{where}: imitation.phase_weights must map phases to weights, "

@@ -180,6 +180,9 @@ class CollectJob:
     student: str | None = None
     """Checkpoint of the student (None: demonstrations only)."""
     rng_seed: int = 0
+    labeller: dict[str, Any] = field(default_factory=dict)
+    """Settings of the labelling reference (:class:`~baselines.settings.PolicyConfig`
+    fields, over :func:`~baselines.reference.labeller`'s)."""
 
 
 def _collect(job: CollectJob) -> tuple[list, list, list, list[dict]]:
@@ -197,7 +200,7 @@ def _collect(job: CollectJob) -> tuple[list, list, list, list[dict]]:
         student = None if job.student is None else load_policy(job.student, env)
         adapter = student.adapter if student is not None else Adapter(
             AdapterConfig.from_dict(job.adapter), env)
-        expert = labeller(env)
+        expert = labeller(env, **job.labeller)
         obs, labels, phases, records = [], [], [], []
         for i, seed in enumerate(job.seeds):
             rng = np.random.default_rng([job.rng_seed, seed])

@@ -166,7 +166,8 @@ def test_imitation_settings_are_checked():
     for key, value, msg in (("rounds", -1, "rounds"), ("beta", 1.5, "beta"),
                             ("warp", 1, "unknown imitation setting"),
                             ("phase_weights", {"lnd": 2}, "unknown phase 'lnd'"),
-                            ("phase_weights", {"land": 0}, r"land must lie in \(0, 1000\]")):
+                            ("phase_weights", {"land": 0}, r"land must lie in \(0, 1000\]"),
+                            ("labeller", {"stedy_time": 1}, "unknown reference setting")):
         bad = json.loads(json.dumps(cfg))
         bad["imitation"][key] = value
         with pytest.raises(ValueError, match=msg):
@@ -343,3 +344,17 @@ def test_shipped_students_load_and_fly(name, scenario, observation):
     res = run_episode(env, load_policy(folder / "best_model.zip", env), 2000)
     assert res.outcome == "timeout" and res.time_s == pytest.approx(3.0)
     env.close()
+
+
+def test_labeller_settings_reach_the_expert():
+    """``imitation.labeller`` settings configure the labelling reference: one that must be
+    steady for longer than the episode never commands the landing."""
+    from agents.imitation import CollectJob, collect
+
+    job = dict(scenario="hover-terminal", observation="state",
+               overrides={**FAST, "time_limit": 6.0},
+               adapter=_adapter_cfg("state").to_dict(), seeds=(3,))
+    plain = collect([CollectJob(**job)])
+    never = collect([CollectJob(**job, labeller={"steady_time": 1000.0})])
+    assert PHASES.index("land") in plain.phase
+    assert PHASES.index("land") not in never.phase and len(never) > 0

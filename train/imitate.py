@@ -157,7 +157,8 @@ class _Run:
             # one job per seed: the pool keeps both cores busy, the order stays fixed
             jobs += [CollectJob(name, self.s.observation, self.overrides,
                                 self.adapter.to_dict(), (sd,), beta, student,
-                                rng_seed=1000 * self.s.seed + rnd) for sd in ss]
+                                rng_seed=1000 * self.s.seed + rnd,
+                                labeller=self.im["labeller"]) for sd in ss]
         return jobs
 
     def save(self, path: Path) -> None:

@@ -20,8 +20,8 @@ def installed(tmp_path_factory) -> Path:
     """The wheel built from this tree and installed (no dependencies) into a folder that is
     put ahead of everything else on the path."""
     tmp = tmp_path_factory.mktemp("wheel")
-    build = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps",
-                            "--no-build-isolation", "-q", "-w", str(tmp), str(ROOT)],
+    build = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w",
+                            str(tmp), str(ROOT)],
                            capture_output=True, text=True, timeout=600)
     assert build.returncode == 0, build.stderr[-3000:]
     wheel = next(tmp.glob("aerial_recovery-*.whl"))

@@ -345,3 +345,25 @@ def test_batched_action_and_step_after_close_are_clear_errors():
         env.step(np.zeros(4))
     with pytest.raises(RuntimeError, match="closed; make a new one"):
         env.reset(seed=0)
+
+
+def test_spawn_based_async_vector_env():
+    """An AsyncVectorEnv with the spawn context whose functions hand over environments
+    already built (so each is pickled to its worker): environment i, reset on seed + i,
+    flies the single environment's episode."""
+    from gymnasium.vector import AsyncVectorEnv
+
+    built = [gym.make("AerialRecovery-v0", scenario="hover-terminal", camera=False)
+             for _ in range(2)]
+    vec = AsyncVectorEnv([lambda e=e: e for e in built], context="spawn")
+    obs, _ = vec.reset(seed=3)
+    for _ in range(5):
+        obs, *_ = vec.step(np.zeros((2, 4), np.float32))
+    vec.close()
+    single = built[1]
+    o, _ = single.reset(seed=4)
+    for _ in range(5):
+        o, *_ = single.step(np.zeros(4, np.float32))
+    np.testing.assert_array_equal(o, obs[1])
+    for e in built:
+        e.close()

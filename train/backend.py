@@ -121,7 +121,7 @@ class Backend:
             i, tries = pending.pop(ref)
             try:
                 results[i] = ray.get(ref)
-            except (ray.exceptions.RayError, Exception) as e:  # noqa: BLE001
+            except Exception as e:  # noqa: BLE001  (a task's error, or Ray's: worker lost)
                 cause = str(e).strip().splitlines()[-1] if str(e).strip() else type(e).__name__
                 if tries < RETRIES:
                     self.say(f"task {describe(args[i])} failed ({cause}); retrying")

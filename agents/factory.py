@@ -12,7 +12,6 @@ refused with the reason.
 from __future__ import annotations
 
 import copy
-import dataclasses
 import json
 from pathlib import Path
 from typing import Any
@@ -21,7 +20,7 @@ import gymnasium as gym
 import numpy as np
 
 from baselines.mission import PHASES
-from baselines.settings import PolicyConfig
+from baselines.settings import setting_names
 
 from .adapter import AdapterConfig
 
@@ -122,7 +121,7 @@ def imitation_settings(cfg: dict[str, Any], where: str = "agent config") -> dict
     if not 0.0 < float(out["learning_rate"]) <= 1.0:
         raise ValueError(f"{where}: imitation.learning_rate must lie in (0, 1], "
                          f"got {out['learning_rate']!r}")
-    allowed = {f.name for f in dataclasses.fields(PolicyConfig)} - {"mpc", "kalman"}
+    allowed = setting_names()
     lab = out["labeller"]
     bad = sorted(set(lab) - allowed) if isinstance(lab, dict) else ["(not a mapping)"]
     if bad:

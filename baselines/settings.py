@@ -11,7 +11,7 @@ when it declares wind or turbulence or randomises (:func:`windy`), else ``"track
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 from .kalman import KalmanConfig
@@ -234,3 +234,9 @@ class PolicyConfig:
         kw.update(PRESETS[preset])
         kw.update(overrides)
         return cls(**kw)
+
+
+def setting_names() -> set[str]:
+    """The :class:`PolicyConfig` settings a user may override by name (every field but the
+    nested generator and filter configurations)."""
+    return {f.name for f in fields(PolicyConfig)} - {"mpc", "kalman"}

@@ -21,6 +21,7 @@ except ImportError as e:  # pragma: no cover - the test install includes ray
     raise ImportError("Ray is not installed; the test command installs it with the package's "
                       "'ray' extra (pip install -e '.[rl,ray,test]')") from e
 
+from tests.ray_tasks import square_or_fail  # noqa: E402
 from train.backend import Backend  # noqa: E402
 from train.cli import main  # noqa: E402
 from train.evaluate import PolicySpec, evaluate  # noqa: E402
@@ -43,15 +44,13 @@ def test_ray_gives_the_local_episodes_and_retries_a_failure_once(tmp_path):
                                                backend=b, batch=batch)]
             assert json.dumps(got) == json.dumps(_local(3, 40))  # NaN-safe, bit for bit
         order: list[int] = []
-        out = b.map(__import__("tests.ray_tasks", fromlist=["x"]).square_or_fail,
-                    [(x, "once", str(tmp_path)) for x in range(5)],
+        out = b.map(square_or_fail, [(x, "once", str(tmp_path)) for x in range(5)],
                     progress=order.append, describe=lambda a: f"x={a[0]}")
         assert out == [0, 1, 4, 9, 16] and sorted(order) == out
         assert b.retried == ["x=3"] and any("x=3 failed" in m and "retrying" in m
                                             for m in said)
         with pytest.raises(RuntimeError, match=r"1 of 5 task\(s\) failed twice.*x=3"):
-            b.map(__import__("tests.ray_tasks", fromlist=["x"]).square_or_fail,
-                  [(x, "always", str(tmp_path)) for x in range(5)],
+            b.map(square_or_fail, [(x, "always", str(tmp_path)) for x in range(5)],
                   describe=lambda a: f"x={a[0]}")
     assert not ray.is_initialized()  # the backend stops the instance it started
 

@@ -263,6 +263,14 @@ class _Help(argparse.HelpFormatter):
 
 POLICY_HELP = ("reference, random, hover, a shipped agent (aerial-recovery agents lists them) "
                "or the path of a Stable-Baselines3 .zip checkpoint")
+class _Parser(argparse.ArgumentParser):
+    """A parser whose help shows the defaults (:class:`_Help`)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", _Help)
+        super().__init__(*args, **kwargs)
+
+
 SCENARIO_HELP = f"one of: {', '.join(SCENARIOS)} (aerial-recovery scenarios describes them)"
 SET_HELP = ("a scenario setting, repeatable (aerial-recovery scenarios --settings lists them "
             "with units and ranges)")
@@ -273,16 +281,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     from .reproduce import EXPERIMENTS
 
-    ap = argparse.ArgumentParser(prog="aerial-recovery", formatter_class=_Help,
-                                 description=__doc__.splitlines()[0].replace("``", ""))
+    ap = _Parser(prog="aerial-recovery",
+                 description=__doc__.splitlines()[0].replace("``", ""))
     ap.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
-    sub = ap.add_subparsers(dest="command", required=True)
-    parser = sub.add_parser
-
-    def add(name: str, **kw: Any) -> argparse.ArgumentParser:
-        return parser(name, formatter_class=_Help, **kw)
-
-    sub.add_parser = add  # every command's help shows its defaults
+    sub = ap.add_subparsers(dest="command", required=True)  # its commands are _Parsers too
 
     demo = sub.add_parser("demo", help="the reference pipeline lands on a circling mother")
     demo.add_argument("--scenario", default="circling")

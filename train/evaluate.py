@@ -19,7 +19,7 @@ import json
 import math
 from collections.abc import Callable
 from contextlib import nullcontext
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +30,8 @@ import aerial_recovery_env  # noqa: F401  (registers the environment)
 from aerial_recovery_env.names import did_you_mean
 from aerial_recovery_env.policy import DiagnosablePolicy, Policy, PolicyDiagnostics
 from baselines.control import CONTROLLERS
-from baselines.reference import PRESETS, PolicyConfig, ReferencePolicy
+from baselines.reference import PRESETS, ReferencePolicy
+from baselines.settings import setting_names
 
 from .backend import Backend
 from .report import breakdown, episode_cause
@@ -66,7 +67,7 @@ class PolicySpec:
             if text == "reference" and controller not in CONTROLLERS:
                 raise ValueError(f"unknown controller {controller!r}; choose one of "
                                  f"{', '.join(CONTROLLERS)}")
-            allowed = ({f.name for f in fields(PolicyConfig)} - {"mpc", "kalman"}) | {"preset"}
+            allowed = setting_names() | {"preset"}
             unknown = sorted(set(settings) - allowed)
             if unknown:
                 raise ValueError(f"unknown reference setting(s) {', '.join(unknown)}; "

@@ -62,7 +62,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         curriculum_threshold=args.curriculum_threshold, eval_freq=args.eval_freq,
         eval_episodes=args.eval_episodes, checkpoint_freq=args.checkpoint_freq,
         device=args.device, progress=not args.quiet, overrides=parse_overrides(args.set),
-        init_from=args.init_from, critic_warmup=args.critic_warmup)
+        init_from=args.init_from, critic_warmup=args.critic_warmup, init_std=args.init_std,
+        student_coef=args.student_coef)
     return _run_training(train, settings, args.out, lambda r, ev: (
         f"trained {r['timesteps']} steps in {r['wall_time_s']:.0f} s; final evaluation on "
         f"{ev['scenario']} (stage {ev['stage']}): success {ev['success_rate']:.0%}, mean "
@@ -91,6 +92,12 @@ def add_train_parser(sub: Any) -> None:
                     help="ppo: start from a cloned student's weights (train.finetune)")
     tr.add_argument("--critic-warmup", type=int, default=0,
                     help="ppo --init-from: timesteps in which only the critic learns")
+    tr.add_argument("--init-std", type=float, default=None,
+                    help="ppo --init-from: the actor's starting action noise, in (0, 1] of "
+                         "the action range (default: the student's)")
+    tr.add_argument("--student-coef", type=float, default=0.0,
+                    help="ppo --init-from: weight of the pull towards the student after each "
+                         "update, in [0, 1000]")
     tr.add_argument("--curriculum", action="store_true")
     tr.add_argument("--curriculum-threshold", type=float, default=0.8)
     tr.add_argument("--eval-freq", type=int, default=50_000)

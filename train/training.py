@@ -50,7 +50,13 @@ from agents.factory import (
 
 from .curriculum import CURRICULUM_WINDOW, CurriculumEnv, curriculum_advance, curriculum_stages
 from .evaluate import run_episode
-from .finetune import actor_parameters, frozen_statistics, init_meta
+from .finetune import (
+    actor_parameters,
+    check_fine_tuning,
+    frozen_statistics,
+    init_meta,
+    start_from_student,
+)
 
 __all__ = ["CURRICULUM_WINDOW", "EVAL_SEED", "TrainSettings", "curriculum_advance",
            "curriculum_stages", "train"]
@@ -83,6 +89,10 @@ class TrainSettings:
     observation normalisation a new PPO run starts from; the normalisation stays frozen."""
     critic_warmup: int = 0
     """Timesteps at the start during which only the critic learns (the actor is frozen)."""
+    init_std: float | None = None
+    """The actor's starting action noise (std, range +-1); None: the student's."""
+    student_coef: float = 0.0
+    """Weight of the pull towards the student (``train.finetune.StudentAnchor``)."""
     curriculum: bool = False
     curriculum_threshold: float = 0.8
     eval_freq: int = 50_000
@@ -114,12 +124,7 @@ class TrainSettings:
             raise ValueError(f"--device must be auto, cpu or cuda, got {self.device!r}")
         if self.curriculum:
             curriculum_stages(self.scenario)
-        if self.init_from is not None and (self.resume or self.algo != "ppo" or self.residual):
-            raise ValueError("--init-from starts a new ppo run from a stand-alone student: "
-                             "not with --resume, --residual or another --algo")
-        if not isinstance(self.critic_warmup, int) or self.critic_warmup < 0:
-            raise ValueError(f"--critic-warmup must be an integer >= 0, got "
-                             f"{self.critic_warmup!r}")
+        check_fine_tuning(self)
         make_scenario(self.scenario, **self.overrides)
 
 
@@ -218,9 +223,7 @@ class _Trainer:
                 self.model.load_replay_buffer(str(replay))
         else:
             self.model = make_model(self.cfg, self.venv, s.seed, s.device, tb)
-            if s.init_from:
-                init = algo_class("ppo").load(s.init_from, device="cpu")
-                self.model.policy.load_state_dict(init.policy.state_dict())
+        self.anchor = start_from_student(self.model, s, self.cfg) if s.init_from else None
         self.record: dict[str, Any] = dict((resume_meta or {}).get("record", {}))
         self.record.setdefault("wall_time_s", 0.0)
         self.record.setdefault("stage_changes", [])
@@ -335,7 +338,13 @@ def _callback(tr: _Trainer, bar: Any) -> Any:
             self.next_ckpt = (n // s.checkpoint_freq + 1) * s.checkpoint_freq
             self.last = n
 
+        def _on_rollout_start(self) -> None:
+            if tr.anchor is not None:  # after each update, on the rollout it learnt from
+                tr.anchor.pull(self.model.policy)
+
         def _on_rollout_end(self) -> None:
+            if tr.anchor is not None:
+                tr.anchor.remember(self.model.rollout_buffer)
             # the critic warm-up: the update that follows moves the actor only after it
             frozen = self.model.num_timesteps <= s.critic_warmup
             for p in actor_parameters(self.model.policy):

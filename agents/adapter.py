@@ -10,8 +10,9 @@ an SB3 model, in training (as the :class:`AgentEnv` wrapper) and in evaluation (
   +-10, and a flag that the filter has started), optionally its recent past (``history``
   samples of the relative position and velocity, ``history_stride`` control steps apart: the
   memory a policy needs to know how long the child has held steady over the platform, which
-  is when the reference commands its landing) and, for a residual agent, the reference's own
-  action;
+  is when the reference commands its landing), optionally that timer itself
+  (``steady_clock``: the seconds for which the estimate has met the reference's steady
+  condition) and, for a residual agent, the reference's own action;
 * optionally all of it in the child's **heading frame** (``heading_frame``: world vectors
   turned by minus the child's yaw, the attitude as roll and pitch only), so that a policy
   flying a circle, whose heading turns through every angle, meets the same situation at
@@ -40,6 +41,7 @@ from numpy.typing import NDArray
 
 from aerial_recovery_env.sensors import STATE_LAYOUT
 from baselines.control import CONTROLLERS
+from baselines.mission import SteadyTest
 from baselines.reference import ReferencePolicy
 from baselines.settings import PolicyConfig
 from baselines.tracker import PlatformTracker
@@ -73,6 +75,12 @@ class AdapterConfig:
     """Past samples of the platform estimate appended (needs ``platform_estimate``)."""
     history_stride: int = 25
     """Control steps between two history samples."""
+    steady_clock: bool = False
+    """Append the seconds for which the platform estimate has met the reference's steady
+    condition (offset under ``steady_error``, relative speed under ``steady_speed``, both
+    low-passed over ``steady_filter``), over ``steady_time`` and clipped to 2: the timer the
+    reference's landing command waits on, which no single observation carries (needs
+    ``platform_estimate``)."""
     action_repeat: int = 4
     smoothing: float = 0.0
     """Weight of the previous (filtered) agent output in [0, 1)."""
@@ -96,8 +104,8 @@ class AdapterConfig:
         if not (isinstance(self.history, int) and 0 <= self.history <= 40):
             raise ValueError(f"adapter history must be an integer in [0, 40], got "
                              f"{self.history!r}")
-        if self.history and not self.platform_estimate:
-            raise ValueError("adapter history needs platform_estimate")
+        if (self.history or self.steady_clock) and not self.platform_estimate:
+            raise ValueError("adapter history and steady_clock need platform_estimate")
         if not (isinstance(self.history_stride, int) and 1 <= self.history_stride <= 500):
             raise ValueError(f"adapter history_stride must be an integer in [1, 500], got "
                              f"{self.history_stride!r}")
@@ -127,7 +135,7 @@ class AdapterConfig:
         n = sum(STATE_LAYOUT.slices[f].stop - STATE_LAYOUT.slices[f].start
                 for f in self.fields)
         return (n + (7 if self.platform_estimate else 0) + 6 * self.history
-                + (4 if self.residual else 0))
+                + (1 if self.steady_clock else 0) + (4 if self.residual else 0))
 
 
 class Adapter:
@@ -144,6 +152,7 @@ class Adapter:
         self.layout = u.layout
         self._slices = [self.layout.slices[f] for f in config.fields]
         pcfg = PolicyConfig.from_env(env)
+        self._steady_test = SteadyTest(pcfg)
         self.tracker = PlatformTracker(pcfg, use_tags=config.estimate_uses_tags)
         self.reference = (ReferencePolicy.from_env(env, controller=config.controller)
                           if config.residual else None)
@@ -172,6 +181,8 @@ class Adapter:
         # the estimate's last history * stride samples, oldest first (zeros before the start)
         self._past = np.zeros((c.history * c.history_stride, 6))
         self._k = 0
+        self.clock = 0.0
+        self._steady_test.reset()
 
     def observe(self, obs: Any) -> Any:
         """Features of one environment observation (call once per control step)."""
@@ -203,6 +214,8 @@ class Adapter:
                 parts.append(self._turned(self._past[(self._k - lags) % n], turn).reshape(-1))
                 self._past[self._k % n] = rel
                 self._k += 1
+            if self.config.steady_clock:
+                parts.append([self._steady(kf, o)])
         if self.reference is not None:
             self.base = np.asarray(self.reference.predict(state, episode_start=[self._first])[0],
                                    dtype=np.float64)
@@ -212,6 +225,16 @@ class Adapter:
         if self.vision:
             return {"state": feats, "image": obs["image"]}
         return feats
+
+    def _steady(self, kf: Any, o: dict[str, NDArray]) -> float:
+        """Advance the steady timer on the reference's own test (:class:`SteadyTest`) and
+        return its feature."""
+        if not kf.initialised:
+            return 0.0
+        rel_xy = float(np.hypot(*(kf.position[:2] - o["position"][:2])))
+        rel_speed = float(np.linalg.norm(kf.velocity - o["velocity"]))
+        self.clock = self.clock + self.dt if self._steady_test(rel_xy, rel_speed) else 0.0
+        return min(self.clock / self._steady_test.cfg.steady_time, 2.0)
 
     @staticmethod
     def _heading(rotation: NDArray) -> NDArray[np.float64]:

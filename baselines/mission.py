@@ -41,6 +41,31 @@ def _low_pass(state: float, x: float, a: float) -> float:
     return x if math.isnan(state) else state + a * (x - state)
 
 
+class SteadyTest:
+    """The test the landing command waits on: the estimated horizontal offset from the
+    platform under ``steady_error`` and the relative speed under ``steady_speed``, both
+    low-passed over ``steady_filter`` seconds when it is set (the filter runs at every
+    step it is fed, in every phase)."""
+
+    def __init__(self, cfg: PolicyConfig) -> None:
+        self.cfg = cfg
+        dt = 1.0 / cfg.control_hz
+        self.gain = min(1.0, dt / cfg.steady_filter) if cfg.steady_filter > 0.0 else 1.0
+        self.reset()
+
+    def reset(self) -> None:
+        self._xy_lp = math.nan
+        self._speed_lp = math.nan
+
+    def __call__(self, rel_xy: float, rel_speed: float) -> bool:
+        cfg = self.cfg
+        if cfg.steady_filter > 0.0:
+            self._xy_lp = _low_pass(self._xy_lp, rel_xy, self.gain)
+            self._speed_lp = _low_pass(self._speed_lp, rel_speed, self.gain)
+            rel_xy, rel_speed = self._xy_lp, self._speed_lp
+        return rel_xy < cfg.steady_error and rel_speed < cfg.steady_speed
+
+
 class Mission:
     """Phase, landing attempts and the height offset over the platform."""
 
@@ -60,8 +85,7 @@ class Mission:
         self.aborts: list[str] = []
         """Why each landing was broken off: ``tag_lost`` or ``drifted``."""
         self._steady = 0.0
-        self._xy_lp = math.nan
-        self._speed_lp = math.nan
+        self._steady_test = SteadyTest(self.cfg)
         self._supported = 0.0
         self._support_base = math.nan
 
@@ -78,15 +102,9 @@ class Mission:
         filter's horizontal position standard deviation (m)."""
         cfg, dt = self.cfg, self.dt
         fix_fresh = since_fix < cfg.tag_timeout
-        if cfg.steady_filter > 0.0:
-            # the steady test on the offset and relative speed low-passed: gusts swing the
-            # relative speed by +-0.5 m/s for a second at a time about a steady mean
-            a = min(1.0, dt / cfg.steady_filter)
-            self._xy_lp = _low_pass(self._xy_lp, rel_xy, a)
-            self._speed_lp = _low_pass(self._speed_lp, rel_speed, a)
-            steady_xy, steady_speed = self._xy_lp, self._speed_lp
-        else:
-            steady_xy, steady_speed = rel_xy, rel_speed
+        # low-passed (steady_filter): gusts swing the relative speed by +-0.5 m/s for a
+        # second at a time about a steady mean
+        steady_now = self._steady_test(rel_xy, rel_speed)
         # the tag counts as lost once no fix is fresh and, with a confidence bound, once the
         # filter's estimate has also grown too uncertain to land on
         lost_tag = not fix_fresh and (cfg.lost_std is None or est_std > cfg.lost_std
@@ -109,8 +127,7 @@ class Mission:
             if self.phase == "climb" and self.offset >= cfg.safe_height - 1e-9 and fix_fresh:
                 self.phase = "track"
             if self.phase == "track":
-                steady = steady_xy < cfg.steady_error and steady_speed < cfg.steady_speed
-                steady = steady and (fix_fresh or not cfg.camera)
+                steady = steady_now and (fix_fresh or not cfg.camera)
                 self._steady = self._steady + dt if steady else 0.0
                 if self._steady >= cfg.steady_time:
                     self.phase = "land"

@@ -114,6 +114,46 @@ def test_history_features_are_past_estimates():
     env.close()
 
 
+def test_steady_clock_is_the_reference_timer():
+    """The steady-clock feature runs the reference's own steadiness test on the same radio
+    estimate (camera off: the reference's tracker and the adapter's are the same filter).
+    The reference's timer starts at zero when tracking begins, the feature's runs in every
+    phase: while the reference tracks, both grow or both are zero, the feature never behind,
+    and when the landing is commanded the feature says the steady time has passed."""
+    from baselines.reference import ReferencePolicy
+
+    env = gym.make("AerialRecovery-v0", scenario="circling-terminal", observation="state",
+                   **FAST)
+    cfg = AdapterConfig(fields=(), steady_clock=True)
+    ad = Adapter(cfg, env)
+    ref = ReferencePolicy.from_env(env)
+    obs, _ = env.reset(seed=0)  # on this seed the steady condition breaks once while tracking
+    tracked, landed, phase, breaks, last = 0, False, None, 0, 0.0
+    for k in range(1500):
+        feats = ad.observe(obs)
+        assert feats.shape == (cfg.feature_size,) == (8,)
+        assert feats[7] == pytest.approx(min(ad.clock / ref.config.steady_time, 2.0))
+        action = ref.predict(obs, episode_start=[k == 0])[0]
+        mission = ref._pipes[0].mission
+        if mission.phase == "track" and phase == "track":
+            tracked += 1
+            assert (ad.clock == 0.0) == (mission._steady == 0.0)
+            assert ad.clock >= mission._steady - 1e-12
+            breaks += last > 0.0 and ad.clock == 0.0
+            last = ad.clock
+        if mission.phase == "land" and phase == "track":
+            landed = True
+            assert feats[7] >= 1.0
+        phase = mission.phase
+        obs, _, term, trunc, _ = env.step(action)
+        if term or trunc:
+            break
+    assert tracked > 100 and landed and breaks >= 1
+    with pytest.raises(ValueError, match="steady_clock"):
+        AdapterConfig(platform_estimate=False, steady_clock=True)
+    env.close()
+
+
 def test_demonstrations_round_trip_and_bad_files(tmp_path):
     d = Demonstrations(np.arange(12, dtype=np.float32).reshape(3, 4),
                        np.zeros((3, 4), np.float32), np.array([0, 0, 1]),

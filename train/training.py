@@ -28,7 +28,7 @@ import json
 import math
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -36,7 +36,6 @@ import gymnasium as gym
 import numpy as np
 
 import aerial_recovery_env  # noqa: F401  (registers the environment)
-from aerial_recovery_env import SCENARIOS, make_scenario
 from agents.adapter import Adapter, AdapterConfig
 from agents.checkpoint import AGENT_FILE, SB3Policy, read_agent_file, stats_path, versions
 from agents.factory import (
@@ -52,80 +51,17 @@ from .curriculum import CURRICULUM_WINDOW, CurriculumEnv, curriculum_advance, cu
 from .evaluate import run_episode
 from .finetune import (
     actor_parameters,
-    check_fine_tuning,
     frozen_statistics,
     init_meta,
     start_from_student,
 )
+from .train_settings import TrainSettings
 
 __all__ = ["CURRICULUM_WINDOW", "EVAL_SEED", "TrainSettings", "curriculum_advance",
            "curriculum_stages", "train"]
 
 EVAL_SEED = 1_000_000
 """First seed of the periodic evaluations during training."""
-VECTOR_MODES = ("subproc", "batched")
-
-
-@dataclass
-class TrainSettings:
-    algo: str = "ppo"
-    scenario: str = "hover-terminal"
-    observation: str = "state"
-    residual: bool = False
-    timesteps: int = 1_000_000
-    """Agent decisions (SB3 timesteps) in total, including those of a resumed run."""
-    envs: int = 4
-    vector: str = "subproc"
-    """``subproc``: one process per environment (SB3's SubprocVecEnv; in this process when
-    ``envs`` is 1); ``batched``: all of them in this process
-    (:class:`aerial_recovery_env.vector.AerialRecoveryVectorEnv` through
-    :class:`agents.vec_env.SB3VectorEnv`)."""
-    seed: int = 0
-    out: str = "runs/train"
-    config: str | None = None
-    resume: str | None = None
-    init_from: str | None = None
-    """A checkpoint (e.g. a BC/DAgger student) whose configuration, adapter, weights and
-    observation normalisation a new PPO run starts from; the normalisation stays frozen."""
-    critic_warmup: int = 0
-    """Timesteps at the start during which only the critic learns (the actor is frozen)."""
-    init_std: float | None = None
-    """The actor's starting action noise (std, range +-1); None: the student's."""
-    student_coef: float = 0.0
-    """Weight of the pull towards the student (``train.finetune.StudentAnchor``)."""
-    curriculum: bool = False
-    curriculum_threshold: float = 0.8
-    eval_freq: int = 50_000
-    eval_episodes: int = 20
-    checkpoint_freq: int = 200_000
-    device: str = "auto"
-    progress: bool = True
-    overrides: dict[str, Any] = field(default_factory=dict)
-
-    def check(self) -> None:
-        if self.scenario not in SCENARIOS:
-            raise ValueError(f"unknown scenario {self.scenario!r}; choose one of "
-                             f"{', '.join(SCENARIOS)}")
-        for name, lo in (("timesteps", 1), ("envs", 1), ("eval_freq", 1), ("eval_episodes", 1),
-                         ("checkpoint_freq", 1)):
-            v = getattr(self, name)
-            if not isinstance(v, int) or v < lo:
-                raise ValueError(f"--{name.replace('_', '-')} must be an integer >= {lo}, "
-                                 f"got {v!r}")
-        if self.envs > 64:
-            raise ValueError(f"--envs must be in [1, 64], got {self.envs}")
-        if self.vector not in VECTOR_MODES:
-            raise ValueError(f"--vector must be one of {', '.join(VECTOR_MODES)}, got "
-                             f"{self.vector!r}")
-        if not 0.0 < self.curriculum_threshold <= 1.0:
-            raise ValueError(f"--curriculum-threshold must be in (0, 1], got "
-                             f"{self.curriculum_threshold}")
-        if self.device not in ("auto", "cpu", "cuda"):
-            raise ValueError(f"--device must be auto, cpu or cuda, got {self.device!r}")
-        if self.curriculum:
-            curriculum_stages(self.scenario)
-        check_fine_tuning(self)
-        make_scenario(self.scenario, **self.overrides)
 
 
 def _env_factory(stages: list, observation: str, overrides: dict, adapter: AdapterConfig,

@@ -278,6 +278,8 @@ class AgentEnv(gym.Wrapper):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[Any, dict]:
         obs, info = self.env.reset(seed=seed, options=options)
+        self.raw_obs = obs
+        """The environment's own first observation (a jump-start's reference reads it)."""
         self.adapter.reset()
         return self.adapter.observe(obs), info
 

@@ -105,6 +105,57 @@ def test_curriculum_rule():
     assert curriculum_advance([False] * 50 + [True] * 100, 100, 0.8)  # the last window counts
 
 
+def test_jump_start_hands_over_after_the_reference(tmp_path):
+    """With a jump-start horizon the reference flies the episode's start and the agent takes
+    over with the features of an adapter that watched the whole flight; the horizon falls
+    linearly to zero; without it reset draws nothing more (episodes as before)."""
+    from train.curriculum import CurriculumEnv
+    from train.jumpstart import horizon_at
+
+    assert horizon_at(10.0, 100, 0) == 10.0 and horizon_at(10.0, 100, 50) == 5.0
+    assert horizon_at(10.0, 100, 150) == 0.0 and horizon_at(0.0, 100, 0) == 0.0
+    cfg = AdapterConfig(fields=("position", "velocity"), history=2, history_stride=5)
+    extra = {"camera": False}
+    env = CurriculumEnv([("hover-terminal", {})], "state", extra, cfg)
+    plain_obs, info = env.reset(seed=5)
+    assert info["handover_s"] == 0.0
+    env.set_jump_start(2.0)
+    obs, info = env.reset(seed=5)
+    h = info["handover_s"]
+    raw = env.inner.env.unwrapped
+    assert 0.0 < h <= 2.0 and h <= raw.t < h + raw.control_dt + 1e-12
+
+    # the same flight by hand: the reference from the reset, the adapter watching every step
+    twin = AgentEnv(_env(**extra), cfg)
+    twin_obs, _ = twin.reset(seed=5)
+    np.testing.assert_array_equal(twin_obs, plain_obs)
+    ref, o, k = ReferencePolicy.from_env(twin.env), twin.raw_obs, 0
+    while twin.env.unwrapped.t < h:
+        o, *_ = twin.env.step(ref.predict(o, episode_start=[k == 0])[0])
+        feats, k = twin.adapter.observe(o), k + 1
+    np.testing.assert_array_equal(obs, feats)
+    # the agent flies on from there
+    obs2, *_ = env.step(np.zeros(4))
+    assert raw.t > h
+    env.close()
+    twin.close()
+    with pytest.raises(ValueError, match="--jump-start must be"):
+        TrainSettings(jump_start=-1.0).check()
+    # in training (two subprocess environments): the horizon reaches every environment and
+    # falls to zero at jump_start_steps
+    cfg_file = json.loads(default_config_path("ppo", "state").read_text())
+    cfg_file["hyperparameters"].update({"n_steps": 64, "batch_size": 32})
+    (tmp_path / "config.json").write_text(json.dumps(cfg_file))
+    rec = train(TrainSettings(algo="ppo", timesteps=192, envs=2, out=str(tmp_path / "js"),
+                              eval_freq=192, eval_episodes=1, progress=False, device="cpu",
+                              config=str(tmp_path / "config.json"), jump_start=1.0,
+                              jump_start_steps=200, overrides={"camera": False,
+                                                                "time_limit": 2.0}))
+    assert rec["jump_start_horizon_s"] == pytest.approx(1.0 * (1 - 128 / 200))
+    with pytest.raises(ValueError, match="--jump-start-steps must be"):
+        TrainSettings(jump_start=5.0, jump_start_steps=0).check()
+
+
 @pytest.mark.parametrize("algo,observation,vector", [
     ("ppo", "state", "subproc"), ("ppo", "state", "batched"), ("sac", "state", "subproc"),
     ("ppo", "vision", "subproc"), ("sac", "vision", "subproc")])

@@ -63,7 +63,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         eval_episodes=args.eval_episodes, checkpoint_freq=args.checkpoint_freq,
         device=args.device, progress=not args.quiet, overrides=parse_overrides(args.set),
         init_from=args.init_from, critic_warmup=args.critic_warmup, init_std=args.init_std,
-        student_coef=args.student_coef)
+        student_coef=args.student_coef, jump_start=args.jump_start,
+        jump_start_steps=args.jump_start_steps)
     return _run_training(train, settings, args.out, lambda r, ev: (
         f"trained {r['timesteps']} steps in {r['wall_time_s']:.0f} s; final evaluation on "
         f"{ev['scenario']} (stage {ev['stage']}): success {ev['success_rate']:.0%}, mean "
@@ -98,6 +99,12 @@ def add_train_parser(sub: Any) -> None:
     tr.add_argument("--student-coef", type=float, default=0.0,
                     help="ppo --init-from: weight of the pull towards the student after each "
                          "update, in [0, 1000]")
+    tr.add_argument("--jump-start", type=float, default=0.0, metavar="SECONDS",
+                    help="the reference flies up to this much of each training episode "
+                         "before the agent takes over, annealed to 0 (train.jumpstart)")
+    tr.add_argument("--jump-start-steps", type=int, default=None,
+                    help="timesteps over which the jump-start falls to 0 (default: half of "
+                         "--timesteps)")
     tr.add_argument("--curriculum", action="store_true")
     tr.add_argument("--curriculum-threshold", type=float, default=0.8)
     tr.add_argument("--eval-freq", type=int, default=50_000)

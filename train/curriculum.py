@@ -15,6 +15,8 @@ import numpy as np
 from aerial_recovery_env import SCENARIOS
 from agents.adapter import AdapterConfig, AgentEnv
 
+from .jumpstart import JumpStart, draw_handover
+
 CURRICULUM_WINDOW = 100
 """Training episodes over which a stage's success rate is taken."""
 
@@ -39,7 +41,8 @@ def curriculum_advance(successes: list[bool], window: int, threshold: float) -> 
 
 
 class CurriculumEnv(gym.Env):
-    """An :class:`AgentEnv` whose scenario is the current curriculum stage."""
+    """An :class:`AgentEnv` whose scenario is the current curriculum stage, and whose
+    episodes the reference may start (:mod:`train.jumpstart`, :meth:`set_jump_start`)."""
 
     def __init__(self, stages: list[tuple[str, dict[str, Any]]], observation: str,
                  overrides: dict[str, Any], adapter: AdapterConfig, stage: int = 0) -> None:
@@ -47,6 +50,7 @@ class CurriculumEnv(gym.Env):
         self.adapter_config = adapter
         self.stage = -1
         self.inner: AgentEnv | None = None
+        self.jump = JumpStart()
         self.set_stage(stage)
         self.observation_space = self.inner.observation_space
         self.action_space = self.inner.action_space
@@ -63,12 +67,25 @@ class CurriculumEnv(gym.Env):
         self.inner = AgentEnv(raw, self.adapter_config)
         self.stage = stage
 
+    def set_jump_start(self, horizon: float) -> None:
+        """Let the reference fly up to ``horizon`` seconds of each episode from now on."""
+        self.jump.horizon = float(horizon)
+
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[Any, dict]:
         super().reset(seed=seed)
         if seed is None:
             seed = int(self.np_random.integers(0, 2**31 - 1))
         obs, info = self.inner.reset(seed=seed, options=options)
-        return obs, {**info, "stage": self.stage}
+        handover = draw_handover(self.np_random, self.jump.horizon)
+        if handover > 0.0:
+            feats, ended = self.jump.fly(self.inner, self.inner.raw_obs, handover)
+            if ended:  # over before the handover: the next episode, flown by the agent
+                handover = 0.0
+                obs, info = self.inner.reset(seed=int(self.np_random.integers(0, 2**31 - 1)),
+                                             options=options)
+            else:
+                obs = feats
+        return obs, {**info, "stage": self.stage, "handover_s": handover}
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
         obs, r, term, trunc, info = self.inner.step(action)

@@ -41,6 +41,11 @@ class TrainSettings:
     """The actor's starting action noise (std, range +-1); None: the student's."""
     student_coef: float = 0.0
     """Weight of the pull towards the student (``train.finetune.StudentAnchor``)."""
+    jump_start: float = 0.0
+    """Seconds of each training episode the reference may fly before the agent takes over
+    (the horizon at the start; :mod:`train.jumpstart`); 0: off."""
+    jump_start_steps: int | None = None
+    """Agent timesteps over which the horizon falls to zero (None: half of ``timesteps``)."""
     curriculum: bool = False
     curriculum_threshold: float = 0.8
     eval_freq: int = 50_000
@@ -73,4 +78,13 @@ class TrainSettings:
         if self.curriculum:
             curriculum_stages(self.scenario)
         check_fine_tuning(self)
+        if not (isinstance(self.jump_start, (int, float)) and 0.0 <= self.jump_start <= 600.0):
+            raise ValueError(f"--jump-start must be seconds in [0, 600], got "
+                             f"{self.jump_start!r}")
+        if self.jump_start_steps is not None and not (
+                isinstance(self.jump_start_steps, int) and self.jump_start_steps >= 1):
+            raise ValueError(f"--jump-start-steps must be an integer >= 1, got "
+                             f"{self.jump_start_steps!r}")
+        if self.jump_start and self.residual:
+            raise ValueError("--jump-start: a residual agent already flies with the reference")
         make_scenario(self.scenario, **self.overrides)

@@ -55,6 +55,7 @@ from .finetune import (
     init_meta,
     start_from_student,
 )
+from .jumpstart import horizon_at
 from .train_settings import TrainSettings
 
 __all__ = ["CURRICULUM_WINDOW", "EVAL_SEED", "TrainSettings", "curriculum_advance",
@@ -173,6 +174,7 @@ class _Trainer:
         self._t0 = time.perf_counter()
         self._wall0 = float(self.record["wall_time_s"])
         self.successes: list[bool] = []
+        self._horizon = 0.0
 
     # ---------------------------------------------------------------------------------
     def meta(self) -> dict[str, Any]:
@@ -247,6 +249,16 @@ class _Trainer:
             self.save(self.out / "best_model.zip")
         return row
 
+    def update_jump_start(self) -> None:
+        """Send the environments the jump-start horizon of now (when it has moved)."""
+        s = self.s
+        steps = s.jump_start_steps or max(1, s.timesteps // 2)
+        h = horizon_at(s.jump_start, steps, int(self.model.num_timesteps))
+        if h != self._horizon and (abs(h - self._horizon) >= 0.1 or h == 0.0):
+            self.venv.env_method("set_jump_start", h)
+            self._horizon = h
+            self.record["jump_start_horizon_s"] = h
+
     def on_episodes(self, infos: list[dict], dones: np.ndarray) -> None:
         for done, info in zip(dones, infos):
             if done and "is_success" in info and info.get("stage", self.stage) == self.stage:
@@ -277,6 +289,7 @@ def _callback(tr: _Trainer, bar: Any) -> Any:
         def _on_rollout_start(self) -> None:
             if tr.anchor is not None:  # after each update, on the rollout it learnt from
                 tr.anchor.pull(self.model.policy)
+            tr.update_jump_start()
 
         def _on_rollout_end(self) -> None:
             if tr.anchor is not None:

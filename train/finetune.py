@@ -24,8 +24,7 @@ from agents.checkpoint import AGENT_FILE, FrozenRunningMeanStd, read_agent_file
 from agents.imitation import actor_parameters
 
 __all__ = ["StudentAnchor", "actor_parameters", "check_fine_tuning", "frozen_statistics",
-           "init_meta", "set_action_noise",
-           "start_from_student"]
+           "init_meta", "set_action_noise", "start_from_student"]
 
 
 def check_fine_tuning(s: Any) -> None:

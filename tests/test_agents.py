@@ -84,6 +84,12 @@ def test_config_files_are_valid_and_versioned(tmp_path):
         for obs in ("state", "vision"):
             cfg = load_config(default_config_path(algo, obs))
             assert cfg["algo"] == algo and cfg["observation"] == obs and cfg["version"] == 1
+    from agents.factory import CONFIG_DIR, imitation_settings
+
+    for path in sorted(CONFIG_DIR.glob("*.json")):  # every shipped file, imitation ones too
+        cfg = load_config(path)
+        if path.name.startswith("imitation-"):
+            assert imitation_settings(cfg, str(path))["demos"] >= 1
     bad = json.loads(default_config_path("ppo", "state").read_text())
     bad["version"] = 99
     with pytest.raises(ValueError, match="version 99"):

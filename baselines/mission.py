@@ -89,6 +89,12 @@ class Mission:
         self._supported = 0.0
         self._support_base = math.nan
 
+    @property
+    def steady_for(self) -> float:
+        """Seconds the steady condition has held while tracking (the landing command's
+        timer)."""
+        return self._steady
+
     def start(self, p: FloatArray) -> None:
         """The first observation: already flying (the ``*-terminal`` starts) skips take-off."""
         if p[2] > self.cfg.takeoff_height:

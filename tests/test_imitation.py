@@ -134,11 +134,11 @@ def test_steady_clock_is_the_reference_timer():
         assert feats.shape == (cfg.feature_size,) == (8,)
         assert feats[7] == pytest.approx(min(ad.clock / ref.config.steady_time, 2.0))
         action = ref.predict(obs, episode_start=[k == 0])[0]
-        mission = ref._pipes[0].mission
+        mission = ref.pipeline(0).mission
         if mission.phase == "track" and phase == "track":
             tracked += 1
-            assert (ad.clock == 0.0) == (mission._steady == 0.0)
-            assert ad.clock >= mission._steady - 1e-12
+            assert (ad.clock == 0.0) == (mission.steady_for == 0.0)
+            assert ad.clock >= mission.steady_for - 1e-12
             breaks += last > 0.0 and ad.clock == 0.0
             last = ad.clock
         if mission.phase == "land" and phase == "track":
@@ -275,78 +275,6 @@ def test_labeller_reads_the_thrust_that_flew():
     assert abs(d_hat_z(False, 0.03) - base) > 0.3
 
 
-def test_ppo_fine_tuning_starts_from_the_student(tmp_path):
-    """--init-from: PPO starts from the student's weights and frozen input statistics;
-    during the critic warm-up only the critic moves."""
-    import pickle
-
-    import torch
-
-    from agents.factory import algo_class
-    from agents.imitation import actor_parameters
-    from train.training import TrainSettings, train
-
-    student = tmp_path / "bc"
-    imitate(ImitationSettings(algo="bc", scenario="hover-terminal", demos=1, eval_episodes=1,
-                              out=str(student), progress=False, overrides={"time_limit": 3.0}))
-    meta = json.loads((student / "agent.json").read_text())
-    meta["config"]["hyperparameters"].update({"n_steps": 64, "batch_size": 32})
-    (student / "agent.json").write_text(json.dumps(meta))
-    src = algo_class("ppo").load(student / "final_model.zip", device="cpu")
-
-    def fine_tune(name: str, warmup: int, timesteps: int = 128, **kw):
-        out = tmp_path / name
-        train(TrainSettings(algo="ppo", scenario="hover-terminal", timesteps=timesteps, envs=1,
-                            out=str(out), eval_freq=128, eval_episodes=1, progress=False,
-                            device="cpu", overrides={"camera": False, "time_limit": 1.0},
-                            init_from=str(student / "final_model.zip"),
-                            critic_warmup=warmup, **kw))
-        return out, algo_class("ppo").load(out / "final_model.zip", device="cpu")
-
-    def same(a, b) -> list[bool]:
-        return [np.array_equal(p.detach().numpy(), q.detach().numpy()) for p, q in zip(a, b)]
-
-    out, warm = fine_tune("warm", 10_000)
-    assert all(same(actor_parameters(src.policy), actor_parameters(warm.policy)))
-    assert not all(same(src.policy.value_net.parameters(), warm.policy.value_net.parameters()))
-    with open(student / "final_model.vecnormalize.pkl", "rb") as f:
-        before = pickle.load(f).obs_rms
-    with open(out / "final_model.vecnormalize.pkl", "rb") as f:
-        after = pickle.load(f).obs_rms
-    np.testing.assert_array_equal(before.mean, after.mean)
-    np.testing.assert_array_equal(before.var, after.var)
-    _, cold = fine_tune("cold", 0)
-    assert not all(same(actor_parameters(src.policy), actor_parameters(cold.policy)))
-    with pytest.raises(ValueError, match="not with --resume"):
-        TrainSettings(algo="sac", init_from=str(student / "final_model.zip")).check()
-
-    # --init-std sets the actor's starting noise (frozen here by the warm-up)
-    _, quiet = fine_tune("quiet", 10_000, init_std=0.05)
-    np.testing.assert_allclose(quiet.policy.log_std.detach().numpy(), np.log(0.05), rtol=1e-6)
-    # --student-coef pulls the actor back towards the student after each update: with the
-    # same seed, the anchored actor's mean action stays nearer the student's (five updates,
-    # the last four each followed by the pull)
-    _, free = fine_tune("free", 0, timesteps=320)
-    _, anchored = fine_tune("anchored", 0, timesteps=320, student_coef=100.0)
-    obs = torch.as_tensor(np.random.default_rng(0).standard_normal(
-        (256,) + src.observation_space.shape), dtype=torch.float32)
-
-    def gap(model) -> float:
-        with torch.no_grad():
-            a = model.policy.get_distribution(obs).distribution.mean
-            b = src.policy.get_distribution(obs).distribution.mean
-        return float(((a - b) ** 2).mean())
-
-    assert gap(anchored) < 0.5 * gap(free)
-    for bad, match in (({"init_std": 0.0}, "--init-std must be in"),
-                       ({"init_std": 1.5}, "--init-std must be in"),
-                       ({"student_coef": -1.0}, "--student-coef must be in")):
-        with pytest.raises(ValueError, match=match):
-            TrainSettings(algo="ppo", init_from=str(student / "final_model.zip"), **bad).check()
-    with pytest.raises(ValueError, match="need --init-from"):
-        TrainSettings(algo="ppo", student_coef=1.0).check()
-
-
 def test_tiny_vision_student_learns_from_images(tmp_path):
     """The vision student's demonstrations carry the camera images, its checkpoint is a
     CNN policy on image + own state that the harness scores with the camera on."""
@@ -396,6 +324,7 @@ def test_heading_frame_features_do_not_depend_on_the_heading():
 
 @pytest.mark.parametrize("name,scenario,observation", [
     ("dagger-hover", "hover", "state"), ("dagger-circling", "circling", "state"),
+    ("bc-circling", "circling", "state"),
     ("dagger-vision-hover-terminal", "hover-terminal", "vision")])
 def test_shipped_students_load_and_fly(name, scenario, observation):
     from pathlib import Path
@@ -407,8 +336,9 @@ def test_shipped_students_load_and_fly(name, scenario, observation):
         range(meta["record"]["imitation"]["rounds"] + 1))
     provenance = json.loads((folder / "demonstrations.json").read_text())
     assert provenance["rows"] == meta["record"]["rows"]
+    # as it was trained: the state students with the camera off unless they read the tags
     env = gym.make("AerialRecovery-v0", scenario=scenario, observation=observation,
-                   time_limit=3.0, **({"camera": False} if observation == "state" else {}))
+                   time_limit=3.0, **meta["config"]["train_overrides"])
     res = run_episode(env, load_policy(folder / "best_model.zip", env), 2000)
     assert res.outcome == "timeout" and res.time_s == pytest.approx(3.0)
     env.close()

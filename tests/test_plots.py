@@ -48,3 +48,23 @@ def test_episode_plots_label_thresholds_and_scale_3d_equally(tmp_path, monkeypat
                        ("velocity.png", "touchdown speed limit 0.5 m/s")):
         err_ax = figs[name].axes[3]
         assert want in [t.get_text() for t in err_ax.get_legend().get_texts()]
+
+
+def test_episode_plots_draw_without_font_warnings(tmp_path, caplog):
+    """The error panel's log axis has plain tick labels: matplotlib's mathtext default needs
+    fonts that some builds lack, and it printed a warning per missing font on every plot."""
+    import logging
+
+    tr = Trace()
+    for k in range(30):
+        tr.t.append(0.1 * k)
+        tr.platform.append([10.0, 0.0, 8.0])
+        tr.child.append([10.0 - 3.0 * np.exp(-0.2 * k), 0.0, 8.5])
+        tr.reference.append([10.0, 0.0, 8.5])
+        tr.child_v.append([0.1, 0.0, 0.0])
+        tr.platform_v.append([0.0, 0.0, 0.0])
+        tr.rotors.append([400.0] * 4)
+    with caplog.at_level(logging.WARNING, logger="matplotlib"):
+        paths = plot_episode(tr, tmp_path, "fonts", 1100.0)
+    assert all(p.stat().st_size > 1000 for p in paths)
+    assert not [r for r in caplog.records if r.name.startswith("matplotlib")]

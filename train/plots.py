@@ -15,6 +15,7 @@ def plot_episode(trace: Trace, out: Path, title: str, rotor_limit: float) -> lis
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import FuncFormatter, NullFormatter
 
     out.mkdir(parents=True, exist_ok=True)
     t = np.asarray(trace.t)
@@ -58,6 +59,10 @@ def plot_episode(trace: Trace, out: Path, title: str, rotor_limit: float) -> lis
         axes[3].legend(loc="upper right", fontsize=8)
         axes[3].set_ylabel(error_label)
         axes[3].set_yscale("log")
+        # plain tick labels: the default's mathtext ("10^-1") needs fonts some matplotlib
+        # builds lack, and each missing one printed a warning on every plot
+        axes[3].yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        axes[3].yaxis.set_minor_formatter(NullFormatter())
         axes[3].set_xlabel("t [s]")
         fig.suptitle(title)
         paths.append(out / name)

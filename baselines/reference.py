@@ -290,6 +290,12 @@ LABEL_ANCHOR = 0.2
 """Gap (m) between the generator's model and the child beyond which the labelling mode
 re-anchors the model on the child (:attr:`~baselines.mpc.MPCConfig.anchor_distance`)."""
 
+LABEL_ANCHOR_WINDY = 1.0
+"""The same gap on a scenario with wind or turbulence: gusts push the child off the model
+by more than 0.2 m all the time, and re-anchoring that often made the labelling reference
+crash (on ``circling-gusty`` seeds 500000-500005, flying alone: 6 of 6 on the ground or out
+of bounds at 0.2 m and 0.5 m, at 1 m the default reference's outcomes)."""
+
 
 LABEL_REAPPROACH = 6.0
 """Estimated distance (m) beyond which the labelling mode's state machine goes back to the
@@ -297,7 +303,7 @@ approach (:attr:`~baselines.settings.PolicyConfig.reapproach_distance`): twice t
 distance at which it starts tracking."""
 
 
-def labeller(env: Any, controller: Any = "se3_drag", anchor: float = LABEL_ANCHOR,
+def labeller(env: Any, controller: Any = "se3_drag", anchor: float | None = None,
              **overrides: Any) -> ReferencePolicy:
     """The reference in its labelling mode, for imitation (:mod:`agents.imitation`): the
     scenario's preset with the generator's position and velocity re-anchored on the child's
@@ -307,9 +313,12 @@ def labeller(env: Any, controller: Any = "se3_drag", anchor: float = LABEL_ANCHO
     state a student visits is the advice for that state. Flying alone it lands as the
     default does: on tuning seeds 3000-3007 (state, camera off) 8 of 8 ``hover`` and 7 of 8
     ``circling`` episodes; on 3000-3005 re-anchoring at every step (``anchor=0``) landed 5
-    of 6 and 0 of 6."""
+    of 6 and 0 of 6. ``anchor`` defaults to :data:`LABEL_ANCHOR`, or
+    :data:`LABEL_ANCHOR_WINDY` on a scenario with wind or turbulence."""
     import dataclasses
 
+    if anchor is None:
+        anchor = LABEL_ANCHOR_WINDY if windy(env.unwrapped.scenario) else LABEL_ANCHOR
     if not anchor >= 0.0:
         raise ValueError(f"labeller anchor must be a distance >= 0 m, got {anchor}")
     policy = ReferencePolicy.from_env(env, controller, **{

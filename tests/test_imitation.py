@@ -344,6 +344,20 @@ def test_shipped_students_load_and_fly(name, scenario, observation):
     env.close()
 
 
+def test_labeller_in_gusts_anchors_loosely():
+    """In turbulence the labelling reference re-anchors its generator only 1 m off the child:
+    at the still-air 0.2 m gusts trigger it all the time and the reference flying alone
+    crashed (this seed: on the ground after 12 s)."""
+    from baselines.reference import LABEL_ANCHOR
+
+    env = gym.make("AerialRecovery-v0", scenario="circling-gusty", observation="state",
+                   time_limit=20.0, **FAST)
+    assert run_episode(env, labeller(env, anchor=LABEL_ANCHOR), 500000).outcome == (
+        "crashed_ground")
+    assert run_episode(env, labeller(env), 500000).outcome == "timeout"
+    env.close()
+
+
 def test_labeller_settings_reach_the_expert():
     """``imitation.labeller`` settings configure the labelling reference: one that must be
     steady for longer than the episode never commands the landing."""

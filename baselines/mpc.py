@@ -32,11 +32,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import osqp
-import scipy.sparse as sp
 from numpy.typing import NDArray
 
+from .condensed import CondensedQP
+from .qp import SOLVED
+from .sparse import SparseQP
+
 FloatArray = NDArray[np.float64]
+SOLVERS = ("active-set", "osqp")
 
 
 @dataclass(frozen=True)
@@ -75,8 +78,23 @@ class MPCConfig:
     measured on a circling recovery); 1e-3 changes the Table 5 errors by under 1 mm. The
     applied input is clipped to the exact bounds either way."""
     max_iter: int = 20000
+    """The solver's iteration limit (OSQP's ADMM iterations; the active-set method's
+    steps)."""
     extra: dict = field(default_factory=dict)
     """Further OSQP settings."""
+    solver: str = "active-set"
+    """``active-set``: each axis's condensed QP solved exactly by a dual active-set method
+    (:mod:`baselines.condensed`); ``osqp``: the three axes as one sparse QP for OSQP to the
+    tolerance ``eps`` (the paper's solver; :mod:`baselines.sparse`). The same problem; the
+    exact solution is faster to compute here (``docs/design.md``, "Speed")."""
+    active_set_tol: float = 1e-9
+    """Absolute violation (in the constraint's units) at which the active-set method counts
+    a bound as met."""
+
+    def __post_init__(self) -> None:
+        if self.solver not in SOLVERS:
+            raise ValueError(f"mpc.solver must be one of {', '.join(SOLVERS)}, got "
+                             f"{self.solver!r}")
 
 
 
@@ -98,181 +116,41 @@ class MPCOutput:
 
 
 class MPCGenerator:
-    """OSQP MPC over three axes with its own model state."""
+    """The MPC over three axes with its own model state; the QP is solved by the backend
+    :attr:`MPCConfig.solver` names."""
 
     def __init__(self, config: MPCConfig | None = None) -> None:
         self.cfg = c = config or MPCConfig()
-        t = c.horizon
-        self.nx = 3 * 3 * (t + 1)   # 3 axes x 3 states x (T+1)
-        self.nu = 3 * t
         self.a_mat, self.b_vec = model_matrices(c.dt)
-        # named slices of the stacked decision vector
-        self.x_slice = slice(0, self.nx)
-        self.u_slice = slice(self.nx, self.nx + self.nu)
-        self._build()
-        self.reset()
-
-    # index helpers: state (axis i, step k, component s), input (axis i, step k)
-    def xi(self, axis: int, k: int, comp: int) -> int:
-        return (k * 3 + axis) * 3 + comp
-
-    def ui(self, axis: int, k: int) -> int:
-        return self.nx + k * 3 + axis
-
-    def _cost_diagonal(self, q: tuple[float, ...], q_final: tuple[float, ...]) -> FloatArray:
-        """The diagonal of the cost over ``z`` for state weights ``q`` (steps 1..T-1) and
-        ``q_final`` (step T); the input weights are the configuration's."""
-        c, t = self.cfg, self.cfg.horizon
-        diag = np.zeros(self.nx + self.nu)
-        for k in range(1, t + 1):
-            w = q_final if k == t else q
-            for i in range(3):
-                for s in range(3):
-                    diag[self.xi(i, k, s)] = w[s]
-        for k in range(t):
-            for i in range(3):
-                diag[self.ui(i, k)] = c.p[i]
-        return diag
-
-    def _build(self) -> None:
-        c, t = self.cfg, self.cfg.horizon
-        n = self.nx + self.nu
-        diag = self._cost_diagonal(c.q, c.q_final)
-        self._ref_idx = np.array([[[self.xi(i, k, s) for s in range(3)] for i in range(3)]
-                                  for k in range(1, t + 1)])
-        self._config_weights = (tuple(c.q), tuple(c.q_final))
-        self._use_weights(self._config_weights, diag)
-        self._p_nonzero = np.flatnonzero(diag)
-        p_mat = sp.diags(2.0 * diag).tocsc()
-        rows, cols, vals = [], [], []
-        lo, hi = [], []
-        r = 0
-        # initial state: x_0 = x_init (rows 0..8)
-        self.init_rows = slice(0, 9)
-        for i in range(3):
-            for s in range(3):
-                rows.append(r)
-                cols.append(self.xi(i, 0, s))
-                vals.append(1.0)
-                lo.append(0.0)
-                hi.append(0.0)
-                r += 1
-        # dynamics: x_{k+1} - A x_k - B u_k = 0
-        for k in range(t):
-            for i in range(3):
-                for s in range(3):
-                    rows.append(r)
-                    cols.append(self.xi(i, k + 1, s))
-                    vals.append(1.0)
-                    for s2 in range(3):
-                        if self.a_mat[s, s2] != 0.0:
-                            rows.append(r)
-                            cols.append(self.xi(i, k, s2))
-                            vals.append(-self.a_mat[s, s2])
-                    rows.append(r)
-                    cols.append(self.ui(i, k))
-                    vals.append(-self.b_vec[s])
-                    lo.append(0.0)
-                    hi.append(0.0)
-                    r += 1
-        # input bounds
-        for k in range(t):
-            for i in range(3):
-                rows.append(r)
-                cols.append(self.ui(i, k))
-                vals.append(1.0)
-                lo.append(-c.u_max[i])
-                hi.append(c.u_max[i])
-                r += 1
-        # input rate: u_0 - u_prev (rows below carry u_prev in their bounds), u_k - u_{k-1}
-        self.rate0_rows = slice(r, r + 3)
-        for i in range(3):
-            rows.append(r)
-            cols.append(self.ui(i, 0))
-            vals.append(1.0)
-            lo.append(-c.s[i])
-            hi.append(c.s[i])
-            r += 1
-        for k in range(1, t):
-            for i in range(3):
-                rows += [r, r]
-                cols += [self.ui(i, k), self.ui(i, k - 1)]
-                vals += [1.0, -1.0]
-                lo.append(-c.s[i])
-                hi.append(c.s[i])
-                r += 1
-        # state bounds on v and a for k = 1..T
-        for k in range(1, t + 1):
-            for i in range(3):
-                for s, bound in ((1, c.v_max), (2, c.a_max)):
-                    rows.append(r)
-                    cols.append(self.xi(i, k, s))
-                    vals.append(1.0)
-                    lo.append(-bound)
-                    hi.append(bound)
-                    r += 1
-        a_mat = sp.csc_matrix((vals, (rows, cols)), shape=(r, n))
-        self._l = np.array(lo)
-        self._u = np.array(hi)
+        args = (self.a_mat, self.b_vec, c.horizon, c.p, c.u_max, c.s, c.v_max, c.a_max)
+        if c.solver == "osqp":
+            self._qp: CondensedQP | SparseQP = SparseQP(*args, c.eps, c.max_iter, c.extra)
+        else:
+            self._qp = CondensedQP(*args, c.active_set_tol, c.max_iter)
         self._s = np.asarray(c.s)
-        self._q = np.zeros(n)
-        self._p_mat, self._a_csc = p_mat, a_mat
-        self._l0, self._u0 = self._l.copy(), self._u.copy()
-
-    def _new_solver(self) -> None:
-        """A fresh OSQP workspace on the matrices built once: OSQP adapts its step size
-        (rho) as it solves, so reusing a workspace across episodes would make an episode
-        depend on the ones before it."""
-        c = self.cfg
-        self._l, self._u = self._l0.copy(), self._u0.copy()
-        self._solver = osqp.OSQP()
-        # scaling=0: OSQP's Ruiz equilibration doubles the ADMM iterations on this problem
-        # (50 -> 25 median on a circling recovery, 0.63 -> 0.37 ms a solve; measured)
-        # OSQP tests its residuals every 25 iterations (its default), so a warm-started solve
-        # that meets the tolerance after ~10 runs on to 25 and is more accurate than asked;
-        # checking every 5 (0.42 -> 0.26 ms a solve) lost 2 of 50 circling recoveries that
-        # the 25-iteration solves land (seeds 2013, 2014), and restoring the accuracy with a
-        # tighter tolerance costs more iterations than it saves: the default stays (measured)
-        settings = dict(verbose=False, eps_abs=c.eps, eps_rel=c.eps, max_iter=c.max_iter,
-                        polishing=False, warm_starting=True, scaling=0)
-        settings.update(c.extra)
-        # a copy of the cost matrix: OSQP writes set_weights' updates into the one it is given
-        self._solver.setup(self._p_mat.copy(), self._q, self._a_csc, self._l, self._u,
-                           **settings)
+        self._config_weights = (tuple(c.q), tuple(c.q_final))
+        self.reset()
 
     def set_weights(self, q: tuple[float, float, float],
                     q_final: tuple[float, float, float] | None = None) -> None:
         """Weigh the position, velocity and acceleration errors by ``q`` (and the last step by
-        ``q_final``, default ``q``) from the next solve on; the solver keeps its warm start
-        and refactors once. Every weight must be positive (the cost's pattern is fixed)."""
+        ``q_final``, default ``q``) from the next solve on; the solver refactors once (OSQP
+        keeps its warm start). Every weight must be positive."""
         q_final = q if q_final is None else q_final
         weights = (tuple(float(w) for w in q), tuple(float(w) for w in q_final))
         if weights == self._weights:
             return
         if min(weights[0] + weights[1]) <= 0.0:
             raise ValueError(f"MPC weights must be positive, got q={q}, q_final={q_final}")
-        diag = self._use_weights(weights)
-        self._solver.update(Px=2.0 * diag[self._p_nonzero])
-
-    def _use_weights(self, weights: tuple[tuple[float, ...], tuple[float, ...]],
-                     diag: FloatArray | None = None) -> FloatArray:
-        """The cost's linear term follows ``weights`` (``diag``: their cost diagonal, if
-        already computed); returns the diagonal."""
-        diag = self._cost_diagonal(*weights) if diag is None else diag
         self._weights = weights
-        self._ref_w = -2.0 * diag[self._ref_idx]
-        return diag
+        self._qp.set_weights(*weights)
 
     # ------------------------------------------------------------------------------------
     def reset(self) -> None:
         """Fresh episode: model state, counters, the configuration's weights and the solver's
-        warm start, so an episode never depends on the ones before it."""
-        self._q[:] = 0.0
-        if self._weights != self._config_weights:
-            self._use_weights(self._config_weights)   # the fresh workspace has their matrix
-        self._new_solver()
-        self._last_z: FloatArray | None = None
-        self._last_origin = np.zeros(3)
+        state, so an episode never depends on the ones before it."""
+        self._weights = self._config_weights
+        self._qp.reset(*self._config_weights)
         self.last_iterations = 0
         self.failures = 0
         self.solves = 0
@@ -307,7 +185,6 @@ class MPCGenerator:
         """Solve from ``x0`` (3 axes x [p, v, a]; default: the model state) towards the
         reference over the horizon (each (T, 3): steps 1..T). Returns ``(solved, plan)``
         with the input plan (T, 3); ``plan`` is the solver's output only when solved."""
-        t = self.cfg.horizon
         x0 = (self.state if x0 is None else np.asarray(x0, dtype=float)).copy()
         # solve in positions relative to the start: the model is translation invariant and
         # OSQP's tolerances are relative to the size of the data, so 80 m of absolute
@@ -315,37 +192,13 @@ class MPCGenerator:
         origin = x0[:, 0].copy()
         x0[:, 0] = 0.0
         ref = np.stack([np.asarray(ref_p) - origin, ref_v, ref_a], axis=-1)  # (T, 3, 3)
-        q = self._q
-        q[self._ref_idx] = self._ref_w * ref
-        self._l[self.init_rows] = x0.reshape(-1)
-        self._u[self.init_rows] = x0.reshape(-1)
-        self._l[self.rate0_rows] = self.u_prev - self._s
-        self._u[self.rate0_rows] = self.u_prev + self._s
-        self._solver.update(q=q, l=self._l, u=self._u)
-        if self._last_z is not None:
-            self._solver.warm_start(x=self._shifted(self._last_z, origin - self._last_origin))
-        res = self._solver.solve(raise_error=False)
+        status, plan = self._qp.solve(x0, ref, self.u_prev, origin)
         self.solves += 1
-        ok = res.info.status_val == osqp.SolverStatus.OSQP_SOLVED
-        self.last_status = res.info.status
-        self.last_iterations = res.info.iter
-        if not ok:
+        self.last_status, self.last_iterations = self._qp.status, self._qp.iterations
+        if status != SOLVED:
             self.failures += 1
-            self._last_z = None
-            return False, np.zeros((t, 3))
-        self._last_z, self._last_origin = res.x.copy(), origin
-        return True, res.x[self.u_slice].reshape(t, 3)
-
-    def _shifted(self, z: FloatArray, shift: FloatArray) -> FloatArray:
-        """Last solution moved one step on (the usual MPC warm start), positions re-expressed
-        from the new origin; the last state and input are held."""
-        t = self.cfg.horizon
-        xs = z[self.x_slice].reshape(t + 1, 3, 3).copy()
-        us = z[self.u_slice].reshape(t, 3).copy()
-        xs[:-1], xs[-1] = xs[1:], xs[-1] @ self.a_mat.T + np.outer(us[-1], self.b_vec)
-        us[:-1] = us[1:]
-        xs[:, :, 0] -= shift
-        return np.concatenate([xs.reshape(-1), us.reshape(-1)])
+            return False, np.zeros((self.cfg.horizon, 3))
+        return True, plan
 
     def step(self, ref_p: FloatArray, ref_v: FloatArray, ref_a: FloatArray,
              measured_p: FloatArray, measured_v: FloatArray,

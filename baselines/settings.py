@@ -11,7 +11,7 @@ when it declares wind or turbulence or randomises (:func:`windy`), else ``"track
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 from .kalman import KalmanConfig
@@ -232,11 +232,23 @@ class PolicyConfig:
             raise ValueError(f"unknown reference preset {preset!r}; choose one of "
                              f"{', '.join(PRESETS)}")
         kw.update(PRESETS[preset])
+        nested: dict[str, dict[str, Any]] = {}
+        for key in [k for k in overrides if "." in k]:
+            part, _, name = key.partition(".")
+            nested.setdefault(part, {})[name] = overrides.pop(key)
         kw.update(overrides)
+        for part, values in nested.items():
+            kw[part] = replace(kw.get(part) or NESTED[part](), **values)
         return cls(**kw)
 
 
+NESTED = {"mpc": MPCConfig, "kalman": KalmanConfig}
+"""The nested configurations whose fields are set as ``part.field`` (``mpc.solver``)."""
+
+
 def setting_names() -> set[str]:
-    """The :class:`PolicyConfig` settings a user may override by name (every field but the
-    nested generator and filter configurations)."""
-    return {f.name for f in fields(PolicyConfig)} - {"mpc", "kalman"}
+    """The :class:`PolicyConfig` settings a user may override by name: every field but the
+    nested generator and filter configurations, whose fields are ``mpc.<field>`` and
+    ``kalman.<field>``."""
+    own = {f.name for f in fields(PolicyConfig)} - set(NESTED)
+    return own | {f"{part}.{f.name}" for part, cls in NESTED.items() for f in fields(cls)}

@@ -2,9 +2,13 @@
 
     python benchmarks/pipeline.py [--scenario circling] [--seconds 40] [--seed 0]
 
-Flies one recovery with the reference policy, timing each part of every step with
-``time.perf_counter`` (the environment's own time is not counted). Prints the median and 99th
-percentile in milliseconds. Pin to one core with ``taskset -c 0`` for a one-core figure.
+Flies one recovery with the reference policy for each MPC solver (the default exact
+active-set method, and OSQP, the previous release's), timing each part of every step with
+``time.perf_counter`` (the environment's own time is not counted), then times the
+environment's own step with the camera off (a hover-thrust action, as
+``benchmarks/env_throughput.py`` flies) in the same run. Prints the median, mean and 99th
+percentile in milliseconds and the whole step's ratio to the environment's. Pin to one core
+with ``taskset -c 0`` for a one-core figure.
 """
 
 from __future__ import annotations
@@ -15,19 +19,16 @@ import time
 import numpy as np
 
 from aerial_recovery_env import AerialRecoveryEnv
+from baselines.mpc import MPCConfig
 from baselines.reference import ReferencePolicy
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scenario", default="circling")
-    ap.add_argument("--seconds", type=float, default=40.0)
-    ap.add_argument("--seed", type=int, default=0)
-    args = ap.parse_args()
-    env = AerialRecoveryEnv(scenario=args.scenario)
-    policy = ReferencePolicy.from_env(env)
-    obs, _ = env.reset(seed=args.seed)
-    policy.predict(obs)  # builds the pipeline
+def fly(scenario: str, seconds: float, seed: int, solver: str) -> dict[str, np.ndarray]:
+    env = AerialRecoveryEnv(scenario=scenario)
+    policy = ReferencePolicy.from_env(env, mpc=MPCConfig(solver=solver))
+    obs, _ = env.reset(seed=seed)
+    policy.predict(obs)  # builds the pipeline (and loads the compiled solver)
+    policy.reset()
     pipe = policy.pipeline(0)
     timings: dict[str, list[float]] = {"filter": [], "mpc": [], "controller": []}
 
@@ -46,23 +47,63 @@ def main() -> None:
     pipe.mpc.solve = timed("mpc", pipe.mpc.solve)
     pipe.controller = timed("controller", pipe.controller)
     whole = []
-    for _ in range(int(args.seconds * env.scenario.control_hz)):
+    outcome = "running"
+    for _ in range(int(seconds * env.scenario.control_hz)):
         t0 = time.perf_counter()
         a, _ = policy.predict(obs)
         whole.append(time.perf_counter() - t0)
-        obs, _, term, trunc, _ = env.step(a)
+        obs, _, term, trunc, info = env.step(a)
         if term or trunc:
+            outcome = info["outcome"]
             break
     env.close()
-    n = len(whole)
-    print(f"{args.scenario}, {n} steps; milliseconds per 100 Hz step")
-    print(f"{'part':12s} {'median':>8s} {'p99':>8s}")
-    # the filter runs predict + any updates in one step: sum them per step
-    per_step_filter = np.array(timings["filter"])
-    rows = {"mpc solve": np.array(timings["mpc"]), "controller": np.array(timings["controller"]),
-            "filter call": per_step_filter, "whole step": np.array(whole)}
-    for name, v in rows.items():
-        print(f"{name:12s} {1e3 * np.median(v):8.3f} {1e3 * np.percentile(v, 99):8.3f}")
+    # (the filter's calls are predict plus any updates in a step; each is timed alone)
+    return {"mpc solve": np.array(timings["mpc"]), "controller": np.array(timings["controller"]),
+            "filter call": np.array(timings["filter"]), "whole step": np.array(whole),
+            "outcome": outcome}
+
+
+def env_step(scenario: str, steps: int, seed: int) -> np.ndarray:
+    env = AerialRecoveryEnv(scenario=scenario, camera=False)
+    rng = np.random.default_rng(seed)
+    actions = np.tile(env.hover_action, (steps, 1))
+    actions[:, 1:] += 0.02 * rng.standard_normal((steps, 3))
+    env.reset(seed=seed)
+    env.step(actions[0])
+    out = []
+    for k in range(steps):
+        t0 = time.perf_counter()
+        _, _, term, trunc, _ = env.step(actions[k])
+        out.append(time.perf_counter() - t0)
+        if term or trunc:
+            env.reset()
+    env.close()
+    return np.array(out)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default="circling")
+    ap.add_argument("--seconds", type=float, default=40.0)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    runs = {s: fly(args.scenario, args.seconds, args.seed, s) for s in ("active-set", "osqp")}
+    own = env_step(args.scenario, 3000, args.seed)
+    print(f"{args.scenario}, seed {args.seed}: "
+          + ", ".join(f"{s} {len(r['whole step'])} steps ({r['outcome']})"
+                      for s, r in runs.items()))
+    print("milliseconds per 100 Hz step: median / mean / p99")
+    print(f"{'part':12s} {'active-set (default)':>24s} {'osqp (previous)':>24s}")
+    for name in ("mpc solve", "controller", "filter call", "whole step"):
+        cells = [f"{1e3 * np.median(r[name]):6.3f} {1e3 * np.mean(r[name]):6.3f} "
+                 f"{1e3 * np.percentile(r[name], 99):6.3f}" for r in runs.values()]
+        print(f"{name:12s} {cells[0]:>24s} {cells[1]:>24s}")
+    med = np.median(own)
+    print(f"environment step, camera off: {1e3 * med:.3f} ms median "
+          f"({1e3 * np.mean(own):.3f} mean)")
+    for s, r in runs.items():
+        print(f"whole pipeline step / environment step ({s}): "
+              f"{np.median(r['whole step']) / med:.2f} (medians)")
 
 
 if __name__ == "__main__":

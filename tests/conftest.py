@@ -1,12 +1,23 @@
-"""Shared fixtures. Environments are closed after each test so no PyBullet client leaks."""
+"""Shared fixtures. Environments are closed after each test so no PyBullet client leaks.
+
+The tests pin OpenBLAS's kernels to its generic x86-64 ones (``OPENBLAS_CORETYPE``, read
+when NumPy loads, before any test module imports it): the reference pipeline's small matrix
+products and solves run through NumPy's BLAS, whose kernels OpenBLAS picks by CPU and which
+round differently (the golden episodes recorded on an Intel AVX-512 machine differed in the
+fifth digit on an AMD one). Pinned, the golden episodes are bit for bit on any x86-64
+machine with NumPy's OpenBLAS; a NumPy on another BLAS ignores it."""
 
 from __future__ import annotations
 
-import numpy as np
-import pytest
+import os
 
-from aerial_recovery_env import AerialRecoveryEnv
-from aerial_recovery_env.config import IDEAL_LOOP
+os.environ["OPENBLAS_CORETYPE"] = "Prescott"
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from aerial_recovery_env import AerialRecoveryEnv  # noqa: E402
+from aerial_recovery_env.config import IDEAL_LOOP  # noqa: E402
 
 
 @pytest.fixture

@@ -6,24 +6,29 @@ terms, and the end flags; the outcome and its metrics are kept in clear text so 
 says what changed. A restructuring must reproduce them exactly; a change meant to alter
 behaviour re-records them (``python -m tests.golden --record``) and says why in its commit.
 
-The fingerprints depend on the floating-point libraries (NumPy's and OSQP's builds), so they
-are recorded and checked on the project's CI machine kind.
+The fingerprints depend on the floating-point libraries: NumPy's BLAS kernels are pinned to
+OpenBLAS's generic x86-64 ones (``OPENBLAS_CORETYPE``, as ``tests/conftest.py`` does), since
+OpenBLAS otherwise picks them by CPU and they round differently.
 """
 
 from __future__ import annotations
 
-import argparse
-import hashlib
-import json
-import math
-from dataclasses import dataclass
-from pathlib import Path
-from typing import Any
+import os
 
-import gymnasium as gym
-import numpy as np
+os.environ["OPENBLAS_CORETYPE"] = "Prescott"   # before NumPy loads; see the docstring
 
-import aerial_recovery_env  # noqa: F401  (registers the environment)
+import argparse  # noqa: E402
+import hashlib  # noqa: E402
+import json  # noqa: E402
+import math  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
+
+import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
+
+import aerial_recovery_env  # noqa: F401, E402  (registers the environment)
 
 GOLDEN_FILE = Path(__file__).with_name("golden_episodes.json")
 

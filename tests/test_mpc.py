@@ -1,4 +1,5 @@
-"""The OSQP MPC trajectory generator."""
+"""The MPC trajectory generator and its two solvers: the exact active-set method on the
+condensed per-axis problems (the default) and OSQP on the sparse one."""
 
 from __future__ import annotations
 
@@ -12,6 +13,9 @@ from baselines.mpc import MPCConfig, MPCGenerator
 # OSQP stops when every constraint row holds to eps_abs + eps_rel * max(|Ax|, |z|); the
 # largest row values here are the 20 m/s speed bounds, so the plan's bound is eps * (1 + 20)
 TOL = MPCConfig().eps * (1 + 20.0)
+# the active-set method meets its bounds to active_set_tol, plus rounding
+SOLVER_TOL = {"osqp": TOL, "active-set": 10 * MPCConfig().active_set_tol}
+SOLVERS = sorted(SOLVER_TOL)
 
 
 def _ref(rng, n=40):
@@ -22,17 +26,18 @@ def _ref(rng, n=40):
     return (p0 + np.outer(t, v) + np.outer(t**2 / 2, a), v + np.outer(t, a), np.tile(a, (n, 1)))
 
 
-def _check_bounds(gen, x0, plan, u_prev):
+def _check_bounds(gen, x0, plan, u_prev, tol=TOL):
     c = gen.cfg
-    assert np.all(np.abs(plan) <= np.asarray(c.u_max) + TOL)
+    assert np.all(np.abs(plan) <= np.asarray(c.u_max) + tol)
     du = np.diff(np.vstack([u_prev, plan]), axis=0)
-    assert np.all(np.abs(du) <= np.asarray(c.s) + TOL)
+    assert np.all(np.abs(du) <= np.asarray(c.s) + tol)
     xs = gen.rollout(x0, plan)[1:]
-    assert np.all(np.abs(xs[:, :, 1]) <= c.v_max + TOL)
-    assert np.all(np.abs(xs[:, :, 2]) <= c.a_max + TOL)
+    assert np.all(np.abs(xs[:, :, 1]) <= c.v_max + tol)
+    assert np.all(np.abs(xs[:, :, 2]) <= c.a_max + tol)
 
 
-GEN = MPCGenerator()
+GENS = {name: MPCGenerator(MPCConfig(solver=name)) for name in SOLVERS}
+GEN = GENS["active-set"]
 
 
 def _feasible_by_construction(gen, x0, u_prev):
@@ -48,20 +53,22 @@ def _feasible_by_construction(gen, x0, u_prev):
     return bool(np.all(np.abs(xs[:, :, 1]) <= c.v_max) and np.all(np.abs(xs[:, :, 2]) <= c.a_max))
 
 
+@pytest.mark.parametrize("solver", SOLVERS)
 @settings(max_examples=60, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1))
-def test_mpc_meets_every_bound_from_random_feasible_starts(seed):
+def test_mpc_meets_every_bound_from_random_feasible_starts(solver, seed):
+    gen = GENS[solver]
     rng = np.random.default_rng(seed)
-    c = GEN.cfg
+    c = gen.cfg
     x0 = np.column_stack([rng.uniform(-50, 50, 3), rng.uniform(-0.95, 0.95, 3) * c.v_max,
                           rng.uniform(-0.9, 0.9, 3) * c.a_max])
     u_prev = rng.uniform(-0.9, 0.9, 3) * np.asarray(c.u_max)
-    assume(_feasible_by_construction(GEN, x0, u_prev))
-    GEN.reset()
-    GEN.u_prev = u_prev
-    ok, plan = GEN.solve(*_ref(rng), x0=x0)
-    assert ok, GEN.last_status
-    _check_bounds(GEN, x0, plan, GEN.u_prev)
+    assume(_feasible_by_construction(gen, x0, u_prev))
+    gen.reset()
+    gen.u_prev = u_prev
+    ok, plan = gen.solve(*_ref(rng), x0=x0)
+    assert ok, gen.last_status
+    _check_bounds(gen, x0, plan, gen.u_prev, SOLVER_TOL[solver])
 
 
 def _cost(gen, x0, plan, ref):
@@ -74,9 +81,12 @@ def _cost(gen, x0, plan, ref):
     return float(np.sum(q * e**2) + np.sum(np.asarray(c.p) * plan**2))
 
 
-def test_mpc_matches_a_tightly_solved_reference():
-    tight = MPCGenerator(MPCConfig(eps=1e-9, max_iter=200000, extra={"polishing": True}))
-    loose = MPCGenerator()
+TIGHT = MPCConfig(solver="osqp", eps=1e-10, max_iter=400000, extra={"polishing": True})
+
+
+def test_osqp_at_its_default_tolerance_matches_a_tightly_solved_reference():
+    tight = MPCGenerator(TIGHT)
+    loose = GENS["osqp"]
     rng = np.random.default_rng(4)
     for _ in range(10):
         x0 = np.column_stack([rng.uniform(-20, 20, 3), rng.uniform(-8, 8, 3),
@@ -95,6 +105,52 @@ def test_mpc_matches_a_tightly_solved_reference():
         assert np.max(np.abs(plan[0] - best[0])) < 0.02
 
 
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1))
+def test_active_set_solution_is_osqp_solved_tightly(seed):
+    """The exact method's plan is the optimum OSQP converges to, from random feasible starts
+    where many bounds are active (a far reference drives the jerk along its rate bound), to
+    the tight solve's own accuracy; and no feasible plan costs less."""
+    rng = np.random.default_rng(seed)
+    gen, tight = GENS["active-set"], MPCGenerator(TIGHT)
+    c = gen.cfg
+    x0 = np.column_stack([rng.uniform(-50, 50, 3), rng.uniform(-0.95, 0.95, 3) * c.v_max,
+                          rng.uniform(-0.9, 0.9, 3) * c.a_max])
+    u_prev = rng.uniform(-0.9, 0.9, 3) * np.asarray(c.u_max)
+    assume(_feasible_by_construction(gen, x0, u_prev))
+    ref = _ref(rng)
+    for g in (gen, tight):
+        g.reset()
+        g.u_prev = u_prev
+    ok1, plan = gen.solve(*ref, x0=x0)
+    assert ok1, gen.last_status
+    ok2, best = tight.solve(*ref, x0=x0)
+    assume(ok2)   # OSQP at 1e-10 does not always converge in 400k iterations: no reference
+    assert np.max(np.abs(plan - best)) < 1e-4
+    assert _cost(gen, x0, plan, ref) <= _cost(tight, x0, best, ref) * (1 + 1e-9)
+
+
+def test_active_set_reports_an_infeasible_start():
+    """At the speed bound and still accelerating hard, with the jerk already pushing on, no
+    plan keeps the speed bound within the jerk-rate bound: the solve fails (counted; the
+    generator holds the jerk within its bounds) rather than return a plan that breaks it."""
+    gen = MPCGenerator()
+    c = gen.cfg
+    gen.sync(np.zeros(3), np.array([c.v_max, 0.0, 0.0]), np.array([c.a_max, 0.0, 0.0]),
+             np.array([c.u_max[0], 0.0, 0.0]))
+    t = c.horizon
+    out = gen.step(np.zeros((t, 3)), np.zeros((t, 3)), np.zeros((t, 3)), np.zeros(3),
+                   np.zeros(3), np.zeros(3))
+    assert not out.solved and gen.failures == 1
+    assert gen.last_status == "primal infeasible"
+    assert abs(out.jerk[0] - c.u_max[0]) <= c.s[0] + 1e-12
+
+
+def test_unknown_solver_is_refused():
+    with pytest.raises(ValueError, match="mpc.solver must be one of active-set, osqp"):
+        MPCConfig(solver="cvxgen")
+
+
 def test_mpc_tracks_a_moving_reference_with_its_own_model():
     g = MPCGenerator()
     v = np.array([11.5, 0.0, 0.0])
@@ -111,8 +167,9 @@ def test_mpc_tracks_a_moving_reference_with_its_own_model():
     assert g.failures == 0 and g.solves == 200
 
 
-def test_failed_solve_is_counted_and_never_used():
-    g = MPCGenerator(MPCConfig(max_iter=1))
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_failed_solve_is_counted_and_never_used(solver):
+    g = MPCGenerator(MPCConfig(solver=solver, max_iter=1))
     g.sync(np.zeros(3), np.zeros(3), np.zeros(3))
     ref = _ref(np.random.default_rng(0))
     out = g.step(*ref, np.zeros(3), np.zeros(3), np.zeros(3))
@@ -154,12 +211,14 @@ def test_table2_weights_work_off_offsets_slowly():
     assert _offset_decay(light, 2.0) < 0.15
 
 
-def test_set_weights_solves_as_a_generator_built_with_them():
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_set_weights_solves_as_a_generator_built_with_them(solver):
     """Changing the weights of a live generator gives the plan of one built with the new
     weights (to the solver's tolerance), and a reset restores the configuration's."""
     rng = np.random.default_rng(7)
     light = (6000.0, 600.0, 60.0)
-    live, fresh = MPCGenerator(), MPCGenerator(MPCConfig(q=light, q_final=light))
+    live = MPCGenerator(MPCConfig(solver=solver))
+    fresh = MPCGenerator(MPCConfig(solver=solver, q=light, q_final=light))
     ref = _ref(rng)
     x0 = np.stack([ref[0][0] - 0.5, ref[1][0], ref[2][0]], axis=-1)
     live.solve(*ref, x0=x0)                     # warm with Table 2's weights first
@@ -168,7 +227,7 @@ def test_set_weights_solves_as_a_generator_built_with_them():
     ok_b, plan_b = fresh.solve(*ref, x0=x0)
     assert ok_a and ok_b
     assert np.max(np.abs(plan_a - plan_b)) < 20 * TOL
-    _, table2 = MPCGenerator().solve(*ref, x0=x0)
+    _, table2 = MPCGenerator(MPCConfig(solver=solver)).solve(*ref, x0=x0)
     assert np.max(np.abs(plan_a - table2)) > 0.5  # m/s^3: the weights did change the plan
     live.reset()
     _, again = live.solve(*ref, x0=x0)
@@ -210,3 +269,37 @@ def test_anchor_moves_position_and_velocity_only():
     gen3.state, gen3.u_prev, gen3.started = state.copy(), u_before.copy(), True
     out3 = gen3.step(ref_p, zeros, zeros, far, np.zeros(3), np.zeros(3))
     assert np.linalg.norm(out3.position - state[:, 0]) < 0.1
+
+
+def test_warm_started_solves_equal_cold_ones_along_a_recovery():
+    """The active-set method starts each solve from the last one's active set; along an
+    approach to a circling platform from 30 m (the jerk on its rate bound for seconds, then
+    tracking) every plan equals the one solved from scratch, to rounding, and most solves
+    need no step beyond the guess."""
+    from baselines.condensed import CondensedQP
+
+    gen = MPCGenerator()
+    c = gen.cfg
+    cold = CondensedQP(gen.a_mat, gen.b_vec, c.horizon, c.p, c.u_max, c.s, c.v_max, c.a_max,
+                       c.active_set_tol, c.max_iter)
+    w, radius = 11.5 / 78.0, 78.0
+    taus = c.dt * np.arange(1, c.horizon + 1)
+    gen.sync(np.array([radius + 30.0, 0.0, 10.0]), np.zeros(3), np.zeros(3))
+    free = 0
+    for step in range(600):
+        th = w * (step * c.dt + taus)
+        ref_p = np.column_stack([radius * np.cos(th), radius * np.sin(th), np.full_like(th, 8)])
+        ref_v = np.column_stack([-radius * w * np.sin(th), radius * w * np.cos(th), 0 * th])
+        ref_a = np.column_stack([-w * w * ref_p[:, 0], -w * w * ref_p[:, 1], 0 * th])
+        x0 = gen.state.copy()
+        origin = x0[:, 0].copy()
+        x0[:, 0] = 0.0
+        ref = np.stack([ref_p - origin, ref_v, ref_a], axis=-1)
+        cold.reset(c.q, c.q_final)
+        status, plan_cold = cold.solve(x0, ref, gen.u_prev)
+        ok, plan = gen.solve(ref_p, ref_v, ref_a)
+        assert ok and status == 0
+        np.testing.assert_allclose(plan, plan_cold, rtol=0, atol=1e-9)
+        free += gen.last_iterations == 0
+        gen.step(ref_p, ref_v, ref_a, gen.state[:, 0], gen.state[:, 1], gen.state[:, 2])
+    assert free > 300

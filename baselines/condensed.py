@@ -1,0 +1,120 @@
+"""The MPC generator's QP condensed per axis and solved exactly (:mod:`.qp`).
+
+With the states eliminated through the model, axis ``i``'s states at steps 1..T are
+``X_s = Phi_s x0 + Gamma_s u`` for each component ``s`` (position, velocity, acceleration),
+so its cost ``sum_s (X_s - r_s)' W_s (X_s - r_s) + p_i u'u`` is ``1/2 u' H u + g' u`` (up
+to a constant) with::
+
+    H = 2 (sum_s Gamma_s' W_s Gamma_s + p_i I),   g = sum_s M_s (Phi_s x0 - r_s),
+    M_s = 2 Gamma_s' W_s
+
+and its bounds are ``C u >= b``: the jerk bound, the jerk-rate bound from the input applied
+last, and the speed and acceleration bounds at steps 1..T. ``H`` and ``C`` are fixed for a set
+of weights; each solve only forms ``g`` and ``b``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .qp import STATUS, inverse_factor, solve_axes
+
+
+def responses(a_mat: np.ndarray, b_vec: np.ndarray, horizon: int) -> tuple[np.ndarray,
+                                                                            np.ndarray]:
+    """``Phi`` (3 components, T, 3) and ``Gamma`` (3 components, T, T) of the triple
+    integrator: component ``s`` at step ``k + 1`` is ``Phi[s, k] @ x0 + Gamma[s, k] @ u``."""
+    t = horizon
+    phi = np.zeros((3, t, 3))
+    gam = np.zeros((3, t, t))
+    power = np.eye(3)
+    impulse = [b_vec.copy()]            # A^j B
+    for _ in range(1, t):
+        impulse.append(a_mat @ impulse[-1])
+    for k in range(t):
+        power = a_mat @ power           # A^(k+1)
+        phi[:, k, :] = power
+        for j in range(k + 1):
+            gam[:, k, j] = impulse[k - j]
+    return phi, gam
+
+
+def constraint_matrix(gam: np.ndarray) -> np.ndarray:
+    """``C`` (8T, T): rows ``+-u``, ``+-(u_k - u_{k-1})`` (``u_{-1}`` in ``b``), ``+-v_k``,
+    ``+-a_k``, in that order."""
+    t = gam.shape[1]
+    eye = np.eye(t)
+    diff = eye - np.eye(t, k=-1)
+    return np.ascontiguousarray(np.vstack([eye, -eye, diff, -diff, gam[1], -gam[1],
+                                           gam[2], -gam[2]]))
+
+
+class CondensedQP:
+    """The three axes' condensed problems for one model and set of bounds; weights may
+    change (:meth:`set_weights`), which refactors ``H``."""
+
+    def __init__(self, a_mat: np.ndarray, b_vec: np.ndarray, horizon: int,
+                 p: tuple[float, float, float], u_max: tuple[float, float, float],
+                 s: tuple[float, float, float], v_max: float, a_max: float, tol: float,
+                 max_iter: int) -> None:
+        self.t = horizon
+        self.phi, self.gam = responses(a_mat, b_vec, horizon)
+        self.c_mat = constraint_matrix(self.gam)
+        nonzero = self.c_mat != 0.0
+        self.band = np.array([[np.argmax(r), len(r) - np.argmax(r[::-1])] for r in nonzero],
+                             dtype=np.int64)
+        self.p = np.asarray(p, dtype=float)
+        self.u_max = np.asarray(u_max, dtype=float)
+        self.s = np.asarray(s, dtype=float)
+        self.v_max, self.a_max = float(v_max), float(a_max)
+        self.tol, self.max_iter = float(tol), int(max_iter)
+        self.iterations = 0
+        self.active = 0
+        self.status = "unsolved"
+        self._weights: tuple | None = None
+
+    def reset(self, q: tuple[float, ...], q_final: tuple[float, ...]) -> None:
+        """A new episode with these weights; the active-set guess is forgotten, so an
+        episode never depends on the ones before it."""
+        self.set_weights(q, q_final)
+        self._forget()
+
+    def _forget(self) -> None:
+        """No active-set guess (and so no factorisation of one) for the next solve."""
+        t = self.t
+        self.guess = np.zeros((3, t), dtype=np.int64)
+        self.n_guess = np.zeros(3, dtype=np.int64)
+        self.jt_work = np.zeros((3, t, t))
+        self.r_work = np.zeros((3, t, t))
+
+    def set_weights(self, q: tuple[float, ...], q_final: tuple[float, ...]) -> None:
+        if (tuple(q), tuple(q_final)) == self._weights:
+            return
+        self._weights = (tuple(q), tuple(q_final))
+        self._forget()                  # a guess's factorisation is of the old weights
+        t = self.t
+        w = np.tile(np.asarray(q, dtype=float), (t, 1))   # (T, 3 components)
+        w[-1] = q_final
+        self.m = np.ascontiguousarray(
+            np.stack([2.0 * self.gam[s].T * w[:, s] for s in range(3)]))   # (3, T, T)
+        self.k = np.ascontiguousarray(sum(self.m[s] @ self.phi[s] for s in range(3)))
+        h_core = sum(self.m[s] @ self.gam[s] for s in range(3))
+        self.j = np.ascontiguousarray(np.stack(
+            [inverse_factor(h_core + 2.0 * self.p[i] * np.eye(t)) for i in range(3)]))
+
+    def solve(self, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndarray,
+              origin: np.ndarray | None = None) -> tuple[int, np.ndarray]:
+        """Start ``x0`` (3 axes, [p, v, a]), reference ``ref`` (T, 3 axes, 3 components),
+        last input ``u_prev`` (3,); ``origin`` is unused. Each axis first tries the last
+        solve's active set moved one step on (the bounds of step k + 1 become step k's), then
+        solves from scratch if that is not optimal. Returns ``(status, plan (T, 3))``;
+        ``status`` is :data:`.qp.SOLVED` or the first failing axis's code."""
+        plan = np.zeros((self.t, 3))
+        out = solve_axes(self.j, self.m, self.k, self.phi, self.c_mat, self.band,
+                          np.ascontiguousarray(x0),
+                          np.ascontiguousarray(ref), np.ascontiguousarray(u_prev), self.u_max,
+                          self.s, self.v_max, self.a_max, self.tol, self.max_iter, plan,
+                          self.guess, self.n_guess, self.jt_work, self.r_work)
+        status, self.iterations, self.active = out
+        self.status = STATUS[status]
+        return status, plan

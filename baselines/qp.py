@@ -1,0 +1,357 @@
+"""An exact dense QP solver for the MPC generator's per-axis problems, compiled with Numba.
+
+The generator's QP (:mod:`.mpc`) is three independent problems, one an axis, because its
+weights are diagonal and its bounds per axis. Condensed (the states eliminated through the
+model), each is a small dense strictly convex QP in the axis's ``T`` jerk inputs::
+
+    minimise  1/2 u' H u + g' u    subject to  C u >= b
+
+with ``H`` fixed for a set of weights, ``C`` fixed, and only ``g`` (start state, reference)
+and ``b`` (start state, last input) changing each step. This module solves it with the dual
+active-set method of Goldfarb and Idnani (Math. Programming 27, 1983): start at the
+unconstrained minimum, add the most violated constraint, step in the primal and the dual
+until it holds (dropping constraints whose multiplier would turn negative), and repeat until
+none is violated. At the end the solution is exact to rounding, and the active set and its
+multipliers are known. With few active constraints, the generator's usual case, a solve is a
+few thousand floating-point operations; OSQP's ADMM on the sparse problem needs tens of
+iterations for its 1e-3 tolerance. ``H``'s inverse factor ``J = L^-T`` (``H = L L'``) is
+computed once per set of weights (:func:`inverse_factor`).
+
+The kernels are plain ``@njit`` without ``fastmath``: IEEE arithmetic in the written order,
+the same bits on every run.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+SOLVED, INFEASIBLE, DEGENERATE, MAX_ITER = 0, 1, 2, 3
+STATUS = {SOLVED: "solved", INFEASIBLE: "primal infeasible", DEGENERATE: "degenerate active set",
+          MAX_ITER: "maximum iterations reached"}
+
+
+def inverse_factor(h: np.ndarray) -> np.ndarray:
+    """``J' = L^-1`` for ``H = L L'`` (``J J' = H^-1``), the form :func:`solve_qp` takes (its
+    rows are J's columns); raises if ``H`` is not positive definite."""
+    return np.ascontiguousarray(np.linalg.inv(np.linalg.cholesky(h)))
+
+
+@njit(cache=True)
+def _add(jt: np.ndarray, r_mat: np.ndarray, d: np.ndarray, q: int) -> bool:
+    """Append the constraint whose ``d = J' n`` is given to the factorisation of the ``q``
+    active ones: Givens rotations of J's columns q..n-1 (``jt``'s rows) zero ``d`` below row
+    q, and ``d``'s head becomes R's new column. False if the constraint depends on the active
+    ones."""
+    n = jt.shape[0]
+    for jj in range(n - 1, q, -1):
+        cc = d[jj - 1]
+        ss = d[jj]
+        if ss == 0.0:
+            continue
+        h = math.hypot(cc, ss)
+        cc /= h
+        ss /= h
+        d[jj - 1] = h
+        d[jj] = 0.0
+        lo = jt[jj - 1]
+        hi = jt[jj]
+        for k in range(n):
+            a = lo[k]
+            b = hi[k]
+            lo[k] = cc * a + ss * b
+            hi[k] = -ss * a + cc * b
+    for k in range(q + 1):
+        r_mat[k, q] = d[k]
+    scale = 0.0
+    for k in range(q + 1):
+        scale = max(scale, abs(d[k]))
+    return abs(d[q]) > 1e-12 * max(scale, 1.0)
+
+
+@njit(cache=True)
+def _drop(jt: np.ndarray, r_mat: np.ndarray, active: np.ndarray, mult: np.ndarray, q: int,
+          l: int) -> None:
+    """Remove active constraint ``l`` (of ``q``): shift R's columns and the active lists left,
+    then Givens rotations of R's rows (and the same of J's columns) restore R's triangle."""
+    for k in range(l, q - 1):
+        active[k] = active[k + 1]
+        mult[k] = mult[k + 1]
+        for i in range(q):
+            r_mat[i, k] = r_mat[i, k + 1]
+    for i in range(q):
+        r_mat[i, q - 1] = 0.0
+    n = jt.shape[0]
+    for jj in range(l, q - 1):
+        cc = r_mat[jj, jj]
+        ss = r_mat[jj + 1, jj]
+        h = math.hypot(cc, ss)
+        if h == 0.0:
+            continue
+        cc /= h
+        ss /= h
+        for k in range(jj, q - 1):
+            a = r_mat[jj, k]
+            b = r_mat[jj + 1, k]
+            r_mat[jj, k] = cc * a + ss * b
+            r_mat[jj + 1, k] = -ss * a + cc * b
+        r_mat[jj + 1, jj] = 0.0
+        lo = jt[jj]
+        hi = jt[jj + 1]
+        for k in range(n):
+            a = lo[k]
+            b = hi[k]
+            lo[k] = cc * a + ss * b
+            hi[k] = -ss * a + cc * b
+
+
+@njit(cache=True)
+def _most_violated(c_mat: np.ndarray, band: np.ndarray, b: np.ndarray, x: np.ndarray,
+                   tol: float) -> tuple[int, float]:
+    """The row with the largest violation of ``C x >= b`` beyond ``tol`` and its slack
+    (``-1`` if none)."""
+    p = -1
+    worst = -tol
+    for con in range(b.shape[0]):
+        acc = -b[con]
+        crow = c_mat[con]
+        for i in range(band[con, 0], band[con, 1]):
+            acc += crow[i] * x[i]
+        if acc < worst:
+            worst = acc
+            p = con
+    return p, worst
+
+
+@njit(cache=True)
+def _project(jt: np.ndarray, c_mat: np.ndarray, band: np.ndarray, p: int,
+             d: np.ndarray) -> None:
+    """``d = J' n_p`` for constraint row ``p``."""
+    lo, hi = band[p, 0], band[p, 1]
+    n_p = c_mat[p]
+    for k in range(jt.shape[0]):
+        row = jt[k]
+        acc = 0.0
+        for i in range(lo, hi):
+            acc += row[i] * n_p[i]
+        d[k] = acc
+
+
+@njit(cache=True)
+def _on_active_set(jt: np.ndarray, r_mat: np.ndarray, g: np.ndarray, b: np.ndarray,
+                   active: np.ndarray, q: int, x: np.ndarray, mult: np.ndarray) -> None:
+    """The minimum with the rows ``active[:q]`` (factored in ``jt``, ``r_mat``) held as
+    equalities, into ``x``, and their multipliers into ``mult[:q]``. With ``J' N = [R; 0]``
+    (N: the active rows as columns) and ``J' H = J^-1``: ``w = R^-T b_A``,
+    ``x = J [w; -(J' g)_2]`` and the multipliers ``R^-1 (w + (J' g)_1)``."""
+    n = g.shape[0]
+    e = np.zeros(n)
+    for k in range(n):
+        row = jt[k]
+        acc = 0.0
+        for i in range(n):
+            acc += row[i] * g[i]
+        e[k] = acc
+    w = np.zeros(q)
+    for k in range(q):
+        acc = b[active[k]]
+        for i in range(k):
+            acc -= r_mat[i, k] * w[i]
+        w[k] = acc / r_mat[k, k]
+    for i in range(n):
+        x[i] = 0.0
+    for k in range(n):
+        row = jt[k]
+        coef = w[k] if k < q else -e[k]
+        for i in range(n):
+            x[i] += row[i] * coef
+    for k in range(q - 1, -1, -1):
+        acc = w[k] + e[k]
+        for i in range(k + 1, q):
+            acc -= r_mat[k, i] * mult[i]
+        mult[k] = acc / r_mat[k, k]
+
+
+@njit(cache=True)
+def solve_qp(jt_init: np.ndarray, g: np.ndarray, c_mat: np.ndarray, band: np.ndarray,
+             b: np.ndarray, x: np.ndarray, tol: float, max_iter: int, active: np.ndarray,
+             n_guess: int, jt: np.ndarray, r_mat: np.ndarray) -> tuple[int, int, int]:
+    """Minimise ``1/2 x' H x + g' x`` subject to ``C x >= b`` (``c_mat``: one row a
+    constraint, nonzero only in columns ``band[row, 0] <= i < band[row, 1]``) for ``H``'s
+    transposed inverse factor ``jt_init`` (``L^-1``, :func:`inverse_factor`'s transpose; not
+    changed). ``active[:n_guess]``: rows guessed to be the optimal active set, tried first,
+    with their factorisation in the work arrays ``jt`` (n, n) and ``r_mat`` (n, n) (as a
+    solve leaves them: pass the last solve's active count to try its active set again);
+    whatever the guess, the answer is the optimum (the guess only sets where the method
+    starts). Writes the solution into ``x``, its active rows into ``active`` and their
+    factorisation into ``jt`` and ``r_mat``; returns ``(status, iterations, active count)``
+    (iteration 0: the guess held). A constraint counts as met at ``C_i x - b_i >= -tol``
+    (``tol`` absolute)."""
+    n = g.shape[0]
+    d = np.zeros(n)
+    mult = np.zeros(n)
+    z = np.zeros(n)
+    r = np.zeros(n)
+    q = n_guess
+    if q > 0:
+        # warm start: the guess's equality-constrained minimum, less the rows whose
+        # multipliers come out negative (most negative first), is a state of the method: the
+        # minimum over a set of rows held active with non-negative multipliers
+        while True:
+            _on_active_set(jt, r_mat, g, b, active, q, x, mult)
+            scale = 1.0
+            for k in range(q):
+                scale = max(scale, abs(mult[k]))
+            l = -1
+            lowest = -1e-12 * scale
+            for k in range(q):
+                if mult[k] < lowest:
+                    lowest = mult[k]
+                    l = k
+            if l < 0:
+                break
+            _drop(jt, r_mat, active, mult, q, l)
+            q -= 1
+        for k in range(q):
+            mult[k] = max(mult[k], 0.0)
+    else:
+        jt[:, :] = jt_init
+        r_mat[:, :] = 0.0
+        _on_active_set(jt, r_mat, g, b, active, 0, x, mult)   # the unconstrained minimum
+    it = 0
+    while True:
+        # step 1: the most violated constraint
+        p, slack = _most_violated(c_mat, band, b, x, tol)
+        if p < 0:
+            return SOLVED, it, q
+        mult_p = 0.0
+        lo_p, hi_p = band[p, 0], band[p, 1]
+        n_p = c_mat[p]
+        while True:
+            it += 1
+            if it > max_iter:
+                return MAX_ITER, it, q
+            # step 2: directions. d = J' n_p; primal z = J2 d2; dual r = R^-1 d1
+            _project(jt, c_mat, band, p, d)
+            for i in range(n):
+                z[i] = 0.0
+            zz = 0.0
+            for k in range(q, n):
+                row = jt[k]
+                dk = d[k]
+                zz += dk * dk
+                for i in range(n):
+                    z[i] += row[i] * dk
+            zn = 0.0
+            for i in range(lo_p, hi_p):
+                zn += z[i] * n_p[i]
+            for k in range(q - 1, -1, -1):
+                acc = d[k]
+                for i in range(k + 1, q):
+                    acc -= r_mat[k, i] * r[i]
+                r[k] = acc / r_mat[k, k]
+            # partial step: the largest dual step keeping the multipliers non-negative
+            t1 = math.inf
+            l = -1
+            for k in range(q):
+                if r[k] > 0.0:
+                    ratio = mult[k] / r[k]
+                    if ratio < t1:
+                        t1 = ratio
+                        l = k
+            # full step: the primal step that makes constraint p hold with equality
+            t2 = math.inf
+            if zz > 1e-14 and zn > 0.0:
+                t2 = -slack / zn
+            t = min(t1, t2)
+            if t == math.inf:
+                return INFEASIBLE, it, q
+            for k in range(q):
+                mult[k] -= t * r[k]
+            mult_p += t
+            if t2 == math.inf:
+                # dual step only: drop the blocking constraint and try again
+                _drop(jt, r_mat, active, mult, q, l)
+                q -= 1
+                continue
+            for i in range(n):
+                x[i] += t * z[i]
+            if t == t2:
+                # full step: p joins the active set
+                if not _add(jt, r_mat, d, q):
+                    return DEGENERATE, it, q
+                active[q] = p
+                mult[q] = mult_p
+                q += 1
+                break
+            # partial step: drop the blocking constraint, p is still violated
+            _drop(jt, r_mat, active, mult, q, l)
+            q -= 1
+            acc = -b[p]
+            for i in range(lo_p, hi_p):
+                acc += n_p[i] * x[i]
+            slack = acc
+            if slack >= -tol:
+                break
+
+
+@njit(cache=True)
+def solve_axes(j_all, m, k_mat, phi, c_mat, band, x0, ref, u_prev, u_max, s, v_max, a_max, tol,
+               max_iter, plan, guess, n_guess, jt_work, r_work):
+    """The MPC generator's three condensed axis problems (:class:`.condensed.CondensedQP`
+    holds the arrays and documents them): form each axis's ``g`` and ``b``, solve from its
+    last active set, write the plan. In this module with :func:`solve_qp` because Numba's
+    cache of a kernel is not invalidated when a kernel it calls from another file changes."""
+    t = plan.shape[0]
+    rows = c_mat.shape[0]
+    g = np.zeros(t)
+    b = np.zeros(rows)
+    x = np.zeros(t)
+    free_v = np.zeros(t)
+    free_a = np.zeros(t)
+    iterations = 0
+    active = 0
+    for axis in range(3):
+        xa = x0[axis]
+        for kk in range(t):
+            acc = 0.0
+            for c in range(3):
+                acc += k_mat[kk, c] * xa[c]
+            for comp in range(3):
+                mrow = m[comp, kk]
+                for jj in range(t):
+                    acc -= mrow[jj] * ref[jj, axis, comp]
+            g[kk] = acc
+            fv = 0.0
+            fa = 0.0
+            for c in range(3):
+                fv += phi[1, kk, c] * xa[c]
+                fa += phi[2, kk, c] * xa[c]
+            free_v[kk] = fv
+            free_a[kk] = fa
+        um = u_max[axis]
+        for kk in range(t):
+            b[kk] = -um
+            b[t + kk] = -um
+            b[2 * t + kk] = -s[axis]
+            b[3 * t + kk] = -s[axis]
+            b[4 * t + kk] = -v_max - free_v[kk]
+            b[5 * t + kk] = -v_max + free_v[kk]
+            b[6 * t + kk] = -a_max - free_a[kk]
+            b[7 * t + kk] = -a_max + free_a[kk]
+        b[2 * t] += u_prev[axis]
+        b[3 * t] -= u_prev[axis]
+        kept = n_guess[axis]            # the last solve's active set, as it was
+        status, it, q = solve_qp(j_all[axis], g, c_mat, band, b, x, tol, max_iter,
+                                 guess[axis], kept, jt_work[axis], r_work[axis])
+        iterations += it
+        active += q
+        if status != SOLVED:
+            n_guess[axis] = 0
+            return status, iterations, active
+        n_guess[axis] = q
+        for kk in range(t):
+            plan[kk, axis] = x[kk]
+    return SOLVED, iterations, active

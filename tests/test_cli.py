@@ -51,6 +51,9 @@ def test_jobs_do_not_change_results(tmp_path):
     (["--policy", "reference", "--reference-set", "blind=1"], "unknown reference setting"),
     (["--policy", "reference", "--reference-set", "preset=stormy"], "unknown reference preset"),
     (["--policy", "hover", "--reference-set", "blind_height=1"], "--policy reference only"),
+    (["--policy", "reference", "--reference-set", "mpc.solver=cvxgen"],
+     "mpc.solver must be one of active-set, osqp"),
+    (["--policy", "reference", "--reference-set", "mpc.horizn=3"], "unknown reference setting"),
     (["--policy", "dager-hover"], "did you mean dagger-hover"),
     (["--policy", "reference", "--set", "mother_sped=3"], "did you mean mother_speed"),
     (["--policy", "reference", "--scenario", "circlng"], "did you mean circling"),
@@ -91,6 +94,23 @@ def test_ideal_and_reference_settings_reach_the_episodes(tmp_path):
     s = json.loads((out / "summary.json").read_text())
     assert s["overrides"]["capture_rule"] == "lenient" and s["overrides"]["vision_latency"] == 0
     assert "lead_circling=0.15" in s["policy"] and "preset=gust" in s["policy"]
+
+
+def test_nested_reference_settings_reach_the_generator_and_filter():
+    """``--reference-set mpc.<field>`` / ``kalman.<field>`` set one field of the nested
+    configuration the preset gives, leaving its other fields as they were."""
+    from dataclasses import replace
+
+    from baselines.settings import PolicyConfig
+    from train.evaluate import make_env
+
+    env = make_env("circling-gusty", "state", {})
+    preset = PolicyConfig.from_env(env)
+    cfg = PolicyConfig.from_env(env, **{"mpc.solver": "osqp", "kalman.bias_psd": 2e-3})
+    env.close()
+    assert cfg.mpc == replace(preset.mpc, solver="osqp")
+    assert cfg.kalman == replace(preset.kalman, bias_psd=2e-3)
+    assert preset.mpc.solver == "active-set"
 
 
 def test_reproduce_flies_the_paper_preset_unless_told_otherwise(capsys, tmp_path):

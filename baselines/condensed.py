@@ -106,9 +106,13 @@ class CondensedQP:
               origin: np.ndarray | None = None) -> tuple[int, np.ndarray]:
         """Start ``x0`` (3 axes, [p, v, a]), reference ``ref`` (T, 3 axes, 3 components),
         last input ``u_prev`` (3,); ``origin`` is unused. Each axis first tries the last
-        solve's active set moved one step on (the bounds of step k + 1 become step k's), then
-        solves from scratch if that is not optimal. Returns ``(status, plan (T, 3))``;
-        ``status`` is :data:`.qp.SOLVED` or the first failing axis's code."""
+        solve's active set (with its factorisation kept), then works on from there if that is
+        not optimal: in a receding horizon the active bounds keep their place in the horizon
+        (a jerk ramp at its rate bound from step 1 to 38, solve after solve), and a guess
+        that holds costs a few matrix-vector products. Returns ``(status, plan (T, 3))``;
+        ``status`` is :data:`.qp.SOLVED`, :data:`.qp.RELAXED` (an axis solved without its
+        speed and acceleration bounds, which could not all hold) or the first failing
+        axis's code."""
         plan = np.zeros((self.t, 3))
         out = solve_axes(self.j, self.m, self.k, self.phi, self.c_mat, self.band,
                           np.ascontiguousarray(x0),

@@ -1,4 +1,4 @@
-"""The linear MPC trajectory generator (paper section 3.3, Table 2), solved with OSQP.
+"""The linear MPC trajectory generator (paper section 3.3, Table 2).
 
 Three decoupled axes, each a triple integrator with state ``[p, v, a]`` and jerk input,
 sampled at ``dt``::
@@ -13,12 +13,14 @@ sampled at ``dt``::
 Reading of the paper's Q = diag(6000, 3000, 1800): the weights of the position, velocity and
 acceleration errors of each axis against the reference trajectory (the paper does not say).
 
-The sparse QP over ``z = [x_0..x_T (all axes), u_0..u_{T-1} (all axes)]`` is built once
-(a fresh OSQP workspace on it per episode); each step only the vectors change (start state,
-reference, previous input) and OSQP is warm-started from the last solution. A solve that does
-not end ``solved`` is counted in :attr:`MPCGenerator.failures` and its output is never used:
-the generator falls back to the tail of its last good plan (or, without one, to holding the
-jerk), clipped to the bounds.
+Two solvers of the same problem (:attr:`MPCConfig.solver`): by default the three axes as one
+sparse QP for OSQP, built once and warm-started (:mod:`baselines.sparse`); or each axis's
+problem condensed to its inputs and solved exactly by a dual active-set method
+(:mod:`baselines.condensed`, :mod:`baselines.qp`). A solve that does not end
+``solved`` is counted in :attr:`MPCGenerator.failures` and its output is never used: the
+generator falls back to the tail of its last good plan (or, without one, to holding the
+jerk), clipped to the bounds. Where the speed and acceleration bounds cannot all hold, the
+active-set solver plans without them (:attr:`MPCGenerator.relaxed`); OSQP's solve fails.
 
 The generator runs its own closed-loop simulation of the model (the paper's Fig 8): the state
 it hands the tracking controller is the model's next state under the first planned input, not
@@ -35,11 +37,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .condensed import CondensedQP
-from .qp import SOLVED
+from .qp import RELAXED, SOLVED
 from .sparse import SparseQP
 
 FloatArray = NDArray[np.float64]
-SOLVERS = ("active-set", "osqp")
+SOLVERS = ("osqp", "active-set")
 
 
 @dataclass(frozen=True)
@@ -82,11 +84,15 @@ class MPCConfig:
     steps)."""
     extra: dict = field(default_factory=dict)
     """Further OSQP settings."""
-    solver: str = "active-set"
-    """``active-set``: each axis's condensed QP solved exactly by a dual active-set method
-    (:mod:`baselines.condensed`); ``osqp``: the three axes as one sparse QP for OSQP to the
-    tolerance ``eps`` (the paper's solver; :mod:`baselines.sparse`). The same problem; the
-    exact solution is faster to compute here (``docs/design.md``, "Speed")."""
+    solver: str = "osqp"
+    """``osqp``: the three axes as one sparse QP for OSQP to the tolerance ``eps``
+    (:mod:`baselines.sparse`; the default); ``active-set``: each axis's condensed QP solved
+    exactly by a dual active-set method (:mod:`baselines.condensed`), 8x faster. The same
+    problem, but the closed loop is not the same: on windy missions the exact solutions drove
+    the generator's model into a growing oscillation, out of its bounds, in 4 of 100
+    episodes where OSQP's 1e-3 solutions (25 warm-started iterations, which lag the optimum)
+    never did, and `circling-gusty` landed 23 of 50 against 28 (``docs/design.md``,
+    "Speed"). The calm missions land alike."""
     active_set_tol: float = 1e-9
     """Absolute violation (in the constraint's units) at which the active-set method counts
     a bound as met."""
@@ -153,6 +159,9 @@ class MPCGenerator:
         self._qp.reset(*self._config_weights)
         self.last_iterations = 0
         self.failures = 0
+        self.relaxed = 0
+        """Solves whose speed and acceleration bounds could not all hold, planned without
+        them (the active-set solver; OSQP's fail instead)."""
         self.solves = 0
         self.last_status = "unsolved"
         self.state = np.zeros((3, 3))   # model state per axis [p, v, a]
@@ -195,7 +204,9 @@ class MPCGenerator:
         status, plan = self._qp.solve(x0, ref, self.u_prev, origin)
         self.solves += 1
         self.last_status, self.last_iterations = self._qp.status, self._qp.iterations
-        if status != SOLVED:
+        if status == RELAXED:
+            self.relaxed += 1
+        elif status != SOLVED:
             self.failures += 1
             return False, np.zeros((self.cfg.horizon, 3))
         return True, plan

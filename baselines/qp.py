@@ -28,8 +28,9 @@ import math
 import numpy as np
 from numba import njit
 
-SOLVED, INFEASIBLE, DEGENERATE, MAX_ITER = 0, 1, 2, 3
+SOLVED, INFEASIBLE, DEGENERATE, MAX_ITER, RELAXED = 0, 1, 2, 3, 4
 STATUS = {SOLVED: "solved", INFEASIBLE: "primal infeasible", DEGENERATE: "degenerate active set",
+          RELAXED: "solved without the speed and acceleration bounds",
           MAX_ITER: "maximum iterations reached"}
 
 
@@ -302,8 +303,13 @@ def solve_axes(j_all, m, k_mat, phi, c_mat, band, x0, ref, u_prev, u_max, s, v_m
                max_iter, plan, guess, n_guess, jt_work, r_work):
     """The MPC generator's three condensed axis problems (:class:`.condensed.CondensedQP`
     holds the arrays and documents them): form each axis's ``g`` and ``b``, solve from its
-    last active set, write the plan. In this module with :func:`solve_qp` because Numba's
-    cache of a kernel is not invalidated when a kernel it calls from another file changes."""
+    last active set, write the plan. An axis whose bounds cannot all hold (the model's own
+    state can leave the bounds' recursively feasible set: a jerk of 9 m/s^3 at 9 m/s^2 cannot
+    be ramped down at 0.1 a step before the acceleration passes 12) is solved again with its
+    jerk and jerk-rate bounds only, which always admit a plan, and the status says
+    :data:`RELAXED`; the generator's model clips its speed and acceleration to the bounds
+    anyway. In this module with :func:`solve_qp` because Numba's cache of a kernel is not
+    invalidated when a kernel it calls from another file changes."""
     t = plan.shape[0]
     rows = c_mat.shape[0]
     g = np.zeros(t)
@@ -313,6 +319,7 @@ def solve_axes(j_all, m, k_mat, phi, c_mat, band, x0, ref, u_prev, u_max, s, v_m
     free_a = np.zeros(t)
     iterations = 0
     active = 0
+    relaxed = False
     for axis in range(3):
         xa = x0[axis]
         for kk in range(t):
@@ -346,6 +353,14 @@ def solve_axes(j_all, m, k_mat, phi, c_mat, band, x0, ref, u_prev, u_max, s, v_m
         kept = n_guess[axis]            # the last solve's active set, as it was
         status, it, q = solve_qp(j_all[axis], g, c_mat, band, b, x, tol, max_iter,
                                  guess[axis], kept, jt_work[axis], r_work[axis])
+        if status == INFEASIBLE:
+            inputs = 4 * t                  # the jerk and jerk-rate rows come first
+            status, it2, q = solve_qp(j_all[axis], g, c_mat[:inputs], band[:inputs],
+                                      b[:inputs], x, tol, max_iter, guess[axis], 0,
+                                      jt_work[axis], r_work[axis])
+            it += it2
+            if status == SOLVED:
+                relaxed = True
         iterations += it
         active += q
         if status != SOLVED:
@@ -354,4 +369,4 @@ def solve_axes(j_all, m, k_mat, phi, c_mat, band, x0, ref, u_prev, u_max, s, v_m
         n_guess[axis] = q
         for kk in range(t):
             plan[kk, axis] = x[kk]
-    return SOLVED, iterations, active
+    return (RELAXED if relaxed else SOLVED), iterations, active

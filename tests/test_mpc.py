@@ -37,7 +37,6 @@ def _check_bounds(gen, x0, plan, u_prev, tol=TOL):
 
 
 GENS = {name: MPCGenerator(MPCConfig(solver=name)) for name in SOLVERS}
-GEN = GENS["active-set"]
 
 
 def _feasible_by_construction(gen, x0, u_prev):
@@ -130,24 +129,32 @@ def test_active_set_solution_is_osqp_solved_tightly(seed):
     assert _cost(gen, x0, plan, ref) <= _cost(tight, x0, best, ref) * (1 + 1e-9)
 
 
-def test_active_set_reports_an_infeasible_start():
-    """At the speed bound and still accelerating hard, with the jerk already pushing on, no
-    plan keeps the speed bound within the jerk-rate bound: the solve fails (counted; the
-    generator holds the jerk within its bounds) rather than return a plan that breaks it."""
-    gen = MPCGenerator()
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_a_start_outside_the_feasible_set(solver):
+    """At the speed bound and still accelerating hard, with the jerk pushing on, no plan keeps
+    the speed bound within the jerk-rate bound. The active-set solver plans with the jerk and
+    jerk-rate bounds alone (counted in ``relaxed``; the model's state is clipped to the
+    bounds); OSQP's solve fails (counted; the jerk is held within its bounds)."""
+    gen = MPCGenerator(MPCConfig(solver=solver))
     c = gen.cfg
     gen.sync(np.zeros(3), np.array([c.v_max, 0.0, 0.0]), np.array([c.a_max, 0.0, 0.0]),
              np.array([c.u_max[0], 0.0, 0.0]))
     t = c.horizon
-    out = gen.step(np.zeros((t, 3)), np.zeros((t, 3)), np.zeros((t, 3)), np.zeros(3),
-                   np.zeros(3), np.zeros(3))
-    assert not out.solved and gen.failures == 1
-    assert gen.last_status == "primal infeasible"
+    zeros = np.zeros((t, 3))
+    out = gen.step(zeros, zeros, zeros, np.zeros(3), np.zeros(3), np.zeros(3))
     assert abs(out.jerk[0] - c.u_max[0]) <= c.s[0] + 1e-12
+    assert abs(out.velocity[0]) <= c.v_max and abs(out.acceleration[0]) <= c.a_max
+    if solver == "osqp":
+        assert not out.solved and gen.failures == 1 and gen.relaxed == 0
+        return
+    assert out.solved and gen.failures == 0 and gen.relaxed == 1
+    assert gen.last_status == "solved without the speed and acceleration bounds"
+    # the relaxed plan brakes the jerk as hard as its rate bound lets it
+    np.testing.assert_allclose(out.jerk[0], c.u_max[0] - c.s[0], atol=1e-9)
 
 
 def test_unknown_solver_is_refused():
-    with pytest.raises(ValueError, match="mpc.solver must be one of active-set, osqp"):
+    with pytest.raises(ValueError, match="mpc.solver must be one of osqp, active-set"):
         MPCConfig(solver="cvxgen")
 
 
@@ -278,7 +285,7 @@ def test_warm_started_solves_equal_cold_ones_along_a_recovery():
     need no step beyond the guess."""
     from baselines.condensed import CondensedQP
 
-    gen = MPCGenerator()
+    gen = MPCGenerator(MPCConfig(solver="active-set"))
     c = gen.cfg
     cold = CondensedQP(gen.a_mat, gen.b_vec, c.horizon, c.p, c.u_max, c.s, c.v_max, c.a_max,
                        c.active_set_tol, c.max_iter)

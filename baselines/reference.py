@@ -64,6 +64,27 @@ class StepLog:
     """The desired point the generator chases (first of the window), nav frame."""
 
 
+class TrackGuard:
+    """Hysteresis on the gap (m) between the generator's model and its reference while the
+    tracking weights fly (:attr:`~baselines.settings.PolicyConfig.track_guard`): armed once
+    the gap has come under a third of ``limit``, it withdraws the tracking weights when the
+    gap passes ``limit`` and gives them back under a third of it."""
+
+    def __init__(self, limit: float) -> None:
+        self.limit = limit
+        self.reset()
+
+    def reset(self) -> None:
+        self.armed = self.tripped = False
+
+    def allows(self, gap: float) -> bool:
+        if gap < self.limit / 3.0:
+            self.armed, self.tripped = True, False
+        elif self.armed and gap > self.limit:
+            self.tripped = True
+        return not self.tripped
+
+
 class ReferencePipeline:
     """The pipeline for one environment. ``controller``: a name in
     :data:`~baselines.control.CONTROLLERS` or a controller instance."""
@@ -93,6 +114,7 @@ class ReferencePipeline:
         self._yaw = 0.0
         self._close_weights = False
         """Whether the generator flies ``track_q`` (the MPC's reset restores Table 2's)."""
+        self._guard = TrackGuard(self.cfg.track_guard or 0.0)
         self.log: StepLog | None = None
 
     @property
@@ -175,6 +197,10 @@ class ReferencePipeline:
             ref_a[:, 2] = 0.0
             ref_p[:, 2] = self.mpc.state[2, 0] + np.cumsum(ref_v[:, 2]) * dt
         close = cfg.track_q is not None and mission.phase in ("track", "land", "climb")
+        if close and cfg.track_guard is not None:
+            close = self._guarded(ref_p[0], dt)
+        else:
+            self._guard.reset()
         if close != self._close_weights:
             self._close_weights = close
             self.mpc.set_weights(*((cfg.track_q, cfg.track_q) if close
@@ -198,6 +224,13 @@ class ReferencePipeline:
         self.log = StepLog(mission.phase, est_p, ref, out.solved, ref_p[0].copy())
         self.t += dt
         return self.scaling.encode(cmd.thrust, cmd.body_rate)
+
+    def _guarded(self, target: FloatArray, dt: float) -> bool:
+        """Whether the tracking weights may stay (:class:`TrackGuard`): the model's next
+        position against the reference's first point, horizontally."""
+        model = self.mpc.state
+        return self._guard.allows(math.hypot(model[0, 0] + dt * model[0, 1] - target[0],
+                                             model[1, 0] + dt * model[1, 1] - target[1]))
 
     def _measured_acceleration(self, r: FloatArray, v: FloatArray) -> FloatArray:
         """The vehicle's acceleration from its attitude and last thrust command (what the

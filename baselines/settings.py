@@ -202,6 +202,16 @@ class PolicyConfig:
     track_q: tuple[float, float, float] | None = None
     """The generator's position, velocity and acceleration weights from the tag's acquisition
     on (``track``, ``land``, ``climb``); None = Table 2's (``mpc.q``) throughout, the paper."""
+    track_guard: float | None = 1.5
+    """Horizontal distance (m) between the generator's model and its reference beyond which
+    the tracking weights give way to Table 2's until the model is back within a third of
+    it; armed once the model has come within that third after the acquisition (it starts
+    up to ``acquire_distance`` away); None = never. Under the light tracking weights and the
+    jerk-rate bound the generator is unstable from a few metres off (its own model, on an
+    exact line at 13 m/s: from 6 m it swings by tens of metres, with either solver; Table 2's
+    converge from 10 m), and a noisy reference can start that swing (seen with the exact
+    solver on a windy mission). On tuning seeds 3000-3020 of ``randomized`` the model stays
+    within 0.76 m of its reference from 2 s after the acquisition on."""
     reapproach_distance: float | None = None
     """Estimated horizontal distance (m) beyond which a tracking, landing or climbing machine
     goes back to ``approach`` (and the generator to Table 2's weights); None: never (the

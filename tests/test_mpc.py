@@ -310,3 +310,17 @@ def test_warm_started_solves_equal_cold_ones_along_a_recovery():
         free += gen.last_iterations == 0
         gen.step(ref_p, ref_v, ref_a, gen.state[:, 0], gen.state[:, 1], gen.state[:, 2])
     assert free > 300
+
+
+def test_track_guard_withdraws_the_tracking_weights_only_once_converged():
+    """Armed only after the gap has come under a third of the limit (the acquisition starts
+    metres off), then tripped past the limit and released under the third."""
+    from baselines.reference import TrackGuard
+
+    g = TrackGuard(1.5)
+    assert [g.allows(x) for x in (2.8, 2.0, 1.6)] == [True, True, True]   # not armed yet
+    assert g.allows(0.4) and g.armed
+    assert [g.allows(x) for x in (1.2, 1.6, 1.2, 0.6, 0.49, 1.0)] == \
+        [True, False, False, False, True, True]
+    g.reset()
+    assert not g.armed and g.allows(3.0)

@@ -13,10 +13,10 @@ sampled at ``dt``::
 Reading of the paper's Q = diag(6000, 3000, 1800): the weights of the position, velocity and
 acceleration errors of each axis against the reference trajectory (the paper does not say).
 
-Two solvers of the same problem (:attr:`MPCConfig.solver`): by default the three axes as one
-sparse QP for OSQP, built once and warm-started (:mod:`baselines.sparse`); or each axis's
-problem condensed to its inputs and solved exactly by a dual active-set method
-(:mod:`baselines.condensed`, :mod:`baselines.qp`). A solve that does not end
+Two solvers of the same problem (:attr:`MPCConfig.solver`): by default each axis's problem
+condensed to its inputs and solved exactly by a dual active-set method
+(:mod:`baselines.condensed`, :mod:`baselines.qp`); or the three axes as one sparse QP for
+OSQP, built once and warm-started (:mod:`baselines.sparse`). A solve that does not end
 ``solved`` is counted in :attr:`MPCGenerator.failures` and its output is never used: the
 generator falls back to the tail of its last good plan (or, without one, to holding the
 jerk), clipped to the bounds. Where the speed and acceleration bounds cannot all hold, the
@@ -41,7 +41,7 @@ from .qp import RELAXED, SOLVED
 from .sparse import SparseQP
 
 FloatArray = NDArray[np.float64]
-SOLVERS = ("osqp", "active-set")
+SOLVERS = ("active-set", "osqp")
 
 
 @dataclass(frozen=True)
@@ -84,15 +84,14 @@ class MPCConfig:
     steps)."""
     extra: dict = field(default_factory=dict)
     """Further OSQP settings."""
-    solver: str = "osqp"
-    """``osqp``: the three axes as one sparse QP for OSQP to the tolerance ``eps``
-    (:mod:`baselines.sparse`; the default); ``active-set``: each axis's condensed QP solved
-    exactly by a dual active-set method (:mod:`baselines.condensed`), 8x faster. The same
-    problem, but the closed loop is not the same: on windy missions the exact solutions drove
-    the generator's model into a growing oscillation, out of its bounds, in 4 of 100
-    episodes where OSQP's 1e-3 solutions (25 warm-started iterations, which lag the optimum)
-    never did, and `circling-gusty` landed 23 of 50 against 28 (``docs/design.md``,
-    "Speed"). The calm missions land alike."""
+    solver: str = "active-set"
+    """``active-set`` (the default): each axis's condensed QP solved exactly by a dual
+    active-set method (:mod:`baselines.condensed`), 8x faster than OSQP; ``osqp``: the three
+    axes as one sparse QP for OSQP to the tolerance ``eps`` (:mod:`baselines.sparse`; the
+    previous default). The same problem; their closed loops land alike with the tracking
+    guard (:attr:`~baselines.settings.PolicyConfig.track_guard`; ``docs/design.md``,
+    "Speed"), and without it the exact solutions could drive the generator's model into a
+    growing oscillation that OSQP's lagging solutions damped."""
     active_set_tol: float = 1e-9
     """Absolute violation (in the constraint's units) at which the active-set method counts
     a bound as met."""

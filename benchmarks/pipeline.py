@@ -2,8 +2,8 @@
 
     python benchmarks/pipeline.py [--scenario circling] [--seconds 40] [--seed 0]
 
-Flies one recovery with the reference policy for each MPC solver (OSQP, the default, and
-the exact active-set method), timing each part of every step with
+Flies one recovery with the reference policy for each MPC solver (the exact active-set
+method, the default, and OSQP, the previous one), timing each part of every step with
 ``time.perf_counter`` (the environment's own time is not counted), then times the
 environment's own step with the camera off (a hover-thrust action, as
 ``benchmarks/env_throughput.py`` flies) in the same run. Prints the median, mean and 99th
@@ -87,13 +87,13 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=40.0)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
-    runs = {s: fly(args.scenario, args.seconds, args.seed, s) for s in ("osqp", "active-set")}
+    runs = {s: fly(args.scenario, args.seconds, args.seed, s) for s in ("active-set", "osqp")}
     own = env_step(args.scenario, 3000, args.seed)
     print(f"{args.scenario}, seed {args.seed}: "
           + ", ".join(f"{s} {len(r['whole step'])} steps ({r['outcome']})"
                       for s, r in runs.items()))
     print("milliseconds per 100 Hz step: median / mean / p99")
-    print(f"{'part':12s} {'osqp (default)':>24s} {'active-set':>24s}")
+    print(f"{'part':12s} {'active-set (default)':>24s} {'osqp (previous)':>24s}")
     for name in ("mpc solve", "controller", "filter call", "whole step"):
         cells = [f"{1e3 * np.median(r[name]):6.3f} {1e3 * np.mean(r[name]):6.3f} "
                  f"{1e3 * np.percentile(r[name], 99):6.3f}" for r in runs.values()]

@@ -52,7 +52,7 @@ def test_jobs_do_not_change_results(tmp_path):
     (["--policy", "reference", "--reference-set", "preset=stormy"], "unknown reference preset"),
     (["--policy", "hover", "--reference-set", "blind_height=1"], "--policy reference only"),
     (["--policy", "reference", "--reference-set", "mpc.solver=cvxgen"],
-     "mpc.solver must be one of osqp, active-set"),
+     "mpc.solver must be one of active-set, osqp"),
     (["--policy", "reference", "--reference-set", "mpc.horizn=3"], "unknown reference setting"),
     (["--policy", "dager-hover"], "did you mean dagger-hover"),
     (["--policy", "reference", "--set", "mother_sped=3"], "did you mean mother_speed"),
@@ -106,11 +106,11 @@ def test_nested_reference_settings_reach_the_generator_and_filter():
 
     env = make_env("circling-gusty", "state", {})
     preset = PolicyConfig.from_env(env)
-    cfg = PolicyConfig.from_env(env, **{"mpc.solver": "active-set", "kalman.bias_psd": 2e-3})
+    cfg = PolicyConfig.from_env(env, **{"mpc.solver": "osqp", "kalman.bias_psd": 2e-3})
     env.close()
-    assert cfg.mpc == replace(preset.mpc, solver="active-set")
+    assert cfg.mpc == replace(preset.mpc, solver="osqp")
     assert cfg.kalman == replace(preset.kalman, bias_psd=2e-3)
-    assert preset.mpc.solver == "osqp"
+    assert preset.mpc.solver == "active-set"
 
 
 def test_reproduce_flies_the_paper_preset_unless_told_otherwise(capsys, tmp_path):

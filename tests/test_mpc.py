@@ -154,7 +154,7 @@ def test_a_start_outside_the_feasible_set(solver):
 
 
 def test_unknown_solver_is_refused():
-    with pytest.raises(ValueError, match="mpc.solver must be one of osqp, active-set"):
+    with pytest.raises(ValueError, match="mpc.solver must be one of active-set, osqp"):
         MPCConfig(solver="cvxgen")
 
 

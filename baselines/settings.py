@@ -75,17 +75,22 @@ contact's vertical speed fell from 0.22 to 0.15 m/s (median; the largest touchdo
 0.37 m/s). Not in gusts: on ``hover-gusty`` it landed 5 of 12 against 10 (the slower last
 centimetres meet the mother's downwash and heave longer; the same with a 0.15 m/s sink)."""
 
+OSQP = {"mpc": MPCConfig(solver="osqp")}
+"""The generator solved by OSQP, as the paper's pipeline and the previous release's presets
+were; the default references solve the same QP exactly (:attr:`MPCConfig.solver`)."""
+
 PRESETS: dict[str, dict[str, Any]] = {
-    "paper": {},
-    "real-loop": REAL_LOOP_SETTINGS,
-    "gust": GUST_SETTINGS,
+    "paper": OSQP,
+    "real-loop": {**REAL_LOOP_SETTINGS, **OSQP},
+    "gust": {**GUST_SETTINGS, **OSQP},
     "tracking": {**REAL_LOOP_SETTINGS, **TRACKING_SETTINGS, **CALM_SETTINGS},
     "tracking-gust": {**GUST_SETTINGS, **TRACKING_SETTINGS},
 }
-"""Named settings over :class:`PolicyConfig`'s defaults (which are the paper's pipeline).
-The default reference flies ``tracking``, or ``tracking-gust`` on a windy mission; ``paper``
-is the paper's pipeline as it specifies it (what ``aerial-recovery reproduce`` runs);
-``real-loop`` and ``gust`` are the previous release's default references."""
+"""Named settings over :class:`PolicyConfig`'s defaults (which are the paper's pipeline, but
+for the generator's solver). The default reference flies ``tracking``, or ``tracking-gust`` on
+a windy mission; ``paper`` is the paper's pipeline as it specifies it, its QP solved by OSQP
+(what ``aerial-recovery reproduce`` runs); ``real-loop`` and ``gust`` are the previous
+release's default references, as they were (OSQP too)."""
 
 
 def windy(scenario: Any) -> bool:

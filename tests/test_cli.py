@@ -122,6 +122,10 @@ def test_reproduce_flies_the_paper_preset_unless_told_otherwise(capsys, tmp_path
     assert make_policy(_spec("paper"), env).config == PolicyConfig.from_env(env, "paper")
     default = PolicyConfig.from_env(env)
     assert default != PolicyConfig.from_env(env, "paper") and default.track_q is not None
+    # the paper's pipeline and the previous release's presets solve the QP with OSQP
+    assert [PolicyConfig.from_env(env, name).mpc.solver for name in
+            ("paper", "real-loop", "gust", "tracking", "tracking-gust")] == \
+        ["osqp"] * 3 + ["active-set"] * 2
     env.close()
     with pytest.raises(SystemExit) as e:
         main(["reproduce", "--only", "hover", "--preset", "fast", "--out", str(tmp_path / "r")])

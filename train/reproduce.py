@@ -27,6 +27,7 @@ import numpy as np
 from aerial_recovery_env import AerialRecoveryEnv
 from baselines.control import Reference, flat_attitude, make_controller
 from baselines.mpc import MPCGenerator
+from baselines.settings import PRESETS
 
 from .evaluate import PolicySpec, Trace, evaluate, make_env, make_policy, run_episode
 
@@ -82,7 +83,8 @@ def track_circle(controller: Any, seconds: float = 30.0, settle: float = 5.0,
         raise ValueError(f"unknown feedback {feedback!r}; choose one of {', '.join(FEEDBACK)}")
     env = _circle_env(seconds, seed)
     ctrl = make_controller(controller, env.child_params.mass, DRAG)
-    mpc = MPCGenerator() if through_mpc else None
+    # the paper's generator, as the ``paper`` preset solves it (OSQP)
+    mpc = MPCGenerator(PRESETS["paper"]["mpc"]) if through_mpc else None
     if mpc is not None:
         r0 = circle(0.0)
         mpc.sync(r0.position, r0.velocity, r0.acceleration, r0.jerk)

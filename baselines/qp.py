@@ -315,13 +315,12 @@ def solve_axes(j_all, m, k_mat, phi, c_mat, band, x0, ref, u_prev, u_max, s, v_m
     g = np.zeros(t)
     b = np.zeros(rows)
     x = np.zeros(t)
-    free_v = np.zeros(t)
-    free_a = np.zeros(t)
     iterations = 0
     active = 0
     relaxed = False
     for axis in range(3):
         xa = x0[axis]
+        um, sa = u_max[axis], s[axis]
         for kk in range(t):
             acc = 0.0
             for c in range(3):
@@ -331,28 +330,26 @@ def solve_axes(j_all, m, k_mat, phi, c_mat, band, x0, ref, u_prev, u_max, s, v_m
                 for jj in range(t):
                     acc -= mrow[jj] * ref[jj, axis, comp]
             g[kk] = acc
+            # the bounds' right-hand sides; the speed and acceleration ones less the
+            # start state's free response
             fv = 0.0
             fa = 0.0
             for c in range(3):
                 fv += phi[1, kk, c] * xa[c]
                 fa += phi[2, kk, c] * xa[c]
-            free_v[kk] = fv
-            free_a[kk] = fa
-        um = u_max[axis]
-        for kk in range(t):
             b[kk] = -um
             b[t + kk] = -um
-            b[2 * t + kk] = -s[axis]
-            b[3 * t + kk] = -s[axis]
-            b[4 * t + kk] = -v_max - free_v[kk]
-            b[5 * t + kk] = -v_max + free_v[kk]
-            b[6 * t + kk] = -a_max - free_a[kk]
-            b[7 * t + kk] = -a_max + free_a[kk]
+            b[2 * t + kk] = -sa
+            b[3 * t + kk] = -sa
+            b[4 * t + kk] = -v_max - fv
+            b[5 * t + kk] = -v_max + fv
+            b[6 * t + kk] = -a_max - fa
+            b[7 * t + kk] = -a_max + fa
         b[2 * t] += u_prev[axis]
         b[3 * t] -= u_prev[axis]
-        kept = n_guess[axis]            # the last solve's active set, as it was
+        # first from the last solve's active set, as it was (its factorisation is kept)
         status, it, q = solve_qp(j_all[axis], g, c_mat, band, b, x, tol, max_iter,
-                                 guess[axis], kept, jt_work[axis], r_work[axis])
+                                 guess[axis], n_guess[axis], jt_work[axis], r_work[axis])
         if status == INFEASIBLE:
             inputs = 4 * t                  # the jerk and jerk-rate rows come first
             status, it2, q = solve_qp(j_all[axis], g, c_mat[:inputs], band[:inputs],

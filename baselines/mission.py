@@ -66,6 +66,26 @@ class SteadyTest:
         return rel_xy < cfg.steady_error and rel_speed < cfg.steady_speed
 
 
+class JoltMeter:
+    """The land detector's jolt (rad/s): how much the measured body rate's change over one
+    control step differs from the step before's. An impact is an angular impulse, a kink
+    in the rate; a manoeuvre, through the rate loop and the motors' lag, bends it smoothly
+    (:attr:`PolicyConfig.land_detect_jolt`)."""
+
+    def __init__(self) -> None:
+        self._rate: FloatArray | None = None
+        self._delta: FloatArray | None = None
+
+    def __call__(self, rate: FloatArray) -> float:
+        """The jolt at this step from the body rate ``rate`` (rad/s); 0 for the first two."""
+        rate = np.asarray(rate, dtype=float)
+        delta = None if self._rate is None else rate - self._rate
+        jolt = (0.0 if delta is None or self._delta is None
+                else float(np.linalg.norm(delta - self._delta)))
+        self._rate, self._delta = rate.copy(), delta
+        return jolt
+
+
 class Mission:
     """Phase, landing attempts and the height offset over the platform."""
 
@@ -152,10 +172,12 @@ class Mission:
         self.holding = (self.phase == "land" and rel_xy >= cfg.hold_error
                         and height >= cfg.blind_height)
 
-    def touchdown(self, height: float, sink: float, support: float) -> bool:
+    def touchdown(self, height: float, sink: float, support: float,
+                  jolt: float = 0.0) -> bool:
         """The land detector, once per step of the landing: ``sink`` (m/s) the child's
         estimated descent speed relative to the platform, ``support`` (m/s^2) how much
-        faster the nominal model says the commanded thrust should be sinking it. True from
+        faster the nominal model says the commanded thrust should be sinking it, ``jolt``
+        (rad/s) the change of the measured body rate since the last step. True from
         the step it counts the child as landed (``landed``, for good)."""
         cfg = self.cfg
         if self.phase == "landed":
@@ -163,6 +185,12 @@ class Mission:
         if not (cfg.land_detect and self.phase == "land"):
             self._supported = 0.0
             self._support_base = math.nan
+            return False
+        jolt_limit = cfg.land_detect_jolt
+        if jolt_limit is not None and self.blind(height) and jolt > jolt_limit:
+            self.phase = "landed"
+            return True
+        if jolt_limit is not None and not cfg.land_detect_support:
             return False
         # the model's error in free flight (drag and mass mismatch, tilted in forward flight:
         # up to about 1 m/s^2) is the base line; contact is the support beyond it

@@ -41,7 +41,7 @@ from aerial_recovery_env.sensors import STATE_LAYOUT
 from .control import Reference, make_controller
 from .gust import StepContext, features_for, model_acceleration
 from .kalman import predict_window
-from .mission import PHASES, Mission, blind_sink_rate
+from .mission import PHASES, JoltMeter, Mission, blind_sink_rate
 from .mpc import MPCGenerator
 from .settings import GUST_SETTINGS, PRESETS, PolicyConfig, windy
 from .tracker import PlatformTracker
@@ -111,6 +111,7 @@ class ReferencePipeline:
         self.t = 0.0
         self._start_p: FloatArray | None = None
         self._last_thrust = 0.0
+        self._jolt = JoltMeter()
         self._yaw = 0.0
         self._close_weights = False
         """Whether the generator flies ``track_q`` (the MPC's reset restores Table 2's)."""
@@ -162,7 +163,8 @@ class ReferencePipeline:
         # the land detector's support: only the landing reads it
         support = (float(self.kf.acceleration[2] - self._measured_acceleration(r, v)[2])
                    if mission.phase == "land" else math.nan)
-        if mission.touchdown(height, float(est_v[2] - v[2]), support):
+        jolt = self._jolt(o["body_rate"])
+        if mission.touchdown(height, float(est_v[2] - v[2]), support, jolt):
             return self._idle_action()
         # --- reference: predicted platform, lead window, height offset ---
         speed = float(np.linalg.norm(est_v[:2]))

@@ -49,6 +49,8 @@ TRACKING_SETTINGS: dict[str, Any] = {
     "steady_filter": 1.0,
     "lost_std": 0.1,
     "lost_timeout": 1.0,
+    "land_detect_jolt": 0.3,
+    "land_detect_support": False,
 }
 """What the default reference adds to the real loop's (or the gust) settings (issue 15,
 tuned on seeds 3000-3011 of the suite; README, "The scenario suite"):
@@ -66,7 +68,18 @@ tuned on seeds 3000-3011 of the suite; README, "The scenario suite"):
 * a gap in the tag's fixes breaks a landing off only after 1 s or when the filter's
   horizontal standard deviation passes 0.1 m (it stays near 0.02 m through a 2 s gap with the
   radio), instead of after 0.4 s: a child tilted 40-60 deg by gusts loses the tag for 0.3-0.5 s
-  at a time and climbed back to the safe height from every such gap."""
+  at a time and climbed back to the safe height from every such gap;
+* the land detector feels the first contact as a jolt of the gyro and idles the motors at
+  once, without the support test (:attr:`PolicyConfig.land_detect_jolt`). In turbulence
+  the child touches down on a corner, 30-40 deg nose-down to the platform, while its
+  support test waits 0.15 s: it tipped over the corner under thrust, or its rate loop
+  wound up against the contact and threw it off, and the second contact was the hard one;
+  and ground effect held it up a centimetre or two over the platform like a contact, the
+  motors idled and it dropped (``hover-gusty`` seed 3006, 0.52 m/s). On tuning seeds
+  3000-3049: ``circling-gusty`` 35 of 50 landings against 29, ``hover-gusty`` 44 against
+  39, ``randomized`` 46 against 44; on 3000-3029 in still air ``circling``, ``hover`` and
+  ``cruise`` 30 of 30 either way and ``circling-fast`` 30 against 29, the median landing
+  error 0.01-0.12 m larger (the child stops where it first touches)."""
 
 CALM_SETTINGS: dict[str, Any] = {"flare_height": 0.4}
 """And, on a mission without wind or turbulence, the blind descent's sink eased from 0.2 m/s
@@ -166,6 +179,19 @@ class PolicyConfig:
     """Unexplained vertical support (m/s^2) that counts as ground contact."""
     land_detect_time: float = 0.15
     """Seconds the support must last."""
+    land_detect_jolt: float | None = None
+    """A contact jolt (rad/s): in the blind final descent, when the measured body rate's
+    change over one control step differs from the step before's by more than this, the
+    child has hit something and the motors idle at once (None = off, the support test
+    alone). The gyro sees the impact as a kink: a touchdown on a corner or a foot turns the
+    child by 0.2-1.8 rad/s within a step, where a manoeuvre's rate changes smoothly (the
+    change of its change stayed under 0.23 rad/s over the whole landing, gusts included,
+    on ``circling-gusty`` and ``hover-gusty`` seeds 3000-3049). ``land_detect_support``
+    decides whether the support test still counts beside it."""
+    land_detect_support: bool = True
+    """With ``land_detect_jolt``: whether the support test also counts. Near the platform
+    ground effect holds the child up as a contact would (up to a third more thrust), so the
+    support test can fire a few centimetres above it and drop the child."""
     lead_hover: float = 0.0
     lead_circling: float = 0.0
     """Start of the MPC's reference window in the future (s). The paper uses 0 s hovering

@@ -91,3 +91,33 @@ def test_the_labelling_mode_reapproaches_a_platform_left_far_behind():
     m = _tracking(PolicyConfig(reapproach_distance=6.0))
     m.advance(P, P, 5.0, 2.5, 0.0, 0.1)
     assert m.phase == "track"
+
+
+def test_the_jolt_meter_sees_a_kink_in_the_body_rate_not_a_smooth_manoeuvre():
+    from baselines.mission import JoltMeter
+
+    meter = JoltMeter()
+    # a steady angular acceleration of 50 rad/s^2 (0.5 rad/s a step): no jolt
+    smooth = [meter(np.array([0.5 * k, 0.0, 0.0])) for k in range(10)]
+    assert max(smooth) < 1e-9
+    # an impact: the rate jumps by 0.6 rad/s about another axis within one step
+    assert meter(np.array([5.0, 0.6, 0.0])) > 0.5
+
+
+def test_the_jolt_lands_the_child_at_once_but_only_in_the_blind_descent():
+    cfg = PolicyConfig(land_detect_jolt=0.3, land_detect_support=False)
+    m = Mission(cfg)
+    m.phase = "land"
+    high = cfg.blind_height + 0.2
+    assert not m.touchdown(high, 0.2, 0.0, jolt=1.0)             # above it: a manoeuvre
+    assert not m.touchdown(0.05, 0.2, 0.0, jolt=0.25)             # under the limit
+    assert m.touchdown(0.05, 0.2, 0.0, jolt=0.35) and m.phase == "landed"
+    # without the support test, a stalled, supported child is not counted as landed ...
+    m = Mission(cfg)
+    m.phase = "land"
+    assert not any(m.touchdown(0.05, 0.0, 0.8 + 2 * cfg.land_detect_accel) for _ in range(50))
+    # ... and with it (the default), it is
+    m = Mission(PolicyConfig(land_detect_jolt=0.3))
+    m.phase = "land"
+    m.touchdown(0.05, 0.0, 0.8)
+    assert any(m.touchdown(0.05, 0.0, 0.8 + 2 * cfg.land_detect_accel) for _ in range(50))

@@ -59,6 +59,8 @@ class StepContext:
     """Landing below the blind height."""
     z_plan: float = 0.0
     """The height the generator planned over this step."""
+    sliding: float = 0.0
+    """Estimated horizontal speed relative to the platform, low-passed (m/s)."""
 
 
 class Feature:
@@ -131,7 +133,7 @@ class DirectTouchdown(Feature):
         vel[:2] += w * (est_v[:2] - vel[:2])
         acc[:2] += w * (a[:2] - acc[:2])
         pos[2] = ctx.p[2]  # the rate alone: the relative height is not trusted here
-        vel[2] = est_v[2] - blind_sink_rate(self.cfg, ctx.height)
+        vel[2] = est_v[2] - blind_sink_rate(self.cfg, ctx.height, ctx.sliding)
         acc[2] = 0.0
         return pos, vel, acc
 

@@ -27,13 +27,18 @@ SUPPORT_BASE_TIME = 1.0
 PHASES = ("takeoff", "approach", "track", "land", "climb", "landed")
 
 
-def blind_sink_rate(cfg: PolicyConfig, height: float) -> float:
+def blind_sink_rate(cfg: PolicyConfig, height: float, sliding: float = 0.0) -> float:
     """Sink rate (m/s) relative to the platform in the blind final descent at an estimated
     ``height`` (m over the resting height): ``final_descent_rate``, eased in proportion to
-    the height below ``flare_height`` down to ``flare_floor`` of it (no flare when 0)."""
-    if cfg.flare_height <= 0.0:
-        return cfg.final_descent_rate
-    return cfg.final_descent_rate * min(1.0, max(cfg.flare_floor, height / cfg.flare_height))
+    the height below ``flare_height`` down to ``flare_floor`` of it (no flare when 0), and
+    held back while the estimated horizontal speed relative to the platform, ``sliding``
+    (m/s), is over half of ``sink_hold_speed`` (stopped at it; no hold when 0)."""
+    rate = cfg.final_descent_rate
+    if cfg.flare_height > 0.0:
+        rate *= min(1.0, max(cfg.flare_floor, height / cfg.flare_height))
+    if cfg.sink_hold_speed > 0.0:
+        rate *= min(1.0, max(0.0, 2.0 - 2.0 * sliding / cfg.sink_hold_speed))
+    return rate
 
 
 def _low_pass(state: float, x: float, a: float) -> float:

@@ -48,6 +48,10 @@ from .tracker import PlatformTracker
 
 FloatArray = NDArray[np.float64]
 
+SLIDING_TIME = 0.1
+"""Low-pass time (s) of the relative horizontal speed the blind descent's hold reads
+(:attr:`PolicyConfig.sink_hold_speed`)."""
+
 __all__ = ["GUST_SETTINGS", "PHASES", "PRESETS", "PolicyConfig", "ReferencePipeline",
            "ReferencePolicy", "StepLog", "labeller", "windy"]
 
@@ -112,6 +116,7 @@ class ReferencePipeline:
         self._start_p: FloatArray | None = None
         self._last_thrust = 0.0
         self._jolt = JoltMeter()
+        self._sliding = math.nan
         self._yaw = 0.0
         self._close_weights = False
         """Whether the generator flies ``track_q`` (the MPC's reset restores Table 2's)."""
@@ -174,7 +179,11 @@ class ReferencePipeline:
         a = self.kf.acceleration
         ref_p, ref_v, ref_a = predict_window(est_p, est_v, a, self.kf.jerk, taus)
         blind = mission.blind(height)
-        ctx = StepContext(p, v, r, est_p, est_v, a, height, mission.phase, blind)
+        rel_xy_speed = math.hypot(est_v[0] - v[0], est_v[1] - v[1])
+        self._sliding = (rel_xy_speed if math.isnan(self._sliding)
+                         else self._sliding + dt / SLIDING_TIME * (rel_xy_speed - self._sliding))
+        ctx = StepContext(p, v, r, est_p, est_v, a, height, mission.phase, blind,
+                          sliding=self._sliding)
         # the height the generator plans over, and its rate: the platform's (the paper), or
         # what a feature puts in its place
         z_plan, vz_plan = est_p[2], est_v[2]
@@ -195,7 +204,7 @@ class ReferencePipeline:
             # two GPS fixes' fast errors, so sink at a constant rate relative to the
             # platform instead of chasing a height (the reference starts where the
             # generator is, so only the sink rate is tracked)
-            ref_v[:, 2] = vz_plan - blind_sink_rate(cfg, height)
+            ref_v[:, 2] = vz_plan - blind_sink_rate(cfg, height, self._sliding)
             ref_a[:, 2] = 0.0
             ref_p[:, 2] = self.mpc.state[2, 0] + np.cumsum(ref_v[:, 2]) * dt
         close = cfg.track_q is not None and mission.phase in ("track", "land", "climb")

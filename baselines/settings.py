@@ -88,6 +88,16 @@ contact's vertical speed fell from 0.22 to 0.15 m/s (median; the largest touchdo
 0.37 m/s). Not in gusts: on ``hover-gusty`` it landed 5 of 12 against 10 (the slower last
 centimetres meet the mother's downwash and heave longer; the same with a 0.15 m/s sink)."""
 
+WINDY_TRACKING_SETTINGS: dict[str, Any] = {"sink_hold_speed": 0.4}
+"""And, on a windy mission, the blind descent holds its sink while the child slides over the
+platform (:attr:`PolicyConfig.sink_hold_speed`): full under 0.2 m/s of estimated
+horizontal relative speed, none at 0.4. With the jolt's land detector most failures left in
+turbulence were first contacts at 0.5-0.65 m/s, sliding. On tuning seeds 3000-3049:
+``circling-gusty`` 36 of 50 against 35, ``hover-gusty`` 49 against 44, ``randomized`` 49
+against 46 (0.3 m/s: 36, 47, 45; 0.6: 32, 49). Not in still air: on seeds 3000-3029
+``circling``, ``hover`` and ``cruise`` land 30 of 30 with it or without, ``circling-fast``
+29 against 30."""
+
 OSQP = {"mpc": MPCConfig(solver="osqp")}
 """The generator solved by OSQP, as the paper's pipeline and the previous release's presets
 were; the default references solve the same QP exactly (:attr:`MPCConfig.solver`)."""
@@ -97,7 +107,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     "real-loop": {**REAL_LOOP_SETTINGS, **OSQP},
     "gust": {**GUST_SETTINGS, **OSQP},
     "tracking": {**REAL_LOOP_SETTINGS, **TRACKING_SETTINGS, **CALM_SETTINGS},
-    "tracking-gust": {**GUST_SETTINGS, **TRACKING_SETTINGS},
+    "tracking-gust": {**GUST_SETTINGS, **TRACKING_SETTINGS, **WINDY_TRACKING_SETTINGS},
 }
 """Named settings over :class:`PolicyConfig`'s defaults (which are the paper's pipeline, but
 for the generator's solver). The default reference flies ``tracking``, or ``tracking-gust`` on
@@ -143,6 +153,12 @@ class PolicyConfig:
     eases in proportion to it (0 = a constant ``final_descent_rate`` to contact, ours)..."""
     flare_floor: float = 0.5
     """... down to this fraction of ``final_descent_rate``."""
+    sink_hold_speed: float = 0.0
+    """Horizontal speed (m/s) relative to the platform, estimated and low-passed over
+    0.1 s, at which the blind descent stops sinking; it sinks at the full rate under half
+    of it, in proportion between (0 = never held, the paper's). The first contact is judged
+    on the whole relative velocity: a child sliding at 0.45 m/s and sinking at 0.2 m/s
+    touches down at 0.49 m/s."""
     final_height: float = 1.2
     touchdown_target: float = -0.15
     """Final reference height of the CoG relative to its resting height (m): below the

@@ -121,3 +121,14 @@ def test_the_jolt_lands_the_child_at_once_but_only_in_the_blind_descent():
     m.phase = "land"
     m.touchdown(0.05, 0.0, 0.8)
     assert any(m.touchdown(0.05, 0.0, 0.8 + 2 * cfg.land_detect_accel) for _ in range(50))
+
+
+def test_the_blind_descent_holds_its_sink_while_sliding_over_the_platform():
+    from baselines.mission import blind_sink_rate
+
+    cfg = PolicyConfig(sink_hold_speed=0.4)
+    full = cfg.final_descent_rate
+    assert blind_sink_rate(cfg, 0.3, 0.1) == full
+    assert np.isclose(blind_sink_rate(cfg, 0.3, 0.3), 0.5 * full)
+    assert blind_sink_rate(cfg, 0.3, 0.5) == 0.0
+    assert blind_sink_rate(PolicyConfig(), 0.3, 0.5) == full            # off: the paper's

@@ -78,12 +78,15 @@ class JoltMeter:
     (:attr:`PolicyConfig.land_detect_jolt`)."""
 
     def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the rates seen: the next two calls give 0."""
         self._rate: FloatArray | None = None
         self._delta: FloatArray | None = None
 
     def __call__(self, rate: FloatArray) -> float:
         """The jolt at this step from the body rate ``rate`` (rad/s); 0 for the first two."""
-        rate = np.asarray(rate, dtype=float)
         delta = None if self._rate is None else rate - self._rate
         jolt = (0.0 if delta is None or self._delta is None
                 else float(np.linalg.norm(delta - self._delta)))

@@ -168,7 +168,12 @@ class ReferencePipeline:
         # the land detector's support: only the landing reads it
         support = (float(self.kf.acceleration[2] - self._measured_acceleration(r, v)[2])
                    if mission.phase == "land" else math.nan)
-        jolt = self._jolt(o["body_rate"])
+        # the jolt, only where the detector may read it (the landing; fresh at each attempt)
+        if cfg.land_detect_jolt is not None and mission.phase == "land":
+            jolt = self._jolt(o["body_rate"])
+        else:
+            self._jolt.reset()
+            jolt = 0.0
         if mission.touchdown(height, float(est_v[2] - v[2]), support, jolt):
             return self._idle_action()
         # --- reference: predicted platform, lead window, height offset ---
@@ -179,9 +184,10 @@ class ReferencePipeline:
         a = self.kf.acceleration
         ref_p, ref_v, ref_a = predict_window(est_p, est_v, a, self.kf.jerk, taus)
         blind = mission.blind(height)
-        rel_xy_speed = math.hypot(est_v[0] - v[0], est_v[1] - v[1])
-        self._sliding = (rel_xy_speed if math.isnan(self._sliding)
-                         else self._sliding + dt / SLIDING_TIME * (rel_xy_speed - self._sliding))
+        if cfg.sink_hold_speed > 0.0:  # only the hold reads it
+            rel_xy_speed = math.hypot(est_v[0] - v[0], est_v[1] - v[1])
+            self._sliding = (rel_xy_speed if math.isnan(self._sliding) else
+                             self._sliding + dt / SLIDING_TIME * (rel_xy_speed - self._sliding))
         ctx = StepContext(p, v, r, est_p, est_v, a, height, mission.phase, blind,
                           sliding=self._sliding)
         # the height the generator plans over, and its rate: the platform's (the paper), or

@@ -22,6 +22,9 @@ an SB3 model, in training (as the :class:`AgentEnv` wrapper) and in evaluation (
   added to a base action: the hover command, or the reference pipeline's ``ctbr`` command for a
   **residual** agent, so that learning starts from a policy that already lands; the sum is
   clipped to the action space;
+* optionally, for training only, the environment's **privileged** vector (the true state)
+  after the features (``privileged_critic``), read by the critic of an asymmetric
+  actor-critic and never by the actor (:mod:`agents.asymmetric`); zeros at evaluation;
 * **action repeat**: the agent decides every ``action_repeat`` control steps (the base is
   recomputed at every step, so a residual correction rides on the live reference).
 
@@ -39,6 +42,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
+from aerial_recovery_env.observation import PRIVILEGED_LAYOUT, privileged_values
 from aerial_recovery_env.sensors import STATE_LAYOUT
 from baselines.control import CONTROLLERS
 from baselines.mission import SteadyTest
@@ -84,6 +88,10 @@ class AdapterConfig:
     action_repeat: int = 4
     smoothing: float = 0.0
     """Weight of the previous (filtered) agent output in [0, 1)."""
+    privileged_critic: bool = False
+    """Append the environment's privileged vector (the truth) for an asymmetric critic:
+    filled in training (:class:`AgentEnv`), zeros at evaluation; the actor never reads it
+    (``state`` observations only)."""
 
     def __post_init__(self) -> None:
         bad = [f for f in self.fields if f not in STATE_LAYOUT.slices]
@@ -131,11 +139,16 @@ class AdapterConfig:
         return d
 
     @property
-    def feature_size(self) -> int:
+    def actor_size(self) -> int:
+        """The features a policy acts on (all of them but the privileged critic's)."""
         n = sum(STATE_LAYOUT.slices[f].stop - STATE_LAYOUT.slices[f].start
                 for f in self.fields)
         return (n + (7 if self.platform_estimate else 0) + 6 * self.history
                 + (1 if self.steady_clock else 0) + (4 if self.residual else 0))
+
+    @property
+    def feature_size(self) -> int:
+        return self.actor_size + (PRIVILEGED_LAYOUT.size if self.privileged_critic else 0)
 
 
 class Adapter:
@@ -147,6 +160,8 @@ class Adapter:
             raise ValueError("learned agents read the 'state' or 'vision' observation")
         if u.action_mode != "ctbr":
             raise ValueError("learned agents act through action='ctbr'")
+        if config.privileged_critic and u.observation_mode != "state":
+            raise ValueError("adapter privileged_critic works with 'state' observations only")
         self.config = config
         self.vision = u.observation_mode == "vision"
         self.layout = u.layout
@@ -184,8 +199,10 @@ class Adapter:
         self.clock = 0.0
         self._steady_test.reset()
 
-    def observe(self, obs: Any) -> Any:
-        """Features of one environment observation (call once per control step)."""
+    def observe(self, obs: Any, truth: Any = None) -> Any:
+        """Features of one environment observation (call once per control step).
+        ``truth``: the environment's :meth:`~aerial_recovery_env.env.AerialRecoveryEnv.truth`
+        for a privileged critic's columns (training only; None: zeros)."""
         state = obs["state"] if self.vision else obs
         state = np.asarray(state, dtype=np.float64)
         o = self.layout.decode(state)
@@ -221,6 +238,9 @@ class Adapter:
                                    dtype=np.float64)
             parts.append(self.base)
         self._first = False
+        if self.config.privileged_critic:
+            parts.append(np.zeros(PRIVILEGED_LAYOUT.size) if truth is None
+                         else PRIVILEGED_LAYOUT.encode(privileged_values(truth)))
         feats = np.concatenate(parts).astype(np.float32)
         if self.vision:
             return {"state": feats, "image": obs["image"]}
@@ -281,7 +301,14 @@ class AgentEnv(gym.Wrapper):
         self.raw_obs = obs
         """The environment's own first observation (a jump-start's reference reads it)."""
         self.adapter.reset()
-        return self.adapter.observe(obs), info
+        return self.features(obs), info
+
+    def features(self, obs: Any) -> Any:
+        """The adapter's features of ``obs``, the last environment observation (with the
+        truth for a privileged critic)."""
+        ad = self.adapter
+        return ad.observe(obs, self.env.unwrapped.truth() if ad.config.privileged_critic
+                          else None)
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
         ad = self.adapter
@@ -289,7 +316,7 @@ class AgentEnv(gym.Wrapper):
         for k in range(ad.config.action_repeat):
             obs, r, term, trunc, info = self.env.step(ad.action(action, decide=k == 0))
             total += float(r)
-            feats = ad.observe(obs)
+            feats = self.features(obs)
             if term or trunc:
                 break
         return feats, total, term, trunc, info

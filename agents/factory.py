@@ -44,12 +44,14 @@ _KEYS = {"format", "version", "algo", "observation", "adapter", "residual_adapte
 IMITATION_DEFAULTS: dict[str, Any] = {
     "demos": 40, "rounds": 4, "round_episodes": 20, "beta": 0.5, "beta_decay": 0.5,
     "epochs": 30, "round_epochs": 10, "batch_size": 256, "learning_rate": 1e-3,
-    "phase_weights": {}, "labeller": {}}
+    "phase_weights": {}, "labeller": {}, "demo_noise": 0.0}
 """The ``imitation`` section's settings (:mod:`train.imitate`): demonstration episodes,
 DAgger rounds and episodes per round, the expert's share of the decisions in the first
 round and its decay per round, BC epochs on the demonstrations and per round, batch size
-and learning rate, the loss's weight per reference phase (``{"land": 4}``; others 1), and
-settings of the labelling reference (``PolicyConfig`` fields, ``{"steady_time": 0.5}``)."""
+and learning rate, the loss's weight per reference phase (``{"land": 4}``; others 1),
+settings of the labelling reference (``PolicyConfig`` fields, ``{"steady_time": 0.5}``),
+and the standard deviation of the noise added to the expert's decisions while it records
+demonstrations, in units of the agent's output (0: none; the labels stay the clean advice)."""
 
 
 def default_config_path(algo: str, observation: str) -> Path:
@@ -118,6 +120,10 @@ def imitation_settings(cfg: dict[str, Any], where: str = "agent config") -> dict
     for key in ("beta", "beta_decay"):
         if not 0.0 <= float(out[key]) <= 1.0:
             raise ValueError(f"{where}: imitation.{key} must lie in [0, 1], got {out[key]!r}")
+    noise = out["demo_noise"]
+    if isinstance(noise, bool) or not isinstance(noise, (int, float)) \
+            or not 0.0 <= noise <= 1.0:
+        raise ValueError(f"{where}: imitation.demo_noise must lie in [0, 1], got {noise!r}")
     if not 0.0 < float(out["learning_rate"]) <= 1.0:
         raise ValueError(f"{where}: imitation.learning_rate must lie in (0, 1], "
                          f"got {out['learning_rate']!r}")
@@ -229,10 +235,18 @@ def make_model(cfg: dict[str, Any], venv: Any, seed: int, device: str = "auto",
                tensorboard_log: str | None = None) -> Any:
     algo = algo_class(cfg["algo"])
     hp = copy.deepcopy(cfg.get("hyperparameters", {}))
-    policy = "MultiInputPolicy" if cfg["observation"] == "vision" else "MlpPolicy"
+    policy: Any = "MultiInputPolicy" if cfg["observation"] == "vision" else "MlpPolicy"
+    kw = policy_kwargs(cfg)
+    adapter = AdapterConfig.from_dict(cfg.get("adapter", {}))
+    if adapter.privileged_critic:
+        if cfg["algo"] != "ppo":
+            raise ValueError("adapter privileged_critic (an asymmetric actor-critic) is for "
+                             f"ppo, not {cfg['algo']}")
+        from .asymmetric import AsymmetricActorCriticPolicy
+
+        policy, kw["actor_features"] = AsymmetricActorCriticPolicy, adapter.actor_size
     try:
         return algo(policy, venv, seed=seed, device=pick_device(cfg, device),
-                    tensorboard_log=tensorboard_log, policy_kwargs=policy_kwargs(cfg),
-                    verbose=0, **hp)
+                    tensorboard_log=tensorboard_log, policy_kwargs=kw, verbose=0, **hp)
     except TypeError as e:
         raise ValueError(f"bad hyperparameters for {cfg['algo']}: {e}") from None

@@ -122,16 +122,20 @@ def label_of(adapter: Adapter, command: NDArray) -> NDArray[np.float64]:
 
 
 def rollout(env: gym.Env, adapter: Adapter, expert: Any, seed: int, beta: float = 1.0,
-            student: Any = None, rng: np.random.Generator | None = None
-            ) -> tuple[list, list, list[int], dict[str, Any]]:
+            student: Any = None, rng: np.random.Generator | None = None,
+            noise: float = 0.0) -> tuple[list, list, list[int], dict[str, Any]]:
     """One episode (see the module's description); returns the features, labels and
     reference phases (indices into ``PHASES``) of every decision and the episode's record.
     ``student``: an :class:`~agents.checkpoint.SB3Policy` whose model acts on the adapter's
-    features (None: the expert flies throughout)."""
+    features (None: the expert flies throughout). ``noise``: the standard deviation, in
+    units of the agent's output, of a perturbation added to each of the expert's decisions
+    before it flies (held over the decision's control steps, clipped to the output's +-1);
+    the label stays the expert's clean advice, so the data set shows how the expert recovers
+    from the small errors a student will make (noise injection, "DART": Laskey et al., 2017)."""
     if adapter.config.residual:
         raise ValueError("imitation trains a stand-alone student, not a residual agent")
-    if student is not None and rng is None:
-        raise ValueError("rollout with a student needs rng for the mixing draws")
+    if (student is not None or noise > 0.0) and rng is None:
+        raise ValueError("rollout with a student or noise needs rng for its draws")
     obs, _ = env.reset(seed=seed)
     adapter.reset()
     expert.reset()
@@ -149,7 +153,11 @@ def rollout(env: gym.Env, adapter: Adapter, expert: Any, seed: int, beta: float 
                 labels_out.append(label)
                 phases_out.append(PHASES.index(phase))
             expert_flies = student is None or rng.random() < beta
-            if expert_flies:
+            if expert_flies and noise > 0.0:
+                expert_flies = False  # the perturbed advice flies, held like a student's
+                action = adapter.action(np.clip(label + noise * rng.standard_normal(4),
+                                                -1.0, 1.0))
+            elif expert_flies:
                 adapter.held = label
                 action = command
             else:
@@ -183,6 +191,8 @@ class CollectJob:
     labeller: dict[str, Any] = field(default_factory=dict)
     """Settings of the labelling reference (:class:`~baselines.settings.PolicyConfig`
     fields, over :func:`~baselines.reference.labeller`'s)."""
+    noise: float = 0.0
+    """Perturbation of the expert's decisions (:func:`rollout`)."""
 
 
 def _collect(job: CollectJob) -> tuple[list, list, list, list[dict]]:
@@ -204,7 +214,8 @@ def _collect(job: CollectJob) -> tuple[list, list, list, list[dict]]:
         obs, labels, phases, records = [], [], [], []
         for i, seed in enumerate(job.seeds):
             rng = np.random.default_rng([job.rng_seed, seed])
-            f, lab, ph, rec = rollout(env, adapter, expert, seed, job.beta, student, rng)
+            f, lab, ph, rec = rollout(env, adapter, expert, seed, job.beta, student, rng,
+                                      job.noise)
             obs += f
             labels += lab
             phases += ph

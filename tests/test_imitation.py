@@ -60,6 +60,45 @@ def test_recorder_replays_the_reference_exactly():
     env.close()
 
 
+def test_noisy_demonstrations_fly_perturbed_advice_and_keep_clean_labels():
+    """demo_noise: the expert's decisions fly with a seeded perturbation, the labels are its
+    advice on the states the perturbation leads to (and the same seed repeats the episode)."""
+    env = gym.make("AerialRecovery-v0", scenario="hover-terminal", observation="state", **FAST)
+    adapter = Adapter(_adapter_cfg("state"), env)
+    expert = labeller(env)
+    clean, clean_labels, _, _ = rollout(env, adapter, expert, 7)
+    runs = []
+    for _ in range(2):
+        feats, labels, _, rec = rollout(env, adapter, expert, 7,
+                                        rng=np.random.default_rng(1), noise=0.2)
+        runs.append((np.asarray(feats), np.asarray(labels), rec))
+    np.testing.assert_array_equal(runs[0][0], runs[1][0])
+    np.testing.assert_array_equal(runs[0][1], runs[1][1])
+    feats, labels, rec = runs[0]
+    n = min(len(feats), len(clean))
+    assert not np.allclose(feats[1:n], np.asarray(clean)[1:n])  # the flight was perturbed
+    # what flew at each decision is the label plus that decision's draw, held
+    flown: list[np.ndarray] = []
+
+    class Log(gym.Wrapper):
+        def step(self, action):
+            flown.append(np.asarray(action, np.float64))
+            return self.env.step(action)
+
+    logged = Log(env)
+    rollout(logged, Adapter(_adapter_cfg("state"), logged), labeller(logged), 7,
+            rng=np.random.default_rng(1), noise=0.2)
+    draws = np.random.default_rng(1).standard_normal((len(labels), 4))
+    repeat = adapter.config.action_repeat
+    want = np.clip(adapter.hover + adapter.scale * np.clip(labels + 0.2 * draws, -1, 1), -1, 1)
+    np.testing.assert_allclose(np.asarray(flown)[:len(labels) * repeat:repeat], want,
+                               atol=1e-6)
+    np.testing.assert_array_equal(flown[1], flown[0])  # held over the decision
+    with pytest.raises(ValueError, match="needs rng"):
+        rollout(env, adapter, expert, 7, noise=0.1)
+    env.close()
+
+
 def _perturbed(obs: np.ndarray, fields: tuple[str, ...], rng: np.random.Generator):
     out = obs.copy()
     for f in fields:
@@ -207,7 +246,9 @@ def test_imitation_settings_are_checked():
                             ("warp", 1, "unknown imitation setting"),
                             ("phase_weights", {"lnd": 2}, "unknown phase 'lnd'"),
                             ("phase_weights", {"land": 0}, r"land must lie in \(0, 1000\]"),
-                            ("labeller", {"stedy_time": 1}, "unknown reference setting")):
+                            ("labeller", {"stedy_time": 1}, "unknown reference setting"),
+                            ("demo_noise", -0.1, r"demo_noise must lie in \[0, 1\]"),
+                            ("demo_noise", True, "demo_noise must lie")):
         bad = json.loads(json.dumps(cfg))
         bad["imitation"][key] = value
         with pytest.raises(ValueError, match=msg):

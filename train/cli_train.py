@@ -64,6 +64,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         device=args.device, progress=not args.quiet, overrides=parse_overrides(args.set),
         init_from=args.init_from, critic_warmup=args.critic_warmup, init_std=args.init_std,
         student_coef=args.student_coef, jump_start=args.jump_start,
+        privileged_critic=args.privileged_critic,
         jump_start_steps=args.jump_start_steps)
     return _run_training(train, settings, args.out, lambda r, ev: (
         f"trained {r['timesteps']} steps in {r['wall_time_s']:.0f} s; final evaluation on "
@@ -99,6 +100,9 @@ def add_train_parser(sub: Any) -> None:
     tr.add_argument("--student-coef", type=float, default=0.0,
                     help="ppo --init-from: weight of the pull towards the student after each "
                          "update, in [0, 1000]")
+    tr.add_argument("--privileged-critic", action="store_true",
+                    help="ppo, state: the critic also reads the true state, the actor does "
+                         "not (asymmetric actor-critic, agents.asymmetric)")
     tr.add_argument("--jump-start", type=float, default=0.0, metavar="SECONDS",
                     help="the reference flies up to this much of each training episode "
                          "before the agent takes over, annealed to 0 (train.jumpstart)")

@@ -24,7 +24,7 @@ from agents.checkpoint import AGENT_FILE, FrozenRunningMeanStd, read_agent_file
 from agents.imitation import actor_parameters
 
 __all__ = ["StudentAnchor", "actor_parameters", "check_fine_tuning", "frozen_statistics",
-           "init_meta", "set_action_noise", "start_from_student"]
+           "init_meta", "load_student_statistics", "set_action_noise", "start_from_student"]
 
 
 def check_fine_tuning(s: Any) -> None:
@@ -66,13 +66,52 @@ def frozen_statistics(rms: Any) -> Any:
     return FrozenRunningMeanStd.of(rms)
 
 
+def load_student_statistics(path: Path, venv: Any, adapter: Any) -> Any:
+    """The student's ``VecNormalize`` (saved at ``path``) around ``venv``, its observation
+    statistics frozen. With a privileged critic (``adapter.privileged_critic``) the
+    observation has more columns than the student read: the student's statistics cover its
+    own, and the privileged ones, already scaled by their layout, pass unchanged (mean 0,
+    variance 1)."""
+    import pickle
+
+    from stable_baselines3.common.running_mean_std import RunningMeanStd
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    if not adapter.privileged_critic:
+        out = VecNormalize.load(str(path), venv)
+    else:
+        with open(path, "rb") as f:
+            student = pickle.load(f)
+        rms = student.obs_rms
+        if isinstance(rms, dict) or rms.mean.shape != (adapter.actor_size,):
+            raise ValueError(f"--init-from: the student's statistics ({path}) do not fit "
+                             f"its adapter's {adapter.actor_size} features")
+        out = VecNormalize(venv, norm_obs=student.norm_obs, norm_reward=student.norm_reward,
+                           clip_obs=student.clip_obs, clip_reward=student.clip_reward,
+                           gamma=student.gamma, epsilon=student.epsilon)
+        extra = adapter.feature_size - adapter.actor_size
+        wide = RunningMeanStd(shape=(adapter.feature_size,))
+        wide.mean = np.concatenate([rms.mean, np.zeros(extra)])
+        wide.var = np.concatenate([rms.var, np.ones(extra)])
+        wide.count = rms.count
+        out.obs_rms, out.ret_rms = wide, student.ret_rms
+    out.training = True
+    out.obs_rms = frozen_statistics(out.obs_rms)
+    return out
+
+
 def start_from_student(model: Any, s: Any, cfg: dict[str, Any]) -> StudentAnchor | None:
     """Load the student's weights into the new PPO ``model`` (``s``: the run's
     ``TrainSettings``), set its action noise; the pull towards it, if asked for."""
     from agents.factory import algo_class
 
     init = algo_class("ppo").load(s.init_from, device="cpu")
-    model.policy.load_state_dict(init.policy.state_dict())
+    weights = init.policy.state_dict()
+    if s.privileged_critic:
+        from agents.asymmetric import widen_student_state
+
+        weights = widen_student_state(weights, model.policy.state_dict())
+    model.policy.load_state_dict(weights)
     if s.init_std is not None:
         set_action_noise(model.policy, s.init_std)
     if s.student_coef <= 0:

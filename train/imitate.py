@@ -158,7 +158,9 @@ class _Run:
             jobs += [CollectJob(name, self.s.observation, self.overrides,
                                 self.adapter.to_dict(), (sd,), beta, student,
                                 rng_seed=1000 * self.s.seed + rnd,
-                                labeller=self.im["labeller"]) for sd in ss]
+                                labeller=self.im["labeller"],
+                                noise=self.im["demo_noise"] if student is None else 0.0)
+                     for sd in ss]
         return jobs
 
     def save(self, path: Path) -> None:

@@ -51,7 +51,7 @@ class JumpStart:
             action = expert.predict(obs, episode_start=[first])[0]
             first = False
             obs, _, term, trunc, _ = env.env.step(action)
-            feats = env.adapter.observe(obs)
+            feats = env.features(obs)
             if term or trunc:
                 return feats, True
         return feats, False

@@ -41,6 +41,9 @@ class TrainSettings:
     """The actor's starting action noise (std, range +-1); None: the student's."""
     student_coef: float = 0.0
     """Weight of the pull towards the student (``train.finetune.StudentAnchor``)."""
+    privileged_critic: bool = False
+    """PPO: an asymmetric actor-critic whose critic also reads the environment's true state
+    (:mod:`agents.asymmetric`; ``state`` observations)."""
     jump_start: float = 0.0
     """Seconds of each training episode the reference may fly before the agent takes over
     (the horizon at the start; :mod:`train.jumpstart`); 0: off."""
@@ -78,6 +81,10 @@ class TrainSettings:
         if self.curriculum:
             curriculum_stages(self.scenario)
         check_fine_tuning(self)
+        if self.privileged_critic and (self.algo != "ppo" or self.observation != "state"
+                                       or self.resume):
+            raise ValueError("--privileged-critic is for a new ppo run on state observations "
+                             "(a resumed run keeps its checkpoint's critic)")
         if not (isinstance(self.jump_start, (int, float)) and 0.0 <= self.jump_start <= 600.0):
             raise ValueError(f"--jump-start must be seconds in [0, 600], got "
                              f"{self.jump_start!r}")

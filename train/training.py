@@ -28,7 +28,7 @@ import json
 import math
 import sys
 import time
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -51,8 +51,8 @@ from .curriculum import CURRICULUM_WINDOW, CurriculumEnv, curriculum_advance, cu
 from .evaluate import run_episode
 from .finetune import (
     actor_parameters,
-    frozen_statistics,
     init_meta,
+    load_student_statistics,
     start_from_student,
 )
 from .jumpstart import horizon_at
@@ -117,6 +117,9 @@ class _Trainer:
                 raise ValueError(f"config {path} is for {self.cfg['algo']}/"
                                  f"{self.cfg['observation']}, not {s.algo}/{s.observation}")
             self.adapter = adapter_config(self.cfg, s.residual)
+        if s.privileged_critic:
+            self.adapter = replace(self.adapter, privileged_critic=True)
+            self.cfg = {**self.cfg, "adapter": self.adapter.to_dict()}
         self.overrides = {**self.cfg.get("train_overrides", {}), **s.overrides}
         self.stages = (curriculum_stages(s.scenario) if s.curriculum
                        else [(s.scenario, {})])
@@ -141,9 +144,8 @@ class _Trainer:
             self.venv = VecNormalize.load(str(stats_path(Path(s.resume))), venv)
             self.venv.training = True
         elif s.init_from and stats_path(Path(s.init_from)) is not None:
-            self.venv = VecNormalize.load(str(stats_path(Path(s.init_from))), venv)
-            self.venv.training = True
-            self.venv.obs_rms = frozen_statistics(self.venv.obs_rms)
+            self.venv = load_student_statistics(stats_path(Path(s.init_from)), venv,
+                                                self.adapter)
         else:
             self.venv = VecNormalize(venv, norm_obs=bool(norm.get("observation", True)),
                                      norm_reward=bool(norm.get("reward", True)),

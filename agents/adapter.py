@@ -67,6 +67,12 @@ class AdapterConfig:
     """Append the Kalman-filter estimate of the platform relative to the child."""
     estimate_uses_tags: bool = False
     """Feed the filter the camera's tag fixes too (else the radio only)."""
+    estimate_near: float = 0.0
+    """With ``platform_estimate``: also append the estimate's relative position and velocity
+    through ``tanh(x / estimate_near)`` (m, m/s; 0: not), fine near the platform where the
+    landing is decided and saturated far from it. The plain features span the whole
+    approach (tens of metres), so after normalisation a decimetre over the platform is a
+    hundredth of a unit."""
     residual: bool = False
     """Base action = the reference pipeline's command (else the hover command)."""
     controller: str = "se3_drag"
@@ -112,8 +118,13 @@ class AdapterConfig:
         if not (isinstance(self.history, int) and 0 <= self.history <= 40):
             raise ValueError(f"adapter history must be an integer in [0, 40], got "
                              f"{self.history!r}")
-        if (self.history or self.steady_clock) and not self.platform_estimate:
-            raise ValueError("adapter history and steady_clock need platform_estimate")
+        if (self.history or self.steady_clock or self.estimate_near) \
+                and not self.platform_estimate:
+            raise ValueError("adapter history, steady_clock and estimate_near need "
+                             "platform_estimate")
+        if isinstance(self.estimate_near, bool) or not 0.0 <= self.estimate_near <= 10.0:
+            raise ValueError(f"adapter estimate_near must lie in [0, 10] m, got "
+                             f"{self.estimate_near!r}")
         if not (isinstance(self.history_stride, int) and 1 <= self.history_stride <= 500):
             raise ValueError(f"adapter history_stride must be an integer in [1, 500], got "
                              f"{self.history_stride!r}")
@@ -144,6 +155,7 @@ class AdapterConfig:
         n = sum(STATE_LAYOUT.slices[f].stop - STATE_LAYOUT.slices[f].start
                 for f in self.fields)
         return (n + (7 if self.platform_estimate else 0) + 6 * self.history
+                + (6 if self.estimate_near else 0)
                 + (1 if self.steady_clock else 0) + (4 if self.residual else 0))
 
     @property
@@ -219,11 +231,13 @@ class Adapter:
         if self.config.platform_estimate:
             kf = self.tracker.kf
             if kf.initialised:
-                rel = np.concatenate([kf.position - o["position"], kf.velocity - o["velocity"]])
-                rel = np.clip(rel / ESTIMATE_SCALE, -ESTIMATE_BOUND, ESTIMATE_BOUND)
+                raw = np.concatenate([kf.position - o["position"], kf.velocity - o["velocity"]])
+                rel = np.clip(raw / ESTIMATE_SCALE, -ESTIMATE_BOUND, ESTIMATE_BOUND)
             else:
-                rel = np.zeros(6)
+                raw = rel = np.zeros(6)
             parts += [self._turned(rel, turn), [1.0 if kf.initialised else 0.0]]
+            if self.config.estimate_near:
+                parts.append(np.tanh(self._turned(raw, turn) / self.config.estimate_near))
             if self.config.history:
                 # kept in the world frame, turned into the heading frame of now
                 n = len(self._past)

@@ -132,6 +132,30 @@ def test_student_features_exclude_what_it_must_not_see(observation):
     env.close()
 
 
+def test_near_features_are_the_estimate_squashed():
+    """estimate_near: tanh of the estimate's heading-frame offset and relative velocity
+    over the scale, beside the plain features."""
+    env = gym.make("AerialRecovery-v0", scenario="hover-terminal", observation="state", **FAST)
+    plain = Adapter(AdapterConfig(fields=(), heading_frame=True), env)
+    near = Adapter(AdapterConfig(fields=(), heading_frame=True, estimate_near=0.5), env)
+    assert near.config.feature_size == plain.config.feature_size + 6
+    obs, _ = env.reset(seed=1)
+    for _ in range(20):
+        fp, fn = plain.observe(obs), near.observe(obs)
+        np.testing.assert_array_equal(fn[:7], fp)
+        if fp[6]:  # the filter has started
+            want = np.tanh(fp[:6] * 5.0 / 0.5)  # the plain features are the offset / 5 m
+            np.testing.assert_allclose(fn[7:], want, atol=1e-5)
+        obs, *_ = env.step(env.unwrapped.hover_action)
+    assert fp[6] == 1.0 and np.any(np.abs(fn[7:]) > 0.05)
+    for bad in (-1.0, 11.0, True):
+        with pytest.raises(ValueError, match="estimate_near must lie"):
+            AdapterConfig(estimate_near=bad)
+    with pytest.raises(ValueError, match="need platform_estimate"):
+        AdapterConfig(platform_estimate=False, estimate_near=1.0)
+    env.close()
+
+
 def test_history_features_are_past_estimates():
     env = gym.make("AerialRecovery-v0", scenario="hover-terminal", observation="state", **FAST)
     cfg = AdapterConfig(fields=(), history=3, history_stride=4)

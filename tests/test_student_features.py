@@ -1,0 +1,85 @@
+"""What imitation adds to a recipe: noise in the demonstrations (``imitation.demo_noise``)
+and fine features of the platform estimate near the platform (``estimate_near``)."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from agents.adapter import Adapter, AdapterConfig  # noqa: E402
+from agents.factory import CONFIG_DIR, load_config  # noqa: E402
+from agents.imitation import rollout  # noqa: E402
+from baselines.reference import labeller  # noqa: E402
+
+FAST = {"camera": False}
+
+
+def _adapter_cfg(observation: str) -> AdapterConfig:
+    return AdapterConfig.from_dict(
+        load_config(CONFIG_DIR / f"imitation-{observation}.json")["adapter"])
+
+
+def test_noisy_demonstrations_fly_perturbed_advice_and_keep_clean_labels():
+    """demo_noise: the expert's decisions fly with a seeded perturbation, the labels are its
+    advice on the states the perturbation leads to (and the same seed repeats the episode)."""
+    env = gym.make("AerialRecovery-v0", scenario="hover-terminal", observation="state", **FAST)
+    adapter = Adapter(_adapter_cfg("state"), env)
+    expert = labeller(env)
+    clean, clean_labels, _, _ = rollout(env, adapter, expert, 7)
+    runs = []
+    for _ in range(2):
+        feats, labels, _, rec = rollout(env, adapter, expert, 7,
+                                        rng=np.random.default_rng(1), noise=0.2)
+        runs.append((np.asarray(feats), np.asarray(labels), rec))
+    np.testing.assert_array_equal(runs[0][0], runs[1][0])
+    np.testing.assert_array_equal(runs[0][1], runs[1][1])
+    feats, labels, rec = runs[0]
+    n = min(len(feats), len(clean))
+    assert not np.allclose(feats[1:n], np.asarray(clean)[1:n])  # the flight was perturbed
+    # what flew at each decision is the label plus that decision's draw, held
+    flown: list[np.ndarray] = []
+
+    class Log(gym.Wrapper):
+        def step(self, action):
+            flown.append(np.asarray(action, np.float64))
+            return self.env.step(action)
+
+    logged = Log(env)
+    rollout(logged, Adapter(_adapter_cfg("state"), logged), labeller(logged), 7,
+            rng=np.random.default_rng(1), noise=0.2)
+    draws = np.random.default_rng(1).standard_normal((len(labels), 4))
+    repeat = adapter.config.action_repeat
+    want = np.clip(adapter.hover + adapter.scale * np.clip(labels + 0.2 * draws, -1, 1), -1, 1)
+    np.testing.assert_allclose(np.asarray(flown)[:len(labels) * repeat:repeat], want,
+                               atol=1e-6)
+    np.testing.assert_array_equal(flown[1], flown[0])  # held over the decision
+    with pytest.raises(ValueError, match="needs rng"):
+        rollout(env, adapter, expert, 7, noise=0.1)
+    env.close()
+
+
+def test_near_features_are_the_estimate_squashed():
+    """estimate_near: tanh of the estimate's heading-frame offset and relative velocity
+    over the scale, beside the plain features."""
+    env = gym.make("AerialRecovery-v0", scenario="hover-terminal", observation="state", **FAST)
+    plain = Adapter(AdapterConfig(fields=(), heading_frame=True), env)
+    near = Adapter(AdapterConfig(fields=(), heading_frame=True, estimate_near=0.5), env)
+    assert near.config.feature_size == plain.config.feature_size + 6
+    obs, _ = env.reset(seed=1)
+    for _ in range(20):
+        fp, fn = plain.observe(obs), near.observe(obs)
+        np.testing.assert_array_equal(fn[:7], fp)
+        if fp[6]:  # the filter has started
+            want = np.tanh(fp[:6] * 5.0 / 0.5)  # the plain features are the offset / 5 m
+            np.testing.assert_allclose(fn[7:], want, atol=1e-5)
+        obs, *_ = env.step(env.unwrapped.hover_action)
+    assert fp[6] == 1.0 and np.any(np.abs(fn[7:]) > 0.05)
+    for bad in (-1.0, 11.0, True):
+        with pytest.raises(ValueError, match="estimate_near must lie"):
+            AdapterConfig(estimate_near=bad)
+    with pytest.raises(ValueError, match="need platform_estimate"):
+        AdapterConfig(platform_estimate=False, estimate_near=1.0)
+    env.close()

@@ -43,3 +43,20 @@ def hover_thrust_action(env: AerialRecoveryEnv, fraction: float = 1.0) -> np.nda
     a = np.zeros(4, dtype=np.float32)
     a[0] = 2.0 * fraction * cp.mass * 9.81 / cp.max_thrust - 1.0
     return a
+
+
+def tiny_student(folder):
+    """A behaviour-cloning student of one short ``hover-terminal`` demonstration in
+    ``folder``, its PPO settings shrunk (64-step rollouts) for fine-tuning tests; returns
+    its ``final_model.zip``."""
+    import json
+
+    from train.imitate import ImitationSettings, imitate
+
+    imitate(ImitationSettings(algo="bc", scenario="hover-terminal", demos=1, eval_episodes=1,
+                              out=str(folder), progress=False, overrides={"time_limit": 3.0}))
+    meta = json.loads((folder / "agent.json").read_text())
+    meta["config"]["hyperparameters"].update({"n_steps": 64, "batch_size": 32})
+    (folder / "agent.json").write_text(json.dumps(meta))
+    return folder / "final_model.zip"
+

@@ -13,6 +13,7 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 import torch  # noqa: E402
+from conftest import tiny_student  # noqa: E402
 
 from aerial_recovery_env.observation import PRIVILEGED_LAYOUT, privileged_values  # noqa: E402
 from agents.adapter import AdapterConfig, AgentEnv  # noqa: E402
@@ -21,7 +22,6 @@ from agents.checkpoint import load_policy  # noqa: E402
 from agents.factory import algo_class  # noqa: E402
 from agents.imitation import actor_parameters  # noqa: E402
 from train.cli import main  # noqa: E402
-from train.imitate import ImitationSettings, imitate  # noqa: E402
 from train.training import TrainSettings, train  # noqa: E402
 
 FAST = {"camera": False}
@@ -104,11 +104,7 @@ def test_tiny_asymmetric_runs_train_load_and_start_from_a_student(tmp_path, caps
 
     # from a cloned student: its actor and statistics carried over, only the critic warms up
     student = tmp_path / "bc"
-    imitate(ImitationSettings(algo="bc", scenario="hover-terminal", demos=1, eval_episodes=1,
-                              out=str(student), progress=False, overrides={"time_limit": 3.0}))
-    sm = json.loads((student / "agent.json").read_text())
-    sm["config"]["hyperparameters"].update({"n_steps": 64, "batch_size": 32})
-    (student / "agent.json").write_text(json.dumps(sm))
+    tiny_student(student)
     tuned = tmp_path / "asym"
     train(TrainSettings(algo="ppo", scenario="hover-terminal", timesteps=128, envs=1,
                         out=str(tuned), eval_freq=128, eval_episodes=1, progress=False,

@@ -3,14 +3,12 @@ critic warm-up, the starting action noise and the pull towards the student."""
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from train.imitate import ImitationSettings, imitate  # noqa: E402
+from conftest import tiny_student  # noqa: E402
 
 
 def test_ppo_fine_tuning_starts_from_the_student(tmp_path):
@@ -25,11 +23,7 @@ def test_ppo_fine_tuning_starts_from_the_student(tmp_path):
     from train.training import TrainSettings, train
 
     student = tmp_path / "bc"
-    imitate(ImitationSettings(algo="bc", scenario="hover-terminal", demos=1, eval_episodes=1,
-                              out=str(student), progress=False, overrides={"time_limit": 3.0}))
-    meta = json.loads((student / "agent.json").read_text())
-    meta["config"]["hyperparameters"].update({"n_steps": 64, "batch_size": 32})
-    (student / "agent.json").write_text(json.dumps(meta))
+    tiny_student(student)
     src = algo_class("ppo").load(student / "final_model.zip", device="cpu")
 
     def fine_tune(name: str, warmup: int, timesteps: int = 128, **kw):

@@ -44,14 +44,17 @@ _KEYS = {"format", "version", "algo", "observation", "adapter", "residual_adapte
 IMITATION_DEFAULTS: dict[str, Any] = {
     "demos": 40, "rounds": 4, "round_episodes": 20, "beta": 0.5, "beta_decay": 0.5,
     "epochs": 30, "round_epochs": 10, "batch_size": 256, "learning_rate": 1e-3,
-    "phase_weights": {}, "labeller": {}, "demo_noise": 0.0}
+    "phase_weights": {}, "labeller": {}, "demo_noise": 0.0, "label_landed": False}
 """The ``imitation`` section's settings (:mod:`train.imitate`): demonstration episodes,
 DAgger rounds and episodes per round, the expert's share of the decisions in the first
 round and its decay per round, BC epochs on the demonstrations and per round, batch size
 and learning rate, the loss's weight per reference phase (``{"land": 4}``; others 1),
 settings of the labelling reference (``PolicyConfig`` fields, ``{"steady_time": 0.5}``),
-and the standard deviation of the noise added to the expert's decisions while it records
-demonstrations, in units of the agent's output (0: none; the labels stay the clean advice)."""
+the standard deviation of the noise added to the expert's decisions while it records
+demonstrations, in units of the agent's output (0: none; the labels stay the clean advice),
+and whether the rows after the expert's land detector has fired are kept (its advice there
+is to idle the motors: what a student on the platform must learn to do, or, without a land
+detector of its own, it keeps thrust on and bounces until the contact times out)."""
 
 
 def default_config_path(algo: str, observation: str) -> Path:
@@ -120,6 +123,9 @@ def imitation_settings(cfg: dict[str, Any], where: str = "agent config") -> dict
     for key in ("beta", "beta_decay"):
         if not 0.0 <= float(out[key]) <= 1.0:
             raise ValueError(f"{where}: imitation.{key} must lie in [0, 1], got {out[key]!r}")
+    if not isinstance(out["label_landed"], bool):
+        raise ValueError(f"{where}: imitation.label_landed must be true or false, got "
+                         f"{out['label_landed']!r}")
     noise = out["demo_noise"]
     if isinstance(noise, bool) or not isinstance(noise, (int, float)) \
             or not 0.0 <= noise <= 1.0:
@@ -138,9 +144,9 @@ def imitation_settings(cfg: dict[str, Any], where: str = "agent config") -> dict
         raise ValueError(f"{where}: imitation.phase_weights must map phases to weights, "
                          f"got {weights!r}")
     for name, weight in weights.items():
-        if name not in PHASES[:-1]:
+        if name not in PHASES:
             raise ValueError(f"{where}: imitation.phase_weights: unknown phase {name!r}; "
-                             f"allowed: {', '.join(PHASES[:-1])}")
+                             f"allowed: {', '.join(PHASES)}")
         if not isinstance(weight, (int, float)) or not 0.0 < weight <= 1000.0:
             raise ValueError(f"{where}: imitation.phase_weights.{name} must lie in "
                              f"(0, 1000], got {weight!r}")

@@ -8,9 +8,9 @@ fine-tuning run from it.
 * :func:`rollout` flies one seeded episode. At each of the student's decisions (every
   ``action_repeat`` control steps) it records the student's features and the **label**: the
   reference's command at that step expressed as the agent's output (``(command - base) /
-  action_scale``, clipped to [-1, 1]). Not once the reference's land detector has fired
-  (phase ``landed``): from then on it idles the motors whatever the child does, advice for
-  no state.
+  action_scale``, clipped to [-1, 1]). By default not once the reference's land detector
+  has fired (phase ``landed``): from then on it idles the motors whatever the child does;
+  ``label_landed`` keeps those rows, so that a student learns to idle on the platform too.
 * The expert is the reference in its **labelling mode** (:func:`baselines.reference.labeller`):
   the generator re-anchored on the child's actual state, so that its advice on a state the
   student visits is the advice for that state, not for a plan the child has left. It reads the
@@ -123,7 +123,8 @@ def label_of(adapter: Adapter, command: NDArray) -> NDArray[np.float64]:
 
 def rollout(env: gym.Env, adapter: Adapter, expert: Any, seed: int, beta: float = 1.0,
             student: Any = None, rng: np.random.Generator | None = None,
-            noise: float = 0.0) -> tuple[list, list, list[int], dict[str, Any]]:
+            noise: float = 0.0, label_landed: bool = False
+            ) -> tuple[list, list, list[int], dict[str, Any]]:
     """One episode (see the module's description); returns the features, labels and
     reference phases (indices into ``PHASES``) of every decision and the episode's record.
     ``student``: an :class:`~agents.checkpoint.SB3Policy` whose model acts on the adapter's
@@ -131,7 +132,8 @@ def rollout(env: gym.Env, adapter: Adapter, expert: Any, seed: int, beta: float 
     units of the agent's output, of a perturbation added to each of the expert's decisions
     before it flies (held over the decision's control steps, clipped to the output's +-1);
     the label stays the expert's clean advice, so the data set shows how the expert recovers
-    from the small errors a student will make (noise injection, "DART": Laskey et al., 2017)."""
+    from the small errors a student will make (noise injection, "DART": Laskey et al., 2017).
+    ``label_landed``: keep the rows after the land detector has fired (the advice to idle)."""
     if adapter.config.residual:
         raise ValueError("imitation trains a stand-alone student, not a residual agent")
     if (student is not None or noise > 0.0) and rng is None:
@@ -148,7 +150,7 @@ def rollout(env: gym.Env, adapter: Adapter, expert: Any, seed: int, beta: float 
         if k % repeat == 0:
             label = label_of(adapter, command)
             phase = expert.diagnostics().phase
-            if phase != "landed":
+            if phase != "landed" or label_landed:
                 feats_out.append(feats)
                 labels_out.append(label)
                 phases_out.append(PHASES.index(phase))
@@ -193,6 +195,8 @@ class CollectJob:
     fields, over :func:`~baselines.reference.labeller`'s)."""
     noise: float = 0.0
     """Perturbation of the expert's decisions (:func:`rollout`)."""
+    label_landed: bool = False
+    """Keep the rows after the land detector has fired (:func:`rollout`)."""
 
 
 def _collect(job: CollectJob) -> tuple[list, list, list, list[dict]]:
@@ -215,7 +219,7 @@ def _collect(job: CollectJob) -> tuple[list, list, list, list[dict]]:
         for i, seed in enumerate(job.seeds):
             rng = np.random.default_rng([job.rng_seed, seed])
             f, lab, ph, rec = rollout(env, adapter, expert, seed, job.beta, student, rng,
-                                      job.noise)
+                                      job.noise, job.label_landed)
             obs += f
             labels += lab
             phases += ph

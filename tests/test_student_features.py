@@ -83,3 +83,28 @@ def test_near_features_are_the_estimate_squashed():
     with pytest.raises(ValueError, match="need platform_estimate"):
         AdapterConfig(platform_estimate=False, estimate_near=1.0)
     env.close()
+
+
+def test_landed_rows_are_the_advice_to_idle():
+    """label_landed: the rows after the land detector has fired are kept, and their advice
+    is the idle command (the lowest thrust); by default they are dropped."""
+    from agents.factory import imitation_settings
+    from baselines.mission import PHASES
+
+    env = gym.make("AerialRecovery-v0", scenario="hover-terminal", observation="state", **FAST)
+    adapter = Adapter(_adapter_cfg("state"), env)
+    _, labels, phases, rec = rollout(env, adapter, labeller(env), 7)
+    _, labels_all, phases_all, rec_all = rollout(env, adapter, labeller(env), 7,
+                                                 label_landed=True)
+    assert rec_all["outcome"] == rec["outcome"] == "captured"
+    landed = np.asarray(phases_all) == PHASES.index("landed")
+    assert PHASES.index("landed") not in phases and landed.sum() > 0
+    assert rec_all["rows"] == rec["rows"] + landed.sum()
+    np.testing.assert_array_equal(np.asarray(labels_all)[~landed], labels)
+    idle = np.asarray(labels_all)[landed]
+    assert np.all(idle[:, 0] < labels[-1][0])  # less thrust than the last advice in the air
+    env.close()
+    cfg = load_config(CONFIG_DIR / "imitation-state.json")
+    cfg["imitation"]["label_landed"] = "yes"
+    with pytest.raises(ValueError, match="label_landed must be true or false"):
+        imitation_settings(cfg)

@@ -159,7 +159,8 @@ class _Run:
                                 self.adapter.to_dict(), (sd,), beta, student,
                                 rng_seed=1000 * self.s.seed + rnd,
                                 labeller=self.im["labeller"],
-                                noise=self.im["demo_noise"] if student is None else 0.0)
+                                noise=self.im["demo_noise"] if student is None else 0.0,
+                                label_landed=self.im["label_landed"])
                      for sd in ss]
         return jobs
 
@@ -221,7 +222,7 @@ def imitate(s: ImitationSettings, log: Any = None) -> dict[str, Any]:
     data = collect(run.jobs_for(im["demos"], 1.0, None, 0), s.jobs)
     say(f"demonstrations: {im['demos']} episodes, {len(data)} rows, reference success "
         f"{np.mean([e['success'] for e in data.episodes]):.2f}; rows by phase: "
-        + ", ".join(f"{p} {int(np.sum(data.phase == i))}" for i, p in enumerate(PHASES[:-1])))
+        + ", ".join(f"{p} {int(np.sum(data.phase == i))}" for i, p in enumerate(PHASES)))
     mean = data.obs.mean(axis=0).astype(np.float64)
     std = data.obs.std(axis=0).astype(np.float64) + 1e-3
     # the student's normalisation is fixed from the demonstrations (and saved with it)

@@ -60,3 +60,11 @@ def tiny_student(folder):
     (folder / "agent.json").write_text(json.dumps(meta))
     return folder / "final_model.zip"
 
+
+def imitation_adapter(observation: str):
+    """The adapter configuration of the shipped ``imitation-{observation}.json``."""
+    from agents.adapter import AdapterConfig
+    from agents.factory import CONFIG_DIR, load_config
+
+    return AdapterConfig.from_dict(
+        load_config(CONFIG_DIR / f"imitation-{observation}.json")["adapter"])

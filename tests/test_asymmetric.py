@@ -16,7 +16,7 @@ import torch  # noqa: E402
 from conftest import tiny_student  # noqa: E402
 
 from aerial_recovery_env.observation import PRIVILEGED_LAYOUT, privileged_values  # noqa: E402
-from agents.adapter import AdapterConfig, AgentEnv  # noqa: E402
+from agents.adapter import Adapter, AdapterConfig, AgentEnv  # noqa: E402
 from agents.asymmetric import AsymmetricActorCriticPolicy  # noqa: E402
 from agents.checkpoint import load_policy  # noqa: E402
 from agents.factory import algo_class  # noqa: E402
@@ -46,7 +46,7 @@ def test_training_features_end_in_the_truth_evaluation_in_zeros():
     # an adapter without the truth (evaluation) fills the critic's columns with zeros
     obs, _ = env_b.env.reset(seed=3)
     env_b.adapter.reset()
-    feats = env_a.adapter.__class__(priv, env_b.env).observe(obs)
+    feats = Adapter(priv, env_b.env).observe(obs)
     assert feats.shape == (priv.feature_size,)
     assert not np.any(feats[priv.actor_size:])
     with pytest.raises(ValueError, match="privileged_critic works with 'state'"):

@@ -11,6 +11,8 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
+from conftest import imitation_adapter  # noqa: E402
+
 from aerial_recovery_env.sensors import STATE_LAYOUT  # noqa: E402
 from agents.adapter import Adapter, AdapterConfig  # noqa: E402
 from agents.checkpoint import load_policy  # noqa: E402
@@ -27,18 +29,13 @@ TAG_FIELDS = ("tag_detected", "tag_position", "tag_age", "tag_level")
 RADIO_FIELDS = ("mother_relative_position", "mother_velocity", "radio_age")
 
 
-def _adapter_cfg(observation: str) -> AdapterConfig:
-    return AdapterConfig.from_dict(
-        load_config(CONFIG_DIR / f"imitation-{observation}.json")["adapter"])
-
-
 def test_recorder_replays_the_reference_exactly():
     """A demonstration is the episode the labelling reference flies alone, step for step,
     and each label maps back through the adapter onto the reference's command."""
     env = gym.make("AerialRecovery-v0", scenario="hover-terminal", observation="state", **FAST)
     alone = run_episode(env, labeller(env), 7)
     end_alone = env.unwrapped.truth().position.copy()
-    adapter = Adapter(_adapter_cfg("state"), env)
+    adapter = Adapter(imitation_adapter("state"), env)
     expert = labeller(env)
     feats, labels, phases, rec = rollout(env, adapter, expert, 7)
     end = env.unwrapped.truth().position.copy()
@@ -76,7 +73,7 @@ def test_student_features_exclude_what_it_must_not_see(observation):
     fields it does read change them (so the check can fail)."""
     env = gym.make("AerialRecovery-v0", scenario="hover-terminal", observation="state", **FAST)
     hidden = TAG_FIELDS if observation == "state" else TAG_FIELDS + RADIO_FIELDS
-    cfg = _adapter_cfg(observation)
+    cfg = imitation_adapter(observation)
     assert not set(cfg.fields) & set(hidden)
     assert cfg.platform_estimate == (observation == "state")
     a, b, c = (Adapter(cfg, env) for _ in range(3))
@@ -238,7 +235,7 @@ def test_tiny_bc_and_dagger_train_save_load_evaluate(tmp_path, capsys):
     assert len(res) == 1 and res[0].outcome
     env = gym.make("AerialRecovery-v0", scenario="hover-terminal", observation="state", **FAST)
     pol = load_policy(out / "best_model.zip", env)
-    assert pol.adapter.config.history == _adapter_cfg("state").history
+    assert pol.adapter.config.history == imitation_adapter("state").history
     env.close()
     # bc through the command line
     rc = main(["train", "--algo", "bc", "--scenario", "hover-terminal", "--demos", "1",
@@ -291,7 +288,7 @@ def test_tiny_vision_student_learns_from_images(tmp_path):
                    time_limit=1.0)
     pol = load_policy(out / "final_model.zip", env)
     assert "image" in pol.model.observation_space.spaces
-    assert pol.model.observation_space["state"].shape == (_adapter_cfg("vision").feature_size,)
+    assert pol.model.observation_space["state"].shape == (imitation_adapter("vision").feature_size,)
     env.close()
 
 
@@ -369,7 +366,7 @@ def test_labeller_settings_reach_the_expert():
 
     job = dict(scenario="hover-terminal", observation="state",
                overrides={**FAST, "time_limit": 6.0},
-               adapter=_adapter_cfg("state").to_dict(), seeds=(3,))
+               adapter=imitation_adapter("state").to_dict(), seeds=(3,))
     plain = collect([CollectJob(**job)])
     never = collect([CollectJob(**job, labeller={"steady_time": 1000.0})])
     assert PHASES.index("land") in plain.phase

@@ -1,5 +1,6 @@
-"""What imitation adds to a recipe: noise in the demonstrations (``imitation.demo_noise``)
-and fine features of the platform estimate near the platform (``estimate_near``)."""
+"""What imitation adds to a recipe: noise in the demonstrations (``imitation.demo_noise``),
+fine features of the platform estimate near the platform (``estimate_near``) and the rows
+after the land detector (``imitation.label_landed``)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,8 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
+from conftest import imitation_adapter  # noqa: E402
+
 from agents.adapter import Adapter, AdapterConfig  # noqa: E402
 from agents.factory import CONFIG_DIR, load_config  # noqa: E402
 from agents.imitation import rollout  # noqa: E402
@@ -17,18 +20,13 @@ from baselines.reference import labeller  # noqa: E402
 FAST = {"camera": False}
 
 
-def _adapter_cfg(observation: str) -> AdapterConfig:
-    return AdapterConfig.from_dict(
-        load_config(CONFIG_DIR / f"imitation-{observation}.json")["adapter"])
-
-
 def test_noisy_demonstrations_fly_perturbed_advice_and_keep_clean_labels():
     """demo_noise: the expert's decisions fly with a seeded perturbation, the labels are its
     advice on the states the perturbation leads to (and the same seed repeats the episode)."""
     env = gym.make("AerialRecovery-v0", scenario="hover-terminal", observation="state", **FAST)
-    adapter = Adapter(_adapter_cfg("state"), env)
+    adapter = Adapter(imitation_adapter("state"), env)
     expert = labeller(env)
-    clean, clean_labels, _, _ = rollout(env, adapter, expert, 7)
+    clean, _, _, _ = rollout(env, adapter, expert, 7)
     runs = []
     for _ in range(2):
         feats, labels, _, rec = rollout(env, adapter, expert, 7,
@@ -48,7 +46,7 @@ def test_noisy_demonstrations_fly_perturbed_advice_and_keep_clean_labels():
             return self.env.step(action)
 
     logged = Log(env)
-    rollout(logged, Adapter(_adapter_cfg("state"), logged), labeller(logged), 7,
+    rollout(logged, Adapter(imitation_adapter("state"), logged), labeller(logged), 7,
             rng=np.random.default_rng(1), noise=0.2)
     draws = np.random.default_rng(1).standard_normal((len(labels), 4))
     repeat = adapter.config.action_repeat
@@ -92,7 +90,7 @@ def test_landed_rows_are_the_advice_to_idle():
     from baselines.mission import PHASES
 
     env = gym.make("AerialRecovery-v0", scenario="hover-terminal", observation="state", **FAST)
-    adapter = Adapter(_adapter_cfg("state"), env)
+    adapter = Adapter(imitation_adapter("state"), env)
     _, labels, phases, rec = rollout(env, adapter, labeller(env), 7)
     _, labels_all, phases_all, rec_all = rollout(env, adapter, labeller(env), 7,
                                                  label_landed=True)

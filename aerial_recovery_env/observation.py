@@ -51,7 +51,8 @@ class ObsLayout:
             scale += [f.scale] * f.size
         self.low = np.asarray(lo, dtype=np.float32)
         self.high = np.asarray(hi, dtype=np.float32)
-        self._inv_scale = 1.0 / np.asarray(scale, dtype=np.float64)
+        self._scale = np.asarray(scale, dtype=np.float64)
+        self._inv_scale = 1.0 / self._scale
         self._low64 = self.low.astype(np.float64)
         self._high64 = self.high.astype(np.float64)
 
@@ -77,7 +78,8 @@ class ObsLayout:
         if x.shape[-1] != self.size:
             raise ValueError(f"observation has {x.shape[-1]} entries, this layout has "
                              f"{self.size}")
-        return {f.name: x[..., self.slices[f.name]] * f.scale for f in self.fields}
+        si = x * self._scale  # one product, then views (cheaper than one per field)
+        return {name: si[..., sl] for name, sl in self.slices.items()}
 
     def table(self) -> str:
         """Markdown table of the fields, for the README and docstrings."""

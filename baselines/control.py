@@ -1,5 +1,11 @@
 """Tracking controllers: SE(3) with rotor-drag compensation (Faessler et al., RA-L 2018;
-Lee et al.), the same without drag terms, and a PX4-style cascaded PID. Plain NumPy.
+Lee et al.), the same without drag terms, and a PX4-style cascaded PID.
+
+The SE(3) law and its flat attitude are one compiled kernel (Numba, ``docs/design.md``,
+"Speed"): as NumPy on 3-vectors it cost ~32 us a call, a sixth of the reference's whole
+step; compiled ~1 us. Its sums run in the order NumPy's BLAS (OpenBLAS's generic kernels,
+which the golden episodes pin) sums them: dot products and 3 x 3 products left to right,
+norms as ``(x0^2 + x2^2) + x1^2``, so the episodes are the same bit for bit.
 
 Each takes the child's navigation state and a reference ``(p, v, a, j, psi, psi_dot)`` in W
 and returns the collective thrust (N) and body rates (rad/s) of the environment's ``ctbr``
@@ -36,10 +42,10 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from aerial_recovery_env.config import GRAVITY
-from aerial_recovery_env.quadrotor import drag_acceleration
 
 FloatArray = NDArray[np.float64]
 Z_W = np.array([0.0, 0.0, 1.0])
@@ -82,43 +88,130 @@ class Command:
 def flat_attitude(acc: FloatArray, vel: FloatArray, yaw: float,
                   drag: tuple[float, float, float]) -> tuple[FloatArray, float]:
     """Attitude R_WB and mass-normalised thrust (m/s^2) of the flat outputs with rotor drag."""
-    dx, dy, dz = drag
+    r = np.empty((3, 3))
     ax, ay, az = acc.tolist()
     vx, vy, vz = vel.tolist()
-    az += GRAVITY
-    # plain floats: NumPy's per-call cost dwarfs the arithmetic on 3-vectors
-    alpha = (ax + dx * vx, ay + dx * vy, az + dx * vz)
-    beta = (ax + dy * vx, ay + dy * vy, az + dy * vz)
-    y_c = (-math.sin(yaw), math.cos(yaw), 0.0)
-    x_b = _unit3(_cross3(y_c, alpha))
-    y_b = _unit3(_cross3(beta, x_b))
-    z_b = _cross3(x_b, y_b)
-    r = np.array([[x_b[0], y_b[0], z_b[0]], [x_b[1], y_b[1], z_b[1]],
-                  [x_b[2], y_b[2], z_b[2]]])
-    return r, z_b[0] * (ax + dz * vx) + z_b[1] * (ay + dz * vy) + z_b[2] * (az + dz * vz)
-
-
-def _cross3(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float]:
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
-def _unit3(v: tuple[float, float, float]) -> tuple[float, float, float]:
-    n = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-    return (v[0] / n, v[1] / n, v[2] / n) if n > 1e-9 else (0.0, 0.0, 1.0)
+    thrust = _flat_kernel(ax, ay, az, vx, vy, vz, float(yaw), *(float(d) for d in drag), r)
+    return r, thrust
 
 
 def flat_body_rates(ref: Reference, drag: tuple[float, float, float],
                     h: float = 1e-3, r0: FloatArray | None = None) -> FloatArray:
     """Body rates (rad/s) of the flat trajectory through ``ref`` (snap taken as zero);
     ``r0``: its attitude at ``ref`` if already known."""
-    rp, _ = flat_attitude(ref.acceleration + ref.jerk * h, ref.velocity + ref.acceleration * h,
-                          ref.yaw + ref.yaw_rate * h, drag)
-    rm, _ = flat_attitude(ref.acceleration - ref.jerk * h, ref.velocity - ref.acceleration * h,
-                          ref.yaw - ref.yaw_rate * h, drag)
     if r0 is None:
         r0, _ = flat_attitude(ref.acceleration, ref.velocity, ref.yaw, drag)
-    w = r0.T @ (rp - rm) / (2.0 * h)
-    return _vee(0.5 * (w - w.T))
+    out = np.empty(3)
+    _flat_rates_kernel(np.asarray(ref.velocity, dtype=float),
+                       np.asarray(ref.acceleration, dtype=float),
+                       np.asarray(ref.jerk, dtype=float), float(ref.yaw), float(ref.yaw_rate),
+                       np.asarray(drag, dtype=float), float(h), np.asarray(r0, dtype=float),
+                       out)
+    return out
+
+
+def _cross3(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float]:
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+@njit(cache=True)
+def _flat_kernel(ax: float, ay: float, az: float, vx: float, vy: float, vz: float,
+                 yaw: float, dx: float, dy: float, dz: float, r: FloatArray) -> float:
+    """The flat map (module docstring): R_WB into ``r``, returns the thrust per mass."""
+    az = az + GRAVITY
+    alx, aly, alz = ax + dx * vx, ay + dx * vy, az + dx * vz
+    bex, bey, bez = ax + dy * vx, ay + dy * vy, az + dy * vz
+    ycx, ycy = -math.sin(yaw), math.cos(yaw)
+    # x_B = normalise(y_C x alpha), y_B = normalise(beta x x_B), z_B = x_B x y_B
+    xbx, xby, xbz = _unit_kernel(ycy * alz - 0.0 * aly, 0.0 * alx - ycx * alz,
+                                 ycx * aly - ycy * alx, False)
+    ybx, yby, ybz = _unit_kernel(bey * xbz - bez * xby, bez * xbx - bex * xbz,
+                                 bex * xby - bey * xbx, False)
+    zbx, zby, zbz = xby * ybz - xbz * yby, xbz * ybx - xbx * ybz, xbx * yby - xby * ybx
+    r[0, 0], r[0, 1], r[0, 2] = xbx, ybx, zbx
+    r[1, 0], r[1, 1], r[1, 2] = xby, yby, zby
+    r[2, 0], r[2, 1], r[2, 2] = xbz, ybz, zbz
+    return zbx * (ax + dz * vx) + zby * (ay + dz * vy) + zbz * (az + dz * vz)
+
+
+@njit(cache=True)
+def _unit_kernel(x: float, y: float, z: float, pairwise: bool) -> tuple[float, float, float]:
+    """``v / |v|`` (z_W below 1e-9); ``pairwise``: the norm summed as NumPy's is."""
+    n = math.sqrt((x * x + z * z) + y * y) if pairwise else math.sqrt(x * x + y * y + z * z)
+    if n > 1e-9:
+        return x / n, y / n, z / n
+    return 0.0, 0.0, 1.0
+
+
+@njit(cache=True)
+def _flat_rates_kernel(vel: FloatArray, acc: FloatArray, jerk: FloatArray, yaw: float,
+                       yaw_rate: float, drag: FloatArray, h: float, r0: FloatArray,
+                       out: FloatArray) -> None:
+    """Body rates of the flat map into ``out``: ``vee(skew(R0^T dR/dt))`` with ``dR/dt``
+    a central difference over +-``h`` along ``v' = a, a' = j, psi' = psi_dot``."""
+    rp, rm = np.empty((3, 3)), np.empty((3, 3))
+    _flat_kernel(acc[0] + jerk[0] * h, acc[1] + jerk[1] * h, acc[2] + jerk[2] * h,
+                 vel[0] + acc[0] * h, vel[1] + acc[1] * h, vel[2] + acc[2] * h,
+                 yaw + yaw_rate * h, drag[0], drag[1], drag[2], rp)
+    _flat_kernel(acc[0] - jerk[0] * h, acc[1] - jerk[1] * h, acc[2] - jerk[2] * h,
+                 vel[0] - acc[0] * h, vel[1] - acc[1] * h, vel[2] - acc[2] * h,
+                 yaw - yaw_rate * h, drag[0], drag[1], drag[2], rm)
+    w = np.empty((3, 3))
+    h2 = 2.0 * h
+    for i in range(3):
+        for j in range(3):
+            w[i, j] = (r0[0, i] * (rp[0, j] - rm[0, j]) + r0[1, i] * (rp[1, j] - rm[1, j])
+                       + r0[2, i] * (rp[2, j] - rm[2, j])) / h2
+    out[0] = 0.5 * (w[2, 1] - w[1, 2])
+    out[1] = 0.5 * (w[0, 2] - w[2, 0])
+    out[2] = 0.5 * (w[1, 0] - w[0, 1])
+
+
+@njit(cache=True)
+def _se3_kernel(p: FloatArray, v: FloatArray, r: FloatArray, ref_p: FloatArray,
+                ref_v: FloatArray, ref_a: FloatArray, ref_j: FloatArray, yaw: float,
+                yaw_rate: float, drag: FloatArray, kp: FloatArray, kv: FloatArray,
+                kr: FloatArray, mass: float, out: FloatArray) -> None:
+    """The SE(3) law with drag (module docstring): thrust (N), body rates into ``out``."""
+    r_ref = np.empty((3, 3))
+    _flat_kernel(ref_a[0], ref_a[1], ref_a[2], ref_v[0], ref_v[1], ref_v[2], yaw,
+                 drag[0], drag[1], drag[2], r_ref)
+    body = np.empty(3)  # D R_ref^T v_ref
+    for i in range(3):
+        body[i] = drag[i] * (r_ref[0, i] * ref_v[0] + r_ref[1, i] * ref_v[1]
+                             + r_ref[2, i] * ref_v[2])
+    a_des = np.empty(3)
+    for i in range(3):
+        a_rd = -(r_ref[i, 0] * body[0] + r_ref[i, 1] * body[1] + r_ref[i, 2] * body[2])
+        a_des[i] = (-kp[i] * (p[i] - ref_p[i]) - kv[i] * (v[i] - ref_v[i]) + ref_a[i] - a_rd
+                    + (GRAVITY if i == 2 else 0.0))
+    zx, zy, zz = _unit_kernel(a_des[0], a_des[1], a_des[2], True)
+    ycx, ycy = -math.sin(yaw), math.cos(yaw)
+    xx, xy, xz = _unit_kernel(ycy * zz - 0.0 * zy, 0.0 * zx - ycx * zz, ycx * zy - ycy * zx,
+                              True)
+    r_des = np.empty((3, 3))
+    r_des[0, 0], r_des[0, 1], r_des[0, 2] = xx, zy * xz - zz * xy, zx
+    r_des[1, 0], r_des[1, 1], r_des[1, 2] = xy, zz * xx - zx * xz, zy
+    r_des[2, 0], r_des[2, 1], r_des[2, 2] = xz, zx * xy - zy * xx, zz
+    thrust = mass * (a_des[0] * r[0, 2] + a_des[1] * r[1, 2] + a_des[2] * r[2, 2])
+    w_ref = np.empty(3)
+    _flat_rates_kernel(ref_v, ref_a, ref_j, yaw, yaw_rate, drag, 1e-3, r_ref, w_ref)
+    rt_rd = np.empty((3, 3))  # R^T R_des (its transpose is R_des^T R)
+    for i in range(3):
+        for j in range(3):
+            rt_rd[i, j] = r[0, i] * r_des[0, j] + r[1, i] * r_des[1, j] + r[2, i] * r_des[2, j]
+    out[0] = max(thrust, 0.0)
+    for i in range(3):
+        k, m = (i + 2) % 3, (i + 1) % 3  # e_R = 1/2 vee(R_des^T R - R^T R_des)
+        e_r = 0.5 * (_rd_t_r(r_des, r, k, m) - rt_rd[k, m])
+        out[1 + i] = -kr[i] * e_r + (rt_rd[i, 0] * w_ref[0] + rt_rd[i, 1] * w_ref[1]
+                                     + rt_rd[i, 2] * w_ref[2])
+
+
+@njit(cache=True)
+def _rd_t_r(r_des: FloatArray, r: FloatArray, i: int, j: int) -> float:
+    """Entry (i, j) of R_des^T R, summed as NumPy's product sums it."""
+    return r_des[0, i] * r[0, j] + r_des[1, i] * r[1, j] + r_des[2, i] * r[2, j]
 
 
 @dataclass(frozen=True)
@@ -136,29 +229,26 @@ class SE3Controller:
         self.mass = mass
         self.drag = tuple(float(d) for d in drag)
         self.gains = gains or SE3Gains()
-        self._kp = np.asarray(self.gains.k_pos)
-        self._kv = np.asarray(self.gains.k_vel)
-        self._kr = np.asarray(self.gains.k_r)
+        self._kp = np.asarray(self.gains.k_pos, dtype=float)
+        self._kv = np.asarray(self.gains.k_vel, dtype=float)
+        self._kr = np.asarray(self.gains.k_r, dtype=float)
+        self._drag = np.asarray(self.drag, dtype=float)
 
     def reset(self) -> None:
         pass
 
     def __call__(self, p: FloatArray, v: FloatArray, r: FloatArray, ref: Reference,
                  dt: float = 0.01) -> Command:
-        r_ref, _ = flat_attitude(ref.acceleration, ref.velocity, ref.yaw, self.drag)
-        a_rd = drag_acceleration(r_ref, ref.velocity, self.drag)
-        a_des = (-self._kp * (p - ref.position) - self._kv * (v - ref.velocity)
-                 + ref.acceleration - a_rd + GRAVITY * Z_W)
-        z_des = _unit(a_des)
-        y_c = np.array([-math.sin(ref.yaw), math.cos(ref.yaw), 0.0])
-        x_des = _unit(_cross(y_c, z_des))
-        y_des = _cross(z_des, x_des)
-        r_des = np.column_stack([x_des, y_des, z_des])
-        thrust = self.mass * float(a_des @ r[:, 2])
-        e_r = 0.5 * _vee(r_des.T @ r - r.T @ r_des)
-        w_ref = flat_body_rates(ref, self.drag, r0=r_ref)
-        omega = -self._kr * e_r + r.T @ r_des @ w_ref
-        return Command(max(thrust, 0.0), omega)
+        out = np.empty(4)
+        _se3_kernel(_f64(p), _f64(v), _f64(r), _f64(ref.position), _f64(ref.velocity),
+                    _f64(ref.acceleration), _f64(ref.jerk), float(ref.yaw),
+                    float(ref.yaw_rate), self._drag, self._kp, self._kv, self._kr,
+                    float(self.mass), out)
+        return Command(float(out[0]), out[1:])
+
+
+def _f64(a: Any) -> FloatArray:
+    return np.asarray(a, dtype=np.float64)
 
 
 @dataclass(frozen=True)

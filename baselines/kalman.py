@@ -26,6 +26,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
@@ -218,5 +219,23 @@ def predict_window(p: FloatArray, v: FloatArray, a: FloatArray, j: FloatArray,
     """Positions, velocities and accelerations (each (len(taus), 3)) at the times ``taus``
     (s) ahead under the constant-jerk model: the closed form of iterating eqs 24-26, which is
     exact for it (``tests/test_kalman.py`` checks the two agree)."""
-    t = np.asarray(taus, dtype=float)[:, None]
-    return (p + t * v + t**2 / 2 * a + t**3 / 6 * j, v + t * a + t**2 / 2 * j, a + t * j)
+    t = np.asarray(taus, dtype=float)
+    # the powers by NumPy (its t**3 is not t * t * t, nor libm's pow, in the last bit), the
+    # rest compiled: the NumPy expression cost ~14 us a step of the reference
+    half, sixth = t**2 / 2, t**3 / 6
+    out = np.empty((3, len(t), 3))
+    _window_kernel(np.asarray(p, dtype=float), np.asarray(v, dtype=float),
+                   np.asarray(a, dtype=float), np.asarray(j, dtype=float), t, half, sixth, out)
+    return out[0], out[1], out[2]
+
+
+@njit(cache=True)
+def _window_kernel(p: FloatArray, v: FloatArray, a: FloatArray, j: FloatArray,
+                   t: FloatArray, half: FloatArray, sixth: FloatArray, out: FloatArray) -> None:
+    """``p + t v + t^2/2 a + t^3/6 j``, ``v + t a + t^2/2 j``, ``a + t j`` into ``out``,
+    summed left to right as NumPy's expression is."""
+    for k in range(t.shape[0]):
+        for i in range(3):
+            out[0, k, i] = p[i] + t[k] * v[i] + half[k] * a[i] + sixth[k] * j[i]
+            out[1, k, i] = v[i] + t[k] * a[i] + half[k] * j[i]
+            out[2, k, i] = a[i] + t[k] * j[i]

@@ -34,6 +34,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from .condensed import CondensedQP
@@ -132,7 +133,8 @@ class MPCGenerator:
             self._qp: CondensedQP | SparseQP = SparseQP(*args, c.eps, c.max_iter, c.extra)
         else:
             self._qp = CondensedQP(*args, c.active_set_tol, c.max_iter)
-        self._s = np.asarray(c.s)
+        self._s = np.asarray(c.s, dtype=float)
+        self._u_max = np.asarray(c.u_max, dtype=float)
         self._config_weights = (tuple(c.q), tuple(c.q_final))
         self.reset()
 
@@ -224,26 +226,23 @@ class MPCGenerator:
         ok, plan = self.solve(ref_p, ref_v, ref_a)
         if ok:
             self._plan = plan
-            # the solver meets the bounds to its tolerance; the applied input meets them
-            u = np.clip(plan[0], self.u_prev - self._s, self.u_prev + self._s)
-            u = np.clip(u, -np.asarray(c.u_max), np.asarray(c.u_max))
+            u = plan[0]  # the solver meets the bounds to its tolerance; the applied input
+            # meets them exactly (the kernel clips it)
         else:
             # fall back on the last good plan, shifted; never on a failed solution
             if self._plan is not None and len(self._plan) > 1:
                 self._plan = self._plan[1:]
                 u = self._plan[0]
             else:
-                u = self.u_prev.copy()
-            u = np.clip(u, self.u_prev - self._s, self.u_prev + self._s)
-            u = np.clip(u, -np.asarray(c.u_max), np.asarray(c.u_max))
-        x = self.state
-        x_next = x @ self.a_mat.T + np.outer(u, self.b_vec)
-        x_next[:, 1] = np.clip(x_next[:, 1], -c.v_max, c.v_max)
-        x_next[:, 2] = np.clip(x_next[:, 2], -c.a_max, c.a_max)
+                u = self.u_prev
+        x_next, u_next = np.empty((3, 3)), np.empty(3)
+        _advance_kernel(self.state, self.u_prev, np.asarray(u, dtype=float), self._s,
+                        self._u_max, float(c.v_max), float(c.a_max), self.a_mat, self.b_vec,
+                        x_next, u_next)
         self.state = x_next
-        self.u_prev = u.copy()
+        self.u_prev = u_next
         return MPCOutput(x_next[:, 0].copy(), x_next[:, 1].copy(), x_next[:, 2].copy(),
-                         u.copy(), ok)
+                         u_next.copy(), ok)
 
     def rollout(self, x0: FloatArray, plan: FloatArray) -> FloatArray:
         """Model states (T+1, 3 axes, 3) under an input plan (T, 3) from ``x0`` (3, 3)."""
@@ -251,3 +250,20 @@ class MPCGenerator:
         for u in plan:
             xs.append(xs[-1] @ self.a_mat.T + np.outer(u, self.b_vec))
         return np.array(xs)
+
+
+@njit(cache=True)
+def _advance_kernel(x: FloatArray, u_prev: FloatArray, u: FloatArray, s: FloatArray,
+                    u_max: FloatArray, v_max: float, a_max: float, a_mat: FloatArray,
+                    b_vec: FloatArray, x_next: FloatArray, u_next: FloatArray) -> None:
+    """The model's step under input ``u``: ``u`` clipped to the jerk-change bound around
+    ``u_prev`` and to ``u_max`` (into ``u_next``), then ``x A^T + u b^T`` (products summed
+    left to right, as NumPy's does) with the speed and acceleration clipped (``x_next``)."""
+    for i in range(3):
+        ui = min(max(u[i], u_prev[i] - s[i]), u_prev[i] + s[i])
+        u_next[i] = min(max(ui, -u_max[i]), u_max[i])
+        for k in range(3):
+            x_next[i, k] = (x[i, 0] * a_mat[k, 0] + x[i, 1] * a_mat[k, 1]
+                            + x[i, 2] * a_mat[k, 2]) + u_next[i] * b_vec[k]
+        x_next[i, 1] = min(max(x_next[i, 1], -v_max), v_max)
+        x_next[i, 2] = min(max(x_next[i, 2], -a_max), a_max)

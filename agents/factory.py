@@ -44,7 +44,8 @@ _KEYS = {"format", "version", "algo", "observation", "adapter", "residual_adapte
 IMITATION_DEFAULTS: dict[str, Any] = {
     "demos": 40, "rounds": 4, "round_episodes": 20, "beta": 0.5, "beta_decay": 0.5,
     "epochs": 30, "round_epochs": 10, "batch_size": 256, "learning_rate": 1e-3,
-    "phase_weights": {}, "labeller": {}, "demo_noise": 0.0, "label_landed": False}
+    "phase_weights": {}, "labeller": {}, "demo_noise": 0.0, "label_landed": False,
+    "demo_success_only": False}
 """The ``imitation`` section's settings (:mod:`train.imitate`): demonstration episodes,
 DAgger rounds and episodes per round, the expert's share of the decisions in the first
 round and its decay per round, BC epochs on the demonstrations and per round, batch size
@@ -54,7 +55,10 @@ the standard deviation of the noise added to the expert's decisions while it rec
 demonstrations, in units of the agent's output (0: none; the labels stay the clean advice),
 and whether the rows after the expert's land detector has fired are kept (its advice there
 is to idle the motors: what a student on the platform must learn to do, or, without a land
-detector of its own, it keeps thrust on and bounces until the contact times out)."""
+detector of its own, it keeps thrust on and bounces until the contact times out), and
+whether only the demonstrations the expert landed are kept (filtered behaviour cloning:
+where the expert fails often, as in turbulence, its failed touchdowns are advice too; the
+DAgger rounds' relabelled episodes are kept whatever their outcome)."""
 
 
 def default_config_path(algo: str, observation: str) -> Path:
@@ -123,9 +127,10 @@ def imitation_settings(cfg: dict[str, Any], where: str = "agent config") -> dict
     for key in ("beta", "beta_decay"):
         if not 0.0 <= float(out[key]) <= 1.0:
             raise ValueError(f"{where}: imitation.{key} must lie in [0, 1], got {out[key]!r}")
-    if not isinstance(out["label_landed"], bool):
-        raise ValueError(f"{where}: imitation.label_landed must be true or false, got "
-                         f"{out['label_landed']!r}")
+    for key in ("label_landed", "demo_success_only"):
+        if not isinstance(out[key], bool):
+            raise ValueError(f"{where}: imitation.{key} must be true or false, got "
+                             f"{out[key]!r}")
     noise = out["demo_noise"]
     if isinstance(noise, bool) or not isinstance(noise, (int, float)) \
             or not 0.0 <= noise <= 1.0:

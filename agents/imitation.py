@@ -86,6 +86,17 @@ class Demonstrations:
         self.episode = np.concatenate([self.episode, other.episode + len(self.episodes)])
         self.episodes += other.episodes
 
+    def successful(self) -> Demonstrations:
+        """The rows of the episodes that ended in success (episodes renumbered)."""
+        keep = [i for i, e in enumerate(self.episodes) if e.get("success")]
+        index = np.full(len(self.episodes), -1, np.int64)
+        index[keep] = np.arange(len(keep))
+        rows = np.isin(self.episode, keep)
+        return Demonstrations(self.obs[rows], self.labels[rows], index[self.episode[rows]],
+                              [self.episodes[i] for i in keep], dict(self.meta),
+                              None if self.images is None else self.images[rows],
+                              self.phase[rows])
+
     def save(self, path: str | Path) -> Path:
         """``path`` (.npz: the arrays) and ``path`` with .json (the provenance)."""
         path = Path(path).with_suffix(".npz")

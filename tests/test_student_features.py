@@ -1,6 +1,7 @@
 """What imitation adds to a recipe: noise in the demonstrations (``imitation.demo_noise``),
 fine features of the platform estimate near the platform (``estimate_near``) and the rows
-after the land detector (``imitation.label_landed``)."""
+after the land detector (``imitation.label_landed``), the demonstrations the expert landed
+(``imitation.demo_success_only``)."""
 
 from __future__ import annotations
 
@@ -106,3 +107,46 @@ def test_landed_rows_are_the_advice_to_idle():
     cfg["imitation"]["label_landed"] = "yes"
     with pytest.raises(ValueError, match="label_landed must be true or false"):
         imitation_settings(cfg)
+
+
+def test_successful_demonstrations_keep_only_the_landed_episodes():
+    """demo_success_only: the rows of failed demonstrations go, the rest are kept whole
+    and in order, with their episode indices renumbered; a bad setting is named."""
+    from agents.factory import imitation_settings
+    from agents.imitation import Demonstrations
+
+    rng = np.random.default_rng(0)
+    episode = np.repeat(np.arange(4), [3, 2, 4, 1])
+    data = Demonstrations(rng.normal(size=(10, 5)).astype(np.float32),
+                          rng.normal(size=(10, 4)).astype(np.float32), episode,
+                          [{"seed": k, "success": k in (1, 2)} for k in range(4)],
+                          phase=np.arange(10, dtype=np.int8))
+    kept = data.successful()
+    rows = (episode == 1) | (episode == 2)
+    np.testing.assert_array_equal(kept.obs, data.obs[rows])
+    np.testing.assert_array_equal(kept.labels, data.labels[rows])
+    np.testing.assert_array_equal(kept.phase, data.phase[rows])
+    np.testing.assert_array_equal(kept.episode, [0, 0, 1, 1, 1, 1])
+    assert [e["seed"] for e in kept.episodes] == [1, 2] and len(data) == 10
+    cfg = load_config(CONFIG_DIR / "imitation-state.json")
+    cfg["imitation"]["demo_success_only"] = 1
+    with pytest.raises(ValueError, match="demo_success_only must be true or false"):
+        imitation_settings(cfg)
+
+
+def test_no_landed_demonstration_is_a_clear_error(tmp_path):
+    """With demo_success_only and an expert that lands none (a 1 s episode), the run stops
+    naming the setting instead of fitting on nothing."""
+    import json
+
+    from train.imitate import ImitationSettings, imitate
+
+    cfg = load_config(CONFIG_DIR / "imitation-state.json")
+    cfg["imitation"]["demo_success_only"] = True
+    (tmp_path / "cfg.json").write_text(json.dumps(cfg))
+    with pytest.raises(RuntimeError, match="demo_success_only: the expert landed none of "
+                                           "the 1 demonstrations"):
+        imitate(ImitationSettings(algo="bc", scenario="hover-terminal", demos=1,
+                                  eval_episodes=1, out=str(tmp_path / "run"), progress=False,
+                                  config=str(tmp_path / "cfg.json"),
+                                  overrides={"time_limit": 1.0, "camera": False}))

@@ -220,8 +220,14 @@ def imitate(s: ImitationSettings, log: Any = None) -> dict[str, Any]:
     im = run.im
     (run.out / "evaluations.csv").unlink(missing_ok=True)
     data = collect(run.jobs_for(im["demos"], 1.0, None, 0), s.jobs)
-    say(f"demonstrations: {im['demos']} episodes, {len(data)} rows, reference success "
-        f"{np.mean([e['success'] for e in data.episodes]):.2f}; rows by phase: "
+    success = np.mean([e["success"] for e in data.episodes])
+    if im["demo_success_only"]:
+        data = data.successful()
+        if not len(data):
+            raise RuntimeError(f"imitation.demo_success_only: the expert landed none of the "
+                               f"{im['demos']} demonstrations, so none is left to learn from")
+    say(f"demonstrations: {im['demos']} episodes, reference success {success:.2f}, "
+        f"{len(data.episodes)} kept, {len(data)} rows; rows by phase: "
         + ", ".join(f"{p} {int(np.sum(data.phase == i))}" for i, p in enumerate(PHASES)))
     mean = data.obs.mean(axis=0).astype(np.float64)
     std = data.obs.std(axis=0).astype(np.float64) + 1e-3

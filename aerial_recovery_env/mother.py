@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .config import GRAVITY, MOTHER_MODES, Scenario
-from .rotations import euler_to_quat, euler_to_rot, quat_turned
+from .rotations import euler_frame, quat_turned
 
 FloatArray = NDArray[np.float64]
 
@@ -55,15 +55,16 @@ class MotherState:
     """Velocity of the landing-surface centre in W (m/s)."""
 
     @classmethod
-    def build(cls, position: FloatArray, velocity: FloatArray, acceleration: FloatArray,
-              euler: tuple[float, float, float], angular_velocity: FloatArray,
-              platform_offset: float) -> MotherState:
-        """State from Z-Y-X Euler angles ``(roll, pitch, yaw)`` (rad)."""
-        rotation = euler_to_rot(*euler)
-        arm = platform_offset * rotation[:, 2]
-        return cls(position, velocity, acceleration, rotation, euler_to_quat(*euler),
-                   angular_velocity, platform_offset, position + arm,
-                   velocity + _cross(angular_velocity.tolist(), arm.tolist()))
+    def from_euler_rates(cls, position: FloatArray, velocity: FloatArray,
+                         acceleration: FloatArray, euler: tuple[float, float, float],
+                         euler_rates: tuple[float, float, float],
+                         platform_offset: float) -> MotherState:
+        """State from Z-Y-X Euler angles (rad) and their rates (rad/s): one compiled call
+        (:func:`.rotations.euler_frame`)."""
+        frame = euler_frame(*euler, *euler_rates, platform_offset, position, velocity)
+        return cls(position, velocity, acceleration, frame[:9].reshape(3, 3),
+                   _quaternion(frame), frame[13:16], platform_offset, frame[16:19],
+                   frame[19:22])
 
     def shifted(self, dp: FloatArray, dv: FloatArray, da: FloatArray) -> MotherState:
         """The same attitude, displaced by ``dp`` (m) moving at ``dv`` (m/s), ``da``."""
@@ -84,6 +85,11 @@ class MotherState:
         """Velocity (W) of the mother's material point now at ``point_w`` (W)."""
         return self.velocity + _cross(self.angular_velocity.tolist(),
                                       (point_w - self.position).tolist())
+
+
+def _quaternion(frame: FloatArray) -> tuple[float, float, float, float]:
+    x, y, z, w = frame[9:13].tolist()
+    return x, y, z, w
 
 
 def _cross(a: FloatArray | list[float], b: FloatArray | list[float]) -> FloatArray:
@@ -233,13 +239,9 @@ class MotherTrajectory:
                                                                  w_acc[:3])
         att, att_rate = w[3:], w_rate[3:]
         roll, pitch, yaw = bank + att[0], att[1], heading + att[2]
-        yaw_rate = att_rate[2] + path_yaw_rate
-        # Z-Y-X Euler rates to the angular velocity in W:
-        # omega = yaw' z_W + pitch' (Rz y_W) + roll' x_B, x_B = (cy cp, sy cp, -sp)
-        cy, sy = math.cos(yaw), math.sin(yaw)
-        cp, sp = math.cos(pitch), math.sin(pitch)
-        rr, pr = float(att_rate[0]), float(att_rate[1])
-        omega_w = np.array([-pr * sy + rr * cy * cp, pr * cy + rr * sy * cp,
-                            yaw_rate - rr * sp])
-        return MotherState.build(p, v, a, (float(roll), float(pitch), float(yaw)), omega_w,
-                                 sc.platform_height)
+        # Z-Y-X Euler rates: the angular velocity in W is
+        # yaw' z_W + pitch' (Rz y_W) + roll' x_B (:func:`.rotations.euler_frame`)
+        return MotherState.from_euler_rates(
+            p, v, a, (float(roll), float(pitch), float(yaw)),
+            (float(att_rate[0]), float(att_rate[1]), float(att_rate[2] + path_yaw_rate)),
+            sc.platform_height)

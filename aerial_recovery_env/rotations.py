@@ -1,4 +1,4 @@
-"""Rotation helpers. Plain NumPy, no PyBullet.
+"""Rotation helpers. NumPy, and one compiled kernel (:func:`euler_frame`); no PyBullet.
 
 Conventions (``docs/design.md``, "Frames and units"): quaternions are scalar-last
 ``(x, y, z, w)`` as PyBullet and SciPy use; ``R_AB`` maps vectors in frame B to frame A,
@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.float64]
@@ -73,26 +74,68 @@ def rot_to_quat(r: ArrayLike) -> FloatArray:
 
 def euler_to_rot(roll: float, pitch: float, yaw: float) -> FloatArray:
     """``R_WB`` of Z-Y-X Euler angles (rad): ``Rz(yaw) @ Ry(pitch) @ Rx(roll)``."""
-    cr, sr = math.cos(roll), math.sin(roll)
-    cp, sp = math.cos(pitch), math.sin(pitch)
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
-    )
+    out = np.empty(FRAME_SIZE)
+    _euler_frame_kernel(float(roll), float(pitch), float(yaw), 0.0, 0.0, 0.0, 0.0, _ZERO3,
+                        _ZERO3, out)
+    return out[:9].reshape(3, 3)
 
 
 def euler_to_quat(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
     """Quaternion ``(x, y, z, w)`` of Z-Y-X Euler angles (rad), same rotation as
     :func:`euler_to_rot`."""
-    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
-    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
-    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
-    return (sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy, cr * cp * cy + sr * sp * sy)
+    out = np.empty(FRAME_SIZE)
+    _euler_frame_kernel(float(roll), float(pitch), float(yaw), 0.0, 0.0, 0.0, 0.0, _ZERO3,
+                        _ZERO3, out)
+    x, y, z, w = out[9:13].tolist()
+    return x, y, z, w
+
+
+FRAME_SIZE = 22
+"""Length of :func:`euler_frame`'s output: R (9, row-major), quaternion (4), angular
+velocity (3), the point's position (3) and velocity (3)."""
+_ZERO3 = np.zeros(3)
+
+
+def euler_frame(roll: float, pitch: float, yaw: float, roll_rate: float, pitch_rate: float,
+                yaw_rate: float, offset: float, position: FloatArray, velocity: FloatArray
+                ) -> FloatArray:
+    """A body's frame from Z-Y-X Euler angles (rad) and their rates (rad/s) in one compiled
+    call (the mother's, every control step): ``R_WB``, its quaternion, the angular velocity
+    in W (``yaw' z_W + pitch' (Rz y_W) + roll' x_B``) and, for the body's origin at
+    ``position`` moving at ``velocity`` (W), the point ``offset`` (m) along its z axis and
+    that point's velocity; laid out as :data:`FRAME_SIZE` says."""
+    out = np.empty(FRAME_SIZE)
+    _euler_frame_kernel(roll, pitch, yaw, roll_rate, pitch_rate, yaw_rate, offset,
+                        position, velocity, out)
+    return out
+
+
+@njit(cache=True)
+def _euler_frame_kernel(roll: float, pitch: float, yaw: float, roll_rate: float,
+                        pitch_rate: float, yaw_rate: float, offset: float,
+                        position: FloatArray, velocity: FloatArray, out: FloatArray) -> None:
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    out[0], out[1], out[2] = cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr
+    out[3], out[4], out[5] = sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr
+    out[6], out[7], out[8] = -sp, cp * sr, cp * cr
+    hcr, hsr = math.cos(0.5 * roll), math.sin(0.5 * roll)
+    hcp, hsp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
+    hcy, hsy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+    out[9] = hsr * hcp * hcy - hcr * hsp * hsy
+    out[10] = hcr * hsp * hcy + hsr * hcp * hsy
+    out[11] = hcr * hcp * hsy - hsr * hsp * hcy
+    out[12] = hcr * hcp * hcy + hsr * hsp * hsy
+    wx = -pitch_rate * sy + roll_rate * cy * cp
+    wy = pitch_rate * cy + roll_rate * sy * cp
+    wz = yaw_rate - roll_rate * sp
+    out[13], out[14], out[15] = wx, wy, wz
+    ax, ay, az = offset * out[2], offset * out[5], offset * out[8]
+    out[16], out[17], out[18] = position[0] + ax, position[1] + ay, position[2] + az
+    out[19] = velocity[0] + (wy * az - wz * ay)
+    out[20] = velocity[1] + (wz * ax - wx * az)
+    out[21] = velocity[2] + (wx * ay - wy * ax)
 
 
 def rot_to_euler(r: ArrayLike) -> FloatArray:

@@ -23,6 +23,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from .config import GRAVITY, MOTHER_MODES, Scenario
@@ -109,32 +110,28 @@ class _Wander:
         self.phase = rng.uniform(0.0, 2.0 * math.pi, size=(channels, terms))
         # split the amplitude so the sum's peak is about ``amplitude``
         self.amp = amplitude / terms * rng.uniform(0.7, 1.3, size=(channels, terms))
-        self._terms: list[list[tuple[float, ...]]] | None = None
 
     def __call__(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-        # plain floats: a dozen sines are cheaper than NumPy's per-call overhead
-        if self._terms is None:
-            # per term: amplitude, frequency, amplitude x frequency (x frequency), taken
-            # from the arrays as they stand at the first call (the owner scales ``amp``)
-            self._terms = [[(am, fr, ph, am * fr, am * fr * fr)
-                            for am, fr, ph in zip(amps, freqs, phases)]
-                           for amps, freqs, phases in zip(self.amp.tolist(),
-                                                          self.freq.tolist(),
-                                                          self.phase.tolist())]
-        val, rate, acc = [], [], []
-        sin, cos = math.sin, math.cos
-        for terms in self._terms:
-            v = r = a = 0.0
-            for am, fr, ph, amfr, amfr2 in terms:
-                x = fr * t + ph
-                s = sin(x)
-                v += am * s
-                r += amfr * cos(x)
-                a -= amfr2 * s
-            val.append(v)
-            rate.append(r)
-            acc.append(a)
-        return np.array(val), np.array(rate), np.array(acc)
+        out = np.empty((3, self.amp.shape[0]))
+        _wander_kernel(float(t), self.amp, self.freq, self.phase, out)
+        return out[0], out[1], out[2]
+
+
+@njit(cache=True)
+def _wander_kernel(t: float, amp: FloatArray, freq: FloatArray, phase: FloatArray,
+                   out: FloatArray) -> None:
+    """Per channel: the sum of ``amp sin(freq t + phase)`` and its first two derivatives
+    into ``out`` (3, channels), summed term by term in order."""
+    for c in range(amp.shape[0]):
+        v = r = a = 0.0
+        for k in range(amp.shape[1]):
+            am, fr = amp[c, k], freq[c, k]
+            x = fr * t + phase[c, k]
+            s = math.sin(x)
+            v += am * s
+            r += am * fr * math.cos(x)
+            a -= am * fr * fr * s
+        out[0, c], out[1, c], out[2, c] = v, r, a
 
 
 class MotherMotion:

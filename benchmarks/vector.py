@@ -60,14 +60,22 @@ def _vector(n: int, steps: int, seed: int) -> float:
 
 
 def _train(vector: str, envs: int, timesteps: int) -> float:
+    import dataclasses
+
     from train.training import TrainSettings, train
 
+    # a release before the vector choice (run with PYTHONPATH at its checkout) has only
+    # subprocesses
+    extra = ({"vector": vector} if "vector" in {f.name for f in dataclasses.fields(TrainSettings)}
+             else {})
+    if not extra and vector != "subproc":
+        raise SystemExit(f"this release's train has no --vector; {vector!r} needs one")
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         rec = train(TrainSettings(algo="ppo", scenario="hover-terminal", timesteps=timesteps,
-                                  envs=envs, vector=vector, out=tmp, eval_freq=10**9,
-                                  eval_episodes=1, checkpoint_freq=10**9, progress=False,
-                                  device="cpu"))
+                                  envs=envs, out=tmp, eval_freq=10**9, eval_episodes=1,
+                                  checkpoint_freq=10**9, progress=False, device="cpu",
+                                  **extra))
         wall = time.perf_counter() - t0
     return 60.0 * rec["timesteps"] / wall
 

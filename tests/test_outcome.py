@@ -90,8 +90,8 @@ def test_airframe_ground_and_bounds():
 
 
 def _mother() -> MotherState:
-    return MotherState.build(P_WP - [0, 0, 0.3], np.zeros(3), np.zeros(3), (0.0, 0.0, 0.0),
-                             np.zeros(3), 0.3)
+    return MotherState.from_euler_rates(P_WP - [0, 0, 0.3], np.zeros(3), np.zeros(3),
+                                        (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.3)
 
 
 def test_progress_is_potential_based():

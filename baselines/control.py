@@ -237,6 +237,16 @@ class SE3Controller:
     def reset(self) -> None:
         pass
 
+    def set_horizontal_gains(self, k_pos: float, k_vel: float) -> None:
+        """Replace the x and y position and velocity gains (1/s^2, 1/s)."""
+        if not (k_pos > 0.0 and k_vel > 0.0):
+            raise ValueError(f"horizontal_gains must be two positive gains (k_pos 1/s^2, "
+                             f"k_vel 1/s), got ({k_pos}, {k_vel})")
+        g = self.gains
+        self.gains = SE3Gains((k_pos, k_pos, g.k_pos[2]), (k_vel, k_vel, g.k_vel[2]), g.k_r)
+        self._kp = np.asarray(self.gains.k_pos, dtype=float)
+        self._kv = np.asarray(self.gains.k_vel, dtype=float)
+
     def __call__(self, p: FloatArray, v: FloatArray, r: FloatArray, ref: Reference,
                  dt: float = 0.01) -> Command:
         out = np.empty(4)

@@ -38,7 +38,7 @@ from aerial_recovery_env.observation import ObsLayout
 from aerial_recovery_env.policy import PolicyDiagnostics
 from aerial_recovery_env.sensors import STATE_LAYOUT
 
-from .control import Reference, make_controller
+from .control import Reference, SE3Controller, make_controller
 from .gust import StepContext, features_for, model_acceleration
 from .kalman import predict_window
 from .mission import PHASES, JoltMeter, Mission, blind_sink_rate
@@ -100,6 +100,14 @@ class ReferencePipeline:
         self.kf = self.tracker.kf
         self.mpc = MPCGenerator(cfg.mpc)
         self.controller = make_controller(controller, cfg.mass, cfg.drag)
+        if cfg.horizontal_gains is not None:
+            if not isinstance(self.controller, SE3Controller):
+                raise ValueError(f"horizontal_gains applies to the SE(3) controllers, not "
+                                 f"{type(self.controller).__name__}")
+            gains = tuple(cfg.horizontal_gains)
+            if len(gains) != 2:
+                raise ValueError(f"horizontal_gains must be (k_pos, k_vel), got {gains!r}")
+            self.controller.set_horizontal_gains(*gains)
         self.mission = Mission(cfg)
         self.features = features_for(cfg)
         self.scaling = CtbrScaling(cfg.max_thrust, cfg.max_body_rate)

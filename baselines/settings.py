@@ -270,6 +270,9 @@ class PolicyConfig:
     acceleration and the disturbance observer) instead of assuming the pipeline's own
     command flew: the labelling mode (:func:`baselines.reference.labeller`), where a student
     flies and the pipeline only advises."""
+    horizontal_gains: tuple[float, float] | None = None
+    """The SE(3) controllers' horizontal position and velocity gains (1/s^2, 1/s); None =
+    Table 2's (6.78, 3.0). The vertical ones and the attitude gain stay."""
     mpc: MPCConfig = field(default_factory=MPCConfig)
     kalman: KalmanConfig = field(default_factory=KalmanConfig)
 

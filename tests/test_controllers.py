@@ -97,3 +97,30 @@ def test_tables_attitude_gain_is_unstable_here():
     slow = SE3Controller(1.0, DRAG, SE3Gains(k_r=(1.0, 1.0, 1.0)))
     r = track_circle(slow, seconds=20.0)
     assert r["crashed"] or np.mean(r["mae"][:2]) > 1.0
+
+
+def test_horizontal_gains_retune_only_x_and_y_and_bad_ones_are_named():
+    """PolicyConfig.horizontal_gains: the pipeline's SE(3) controller gets the new x/y
+    position and velocity gains (its command to an x/y error scales with them; z and the
+    attitude gain keep Table 2's and ours); a wrong setting says what it wants."""
+    from baselines.reference import ReferencePipeline
+    from baselines.settings import PolicyConfig
+
+    base = ReferencePipeline(PolicyConfig()).controller
+    tuned = ReferencePipeline(PolicyConfig(horizontal_gains=(4.5, 2.5))).controller
+    assert tuned.gains == SE3Gains((4.5, 4.5, 13.5), (2.5, 2.5, 6.0), base.gains.k_r)
+    ref = Reference(np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3))
+    r = np.eye(3)
+    # a small x offset: the commanded pitch rate is k_R times the tilt the gain asks for
+    w_base = base(np.array([0.01, 0.0, 0.0]), np.zeros(3), r, ref).body_rate[1]
+    w_tuned = tuned(np.array([0.01, 0.0, 0.0]), np.zeros(3), r, ref).body_rate[1]
+    assert w_tuned / w_base == pytest.approx(4.5 / 6.78, rel=1e-3)
+    # a z offset: unchanged
+    assert (tuned(np.array([0.0, 0.0, 0.1]), np.zeros(3), r, ref).thrust
+            == base(np.array([0.0, 0.0, 0.1]), np.zeros(3), r, ref).thrust)
+    with pytest.raises(ValueError, match="horizontal_gains must be \\(k_pos, k_vel\\)"):
+        ReferencePipeline(PolicyConfig(horizontal_gains=(4.5,)))
+    with pytest.raises(ValueError, match="two positive gains"):
+        ReferencePipeline(PolicyConfig(horizontal_gains=(4.5, -1.0)))
+    with pytest.raises(ValueError, match="applies to the SE\\(3\\) controllers"):
+        ReferencePipeline(PolicyConfig(horizontal_gains=(4.5, 2.5)), controller="pid")

@@ -371,10 +371,16 @@ def labeller(env: Any, controller: Any = "se3_drag", anchor: float | None = None
     state a student visits is the advice for that state. Flying alone it lands as the
     default does: on tuning seeds 3000-3007 (state, camera off) 8 of 8 ``hover`` and 7 of 8
     ``circling`` episodes; on 3000-3005 re-anchoring at every step (``anchor=0``) landed 5
-    of 6 and 0 of 6. ``anchor`` defaults to :data:`LABEL_ANCHOR`, or
+    of 6 and 0 of 6. ``anchor`` (or the setting ``mpc.anchor_distance`` among the
+    ``overrides``, as ``imitation.labeller`` passes it) defaults to :data:`LABEL_ANCHOR`, or
     :data:`LABEL_ANCHOR_WINDY` on a scenario with wind or turbulence."""
     import dataclasses
 
+    named = overrides.pop("mpc.anchor_distance", None)
+    if anchor is not None and named is not None and anchor != named:
+        raise ValueError(f"labeller anchor given twice: {anchor} and mpc.anchor_distance "
+                         f"{named}")
+    anchor = named if anchor is None else anchor
     if anchor is None:
         anchor = LABEL_ANCHOR_WINDY if windy(env.unwrapped.scenario) else LABEL_ANCHOR
     if not anchor >= 0.0:

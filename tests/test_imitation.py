@@ -356,6 +356,11 @@ def test_labeller_in_gusts_anchors_loosely():
     assert run_episode(env, labeller(env, anchor=LABEL_ANCHOR), 500000).outcome == (
         "crashed_ground")
     assert run_episode(env, labeller(env), 500000).outcome == "timeout"
+    # the anchor as a setting (what ``imitation.labeller`` passes) is the anchor
+    named = labeller(env, **{"mpc.anchor_distance": LABEL_ANCHOR})
+    assert named.config.mpc.anchor_distance == LABEL_ANCHOR
+    with pytest.raises(ValueError, match="anchor given twice"):
+        labeller(env, anchor=0.5, **{"mpc.anchor_distance": LABEL_ANCHOR})
     env.close()
 
 

@@ -31,6 +31,7 @@ tag-loss climb can otherwise leave the model far from the vehicle).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -201,7 +202,10 @@ class MPCGenerator:
         # position would cost decimetres of accuracy
         origin = x0[:, 0].copy()
         x0[:, 0] = 0.0
-        ref = np.stack([np.asarray(ref_p) - origin, ref_v, ref_a], axis=-1)  # (T, 3, 3)
+        ref = np.empty((len(ref_v), 3, 3))  # (T, 3 axes, [p, v, a])
+        ref[:, :, 0] = np.asarray(ref_p) - origin
+        ref[:, :, 1] = ref_v
+        ref[:, :, 2] = ref_a
         status, plan = self._qp.solve(x0, ref, self.u_prev, origin)
         self.solves += 1
         self.last_status, self.last_iterations = self._qp.status, self._qp.iterations
@@ -218,10 +222,10 @@ class MPCGenerator:
         """One 100 Hz step: solve, advance the model by the first input, return the
         model's next state as the tracking reference."""
         c = self.cfg
-        if not self.started or np.linalg.norm(self.state[:, 0] - measured_p) > c.resync_distance:
+        gap = _norm3(self.state[:, 0] - measured_p)
+        if not self.started or gap > c.resync_distance:
             self.sync(measured_p, measured_v, measured_a)
-        elif (c.anchor_distance is not None
-              and np.linalg.norm(self.state[:, 0] - measured_p) > c.anchor_distance):
+        elif c.anchor_distance is not None and gap > c.anchor_distance:
             self.anchor(measured_p, measured_v)
         ok, plan = self.solve(ref_p, ref_v, ref_a)
         if ok:
@@ -250,6 +254,12 @@ class MPCGenerator:
         for u in plan:
             xs.append(xs[-1] @ self.a_mat.T + np.outer(u, self.b_vec))
         return np.array(xs)
+
+
+def _norm3(d: FloatArray) -> float:
+    """``|d|`` of a 3-vector, summed as NumPy's norm is under the pinned BLAS kernels."""
+    x, y, z = d.tolist()
+    return math.sqrt((x * x + z * z) + y * y)
 
 
 @njit(cache=True)

@@ -1,8 +1,10 @@
-"""Environment throughput of two commits side by side, interleaved, in one run.
+"""Environment throughput (or the reference pipeline's step) of two commits side by side,
+interleaved, in one run.
 
     python benchmarks/compare_commits.py BASE [HEAD] [--rounds 5] [--steps 2000]
                                          [--scenarios hover-terminal,circling-terminal,hover]
                                          [--set camera=False] [--observation state] [--cpu 1]
+    python benchmarks/compare_commits.py BASE [HEAD] --bench pipeline [--rounds 3] [--cpu 0]
 
 Checks both commits out as temporary git worktrees and runs this checkout's
 ``benchmarks/env_throughput.py`` against each (``PYTHONPATH`` set to the worktree, so the
@@ -11,7 +13,11 @@ package under test is the commit's), alternating BASE, HEAD, BASE, HEAD, ... for
 median steps per second of each, the ratio of the medians, the median and min-max of the
 per-round ratios (each round's HEAD over the BASE run just before it), both real-time
 factors, and the PyBullet floor measured in HEAD's runs (``env_throughput.py``).
-HEAD defaults to the working tree as it is (uncommitted changes included).
+HEAD defaults to the working tree as it is (uncommitted changes included). With ``--bench
+pipeline`` it runs this checkout's ``benchmarks/pipeline.py --json --solvers active-set``
+instead (a circling recovery flown by the reference; the commit's package under test) and
+prints per round each side's median whole step, its ratio to the same run's camera-off
+environment step, and HEAD over BASE.
 """
 
 from __future__ import annotations
@@ -27,6 +33,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 BENCH = ROOT / "benchmarks" / "env_throughput.py"
+PIPELINE = ROOT / "benchmarks" / "pipeline.py"
 
 
 def _worktree(commit: str, where: Path) -> Path:
@@ -34,6 +41,13 @@ def _worktree(commit: str, where: Path) -> Path:
     subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(path), commit],
                    check=True, capture_output=True)
     return path
+
+
+def _remove(trees: dict[str, Path]) -> None:
+    for tree in trees.values():
+        if tree != ROOT:
+            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force",
+                            str(tree)], capture_output=True)
 
 
 def _run(tree: Path, args: argparse.Namespace) -> dict:
@@ -49,6 +63,27 @@ def _run(tree: Path, args: argparse.Namespace) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def _run_pipeline(tree: Path, args: argparse.Namespace) -> dict:
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    pin = ["taskset", "-c", str(args.cpu)] if args.cpu is not None else []
+    out = subprocess.run([*pin, sys.executable, str(PIPELINE), "--json", "--solvers",
+                          "active-set"], env=env, cwd=tree, capture_output=True, text=True)
+    if out.returncode != 0:
+        raise SystemExit(f"the pipeline benchmark failed on {tree}:\n{out.stderr[-2000:]}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def _compare_pipeline(trees: dict[str, Path], args: argparse.Namespace) -> None:
+    whole = "active-set whole step_ms"
+    print(f"reference pipeline, circling: {args.rounds} interleaved rounds; ms median")
+    print(f"{'round':>5s} {'base step':>10s} {'base/env':>9s} {'head step':>10s} "
+          f"{'head/env':>9s} {'head/base':>10s}")
+    for k in range(args.rounds):
+        b, h = (_run_pipeline(trees[side], args) for side in ("base", "head"))
+        print(f"{k + 1:5d} {b[whole]:10.3f} {b[whole] / b['env_step_ms']:9.2f} "
+              f"{h[whole]:10.3f} {h[whole] / h['env_step_ms']:9.2f} {h[whole] / b[whole]:10.3f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("base")
@@ -61,12 +96,20 @@ def main() -> None:
                     help="pin every run to this core (taskset), as the README's figures are")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="scenario override passed on, e.g. camera=False (repeatable)")
+    ap.add_argument("--bench", default="env", choices=("env", "pipeline"),
+                    help="env: environment throughput (default); pipeline: the reference's step")
     args = ap.parse_args()
     if args.rounds < 1 or args.steps < 1:
         ap.error("--rounds and --steps must be at least 1")
     with tempfile.TemporaryDirectory() as tmp:
         trees = {"base": _worktree(args.base, Path(tmp))}
         trees["head"] = ROOT if args.head is None else _worktree(args.head, Path(tmp))
+        if args.bench == "pipeline":
+            try:
+                _compare_pipeline(trees, args)
+            finally:
+                _remove(trees)
+            return
         sps: dict[str, dict[str, list[float]]] = {"base": {}, "head": {}}
         floor: dict[str, list[float]] = {}
         hz: dict[str, int] = {}
@@ -79,10 +122,7 @@ def main() -> None:
                         if side == "head" and r.get("floor_rtf") is not None:
                             floor.setdefault(name, []).append(r["floor_rtf"])
         finally:
-            for tree in trees.values():
-                if tree != ROOT:
-                    subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force",
-                                    str(tree)], capture_output=True)
+            _remove(trees)
     head_label = args.head or "working tree"
     print(f"base {args.base}, head {head_label}: {args.rounds} interleaved rounds of "
           f"{args.steps} steps, {args.observation} {' '.join(args.set)}")

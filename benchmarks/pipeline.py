@@ -1,6 +1,7 @@
 """Compute time of the reference pipeline per 100 Hz step: filter, MPC solve, controller.
 
     python benchmarks/pipeline.py [--scenario circling] [--seconds 40] [--seed 0]
+                                  [--solvers active-set,osqp] [--json]
 
 Flies one recovery with the reference policy for each MPC solver (the exact active-set
 method, the default, and OSQP, the previous one), timing each part of every step with
@@ -86,18 +87,32 @@ def main() -> None:
     ap.add_argument("--scenario", default="circling")
     ap.add_argument("--seconds", type=float, default=40.0)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--solvers", default="active-set,osqp",
+                    help="MPC solvers to fly, comma-separated (the first is the default's)")
+    ap.add_argument("--json", action="store_true",
+                    help="print one JSON object of the medians (ms) instead of the table")
     args = ap.parse_args()
-    runs = {s: fly(args.scenario, args.seconds, args.seed, s) for s in ("active-set", "osqp")}
+    solvers = args.solvers.split(",")
+    if not solvers or any(x not in ("active-set", "osqp") for x in solvers):
+        ap.error(f"--solvers: choose from active-set, osqp; got {args.solvers!r}")
+    runs = {s: fly(args.scenario, args.seconds, args.seed, s) for s in solvers}
     own = env_step(args.scenario, 3000, args.seed)
+    if args.json:
+        import json
+
+        print(json.dumps({"env_step_ms": 1e3 * float(np.median(own)), **{
+            f"{s} {name}_ms": 1e3 * float(np.median(r[name]))
+            for s, r in runs.items() for name in ("mpc solve", "controller", "whole step")}}))
+        return
     print(f"{args.scenario}, seed {args.seed}: "
           + ", ".join(f"{s} {len(r['whole step'])} steps ({r['outcome']})"
                       for s, r in runs.items()))
     print("milliseconds per 100 Hz step: median / mean / p99")
-    print(f"{'part':12s} {'active-set (default)':>24s} {'osqp (previous)':>24s}")
+    print(f"{'part':12s} " + " ".join(f"{s:>24s}" for s in runs))
     for name in ("mpc solve", "controller", "filter call", "whole step"):
         cells = [f"{1e3 * np.median(r[name]):6.3f} {1e3 * np.mean(r[name]):6.3f} "
                  f"{1e3 * np.percentile(r[name], 99):6.3f}" for r in runs.values()]
-        print(f"{name:12s} {cells[0]:>24s} {cells[1]:>24s}")
+        print(f"{name:12s} " + " ".join(f"{c:>24s}" for c in cells))
     med = np.median(own)
     print(f"environment step, camera off: {1e3 * med:.3f} ms median "
           f"({1e3 * np.mean(own):.3f} mean)")

@@ -44,13 +44,15 @@ _KEYS = {"format", "version", "algo", "observation", "adapter", "residual_adapte
 IMITATION_DEFAULTS: dict[str, Any] = {
     "demos": 40, "rounds": 4, "round_episodes": 20, "beta": 0.5, "beta_decay": 0.5,
     "epochs": 30, "round_epochs": 10, "batch_size": 256, "learning_rate": 1e-3,
-    "phase_weights": {}, "labeller": {}, "demo_noise": 0.0, "label_landed": False,
-    "demo_success_only": False}
+    "phase_weights": {}, "labeller": {}, "round_labeller": {}, "demo_noise": 0.0,
+    "label_landed": False, "demo_success_only": False}
 """The ``imitation`` section's settings (:mod:`train.imitate`): demonstration episodes,
 DAgger rounds and episodes per round, the expert's share of the decisions in the first
 round and its decay per round, BC epochs on the demonstrations and per round, batch size
 and learning rate, the loss's weight per reference phase (``{"land": 4}``; others 1),
-settings of the labelling reference (``PolicyConfig`` fields, ``{"steady_time": 0.5}``),
+settings of the labelling reference (``PolicyConfig`` fields, ``{"steady_time": 0.5}``)
+and those it takes on top of them in the DAgger rounds only, where the student flies
+(``{"mpc.anchor_distance": 0.2}``: the demonstrations are the labeller's own flights),
 the standard deviation of the noise added to the expert's decisions while it records
 demonstrations, in units of the agent's output (0: none; the labels stay the clean advice),
 and whether the rows after the expert's land detector has fired are kept (its advice there
@@ -139,11 +141,12 @@ def imitation_settings(cfg: dict[str, Any], where: str = "agent config") -> dict
         raise ValueError(f"{where}: imitation.learning_rate must lie in (0, 1], "
                          f"got {out['learning_rate']!r}")
     allowed = setting_names()
-    lab = out["labeller"]
-    bad = sorted(set(lab) - allowed) if isinstance(lab, dict) else ["(not a mapping)"]
-    if bad:
-        raise ValueError(f"{where}: imitation.labeller: unknown reference setting(s) "
-                         f"{', '.join(bad)}; allowed: {', '.join(sorted(allowed))}")
+    for key in ("labeller", "round_labeller"):
+        lab = out[key]
+        bad = sorted(set(lab) - allowed) if isinstance(lab, dict) else ["(not a mapping)"]
+        if bad:
+            raise ValueError(f"{where}: imitation.{key}: unknown reference setting(s) "
+                             f"{', '.join(bad)}; allowed: {', '.join(sorted(allowed))}")
     weights = out["phase_weights"]
     if not isinstance(weights, dict):
         raise ValueError(f"{where}: imitation.phase_weights must map phases to weights, "

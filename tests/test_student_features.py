@@ -150,3 +150,28 @@ def test_no_landed_demonstration_is_a_clear_error(tmp_path):
                                   eval_episodes=1, out=str(tmp_path / "run"), progress=False,
                                   config=str(tmp_path / "cfg.json"),
                                   overrides={"time_limit": 1.0, "camera": False}))
+
+
+def test_round_labeller_settings_apply_to_the_dagger_rounds_only(tmp_path):
+    """imitation.round_labeller: the demonstrations' labeller keeps ``labeller``'s settings,
+    a DAgger round's takes ``round_labeller``'s on top; an unknown setting is named."""
+    import json
+
+    from agents.factory import imitation_settings
+    from train.imitate import ImitationSettings, _Run
+
+    cfg = load_config(CONFIG_DIR / "imitation-state.json")
+    cfg["imitation"]["labeller"] = {"steady_time": 0.5}
+    cfg["imitation"]["round_labeller"] = {"mpc.anchor_distance": 0.5}
+    (tmp_path / "cfg.json").write_text(json.dumps(cfg))
+    run = _Run(ImitationSettings(scenario="hover-terminal", out=str(tmp_path / "run"),
+                                 config=str(tmp_path / "cfg.json"), progress=False,
+                                 overrides=FAST))
+    demo = run.jobs_for(1, 1.0, None, 0)[0]
+    rnd = run.jobs_for(1, 0.5, "student.zip", 1)[0]
+    assert demo.labeller == {"steady_time": 0.5}
+    assert rnd.labeller == {"steady_time": 0.5, "mpc.anchor_distance": 0.5}
+    run.venv.close()
+    cfg["imitation"]["round_labeller"] = {"anchor": 0.5}
+    with pytest.raises(ValueError, match="imitation.round_labeller: unknown reference"):
+        imitation_settings(cfg)

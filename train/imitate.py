@@ -158,7 +158,9 @@ class _Run:
             jobs += [CollectJob(name, self.s.observation, self.overrides,
                                 self.adapter.to_dict(), (sd,), beta, student,
                                 rng_seed=1000 * self.s.seed + rnd,
-                                labeller=self.im["labeller"],
+                                labeller=(self.im["labeller"] if student is None else
+                                          {**self.im["labeller"],
+                                           **self.im["round_labeller"]}),
                                 noise=self.im["demo_noise"] if student is None else 0.0,
                                 label_landed=self.im["label_landed"])
                      for sd in ss]

@@ -105,8 +105,10 @@ def euler_frame(roll: float, pitch: float, yaw: float, roll_rate: float, pitch_r
     ``position`` moving at ``velocity`` (W), the point ``offset`` (m) along its z axis and
     that point's velocity; laid out as :data:`FRAME_SIZE` says."""
     out = np.empty(FRAME_SIZE)
-    _euler_frame_kernel(roll, pitch, yaw, roll_rate, pitch_rate, yaw_rate, offset,
-                        position, velocity, out)
+    _euler_frame_kernel(float(roll), float(pitch), float(yaw), float(roll_rate),
+                        float(pitch_rate), float(yaw_rate), float(offset),
+                        np.asarray(position, dtype=float), np.asarray(velocity, dtype=float),
+                        out)
     return out
 
 

@@ -27,7 +27,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from .config import GRAVITY, MOTHER_MODES, Scenario
-from .rotations import euler_frame, quat_turned
+from .rotations import euler_frame, frame_quaternion, quat_turned
 
 FloatArray = NDArray[np.float64]
 
@@ -64,7 +64,7 @@ class MotherState:
         (:func:`.rotations.euler_frame`)."""
         frame = euler_frame(*euler, *euler_rates, platform_offset, position, velocity)
         return cls(position, velocity, acceleration, frame[:9].reshape(3, 3),
-                   _quaternion(frame), frame[13:16], platform_offset, frame[16:19],
+                   frame_quaternion(frame), frame[13:16], platform_offset, frame[16:19],
                    frame[19:22])
 
     def shifted(self, dp: FloatArray, dv: FloatArray, da: FloatArray) -> MotherState:
@@ -86,11 +86,6 @@ class MotherState:
         """Velocity (W) of the mother's material point now at ``point_w`` (W)."""
         return self.velocity + _cross(self.angular_velocity.tolist(),
                                       (point_w - self.position).tolist())
-
-
-def _quaternion(frame: FloatArray) -> tuple[float, float, float, float]:
-    x, y, z, w = frame[9:13].tolist()
-    return x, y, z, w
 
 
 def _cross(a: FloatArray | list[float], b: FloatArray | list[float]) -> FloatArray:

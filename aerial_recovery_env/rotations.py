@@ -86,7 +86,12 @@ def euler_to_quat(roll: float, pitch: float, yaw: float) -> tuple[float, float, 
     out = np.empty(FRAME_SIZE)
     _euler_frame_kernel(float(roll), float(pitch), float(yaw), 0.0, 0.0, 0.0, 0.0, _ZERO3,
                         _ZERO3, out)
-    x, y, z, w = out[9:13].tolist()
+    return frame_quaternion(out)
+
+
+def frame_quaternion(frame: FloatArray) -> tuple[float, float, float, float]:
+    """The quaternion ``(x, y, z, w)`` of an :func:`euler_frame` output, as floats."""
+    x, y, z, w = frame[9:13].tolist()
     return x, y, z, w
 
 

@@ -176,15 +176,12 @@ def _se3_kernel(p: FloatArray, v: FloatArray, r: FloatArray, ref_p: FloatArray,
     r_ref = np.empty((3, 3))
     _flat_kernel(ref_a[0], ref_a[1], ref_a[2], ref_v[0], ref_v[1], ref_v[2], yaw,
                  drag[0], drag[1], drag[2], r_ref)
-    body = np.empty(3)  # D R_ref^T v_ref
-    for i in range(3):
-        body[i] = drag[i] * (r_ref[0, i] * ref_v[0] + r_ref[1, i] * ref_v[1]
-                             + r_ref[2, i] * ref_v[2])
+    a_rd = np.empty(3)
+    _rotor_drag_kernel(r_ref, ref_v, drag, a_rd)
     a_des = np.empty(3)
     for i in range(3):
-        a_rd = -(r_ref[i, 0] * body[0] + r_ref[i, 1] * body[1] + r_ref[i, 2] * body[2])
-        a_des[i] = (-kp[i] * (p[i] - ref_p[i]) - kv[i] * (v[i] - ref_v[i]) + ref_a[i] - a_rd
-                    + (GRAVITY if i == 2 else 0.0))
+        a_des[i] = (-kp[i] * (p[i] - ref_p[i]) - kv[i] * (v[i] - ref_v[i]) + ref_a[i]
+                    - a_rd[i] + (GRAVITY if i == 2 else 0.0))
     zx, zy, zz = _unit_kernel(a_des[0], a_des[1], a_des[2], True)
     ycx, ycy = -math.sin(yaw), math.cos(yaw)
     xx, xy, xz = _unit_kernel(ycy * zz - 0.0 * zy, 0.0 * zx - ycx * zz, ycx * zy - ycy * zx,
@@ -206,6 +203,38 @@ def _se3_kernel(p: FloatArray, v: FloatArray, r: FloatArray, ref_p: FloatArray,
         e_r = 0.5 * (_rd_t_r(r_des, r, k, m) - rt_rd[k, m])
         out[1 + i] = -kr[i] * e_r + (rt_rd[i, 0] * w_ref[0] + rt_rd[i, 1] * w_ref[1]
                                      + rt_rd[i, 2] * w_ref[2])
+
+
+def model_acceleration(r: FloatArray, v: FloatArray, thrust: float, mass: float,
+                       drag: tuple[float, float, float]) -> FloatArray:
+    """The nominal model's acceleration (m/s^2, W) under ``thrust`` (N) at attitude ``r``
+    and velocity ``v``: thrust, gravity and rotor drag ``-R D R^T v`` in still air (the
+    reference's model, its disturbance observer's; ~7 us a call as NumPy, two a step)."""
+    out = np.empty(3)
+    _model_acceleration_kernel(np.asarray(r, dtype=float), np.asarray(v, dtype=float),
+                               float(thrust) / float(mass), np.asarray(drag, dtype=float), out)
+    return out
+
+
+@njit(cache=True)
+def _model_acceleration_kernel(r: FloatArray, v: FloatArray, f: float, drag: FloatArray,
+                               out: FloatArray) -> None:
+    """``f z_B - g z_W - R D R^T v`` into ``out``, summed as NumPy's expression was."""
+    _rotor_drag_kernel(r, v, drag, out)
+    for i in range(3):
+        out[i] = (f * r[i, 2] - (GRAVITY if i == 2 else 0.0)) + out[i]
+
+
+@njit(cache=True)
+def _rotor_drag_kernel(r: FloatArray, v: FloatArray, drag: FloatArray,
+                       out: FloatArray) -> None:
+    """Rotor-drag acceleration ``-R D R^T v`` into ``out``, summed as NumPy's products
+    are (:func:`aerial_recovery_env.quadrotor.drag_acceleration`, the simulator's)."""
+    body = np.empty(3)  # D R^T v
+    for i in range(3):
+        body[i] = drag[i] * (r[0, i] * v[0] + r[1, i] * v[1] + r[2, i] * v[2])
+    for i in range(3):
+        out[i] = -(r[i, 0] * body[0] + r[i, 1] * body[1] + r[i, 2] * body[2])
 
 
 @njit(cache=True)

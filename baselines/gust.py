@@ -21,39 +21,13 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numba import njit
 from numpy.typing import NDArray
 
-from aerial_recovery_env.config import GRAVITY
-
-from .control import Command, Reference
+from .control import Command, Reference, model_acceleration
 from .mission import blind_sink_rate
 from .settings import PolicyConfig
 
 FloatArray = NDArray[np.float64]
-
-
-def model_acceleration(r: FloatArray, v: FloatArray, thrust: float, mass: float,
-                       drag: tuple[float, float, float]) -> FloatArray:
-    """The nominal model's acceleration (m/s^2, W) under ``thrust`` (N) at attitude ``r``
-    and velocity ``v``: thrust, gravity and rotor drag ``-R D R^T v`` in still air."""
-    out = np.empty(3)
-    _model_acceleration_kernel(np.asarray(r, dtype=float), np.asarray(v, dtype=float),
-                               float(thrust) / float(mass), np.asarray(drag, dtype=float), out)
-    return out
-
-
-@njit(cache=True)
-def _model_acceleration_kernel(r: FloatArray, v: FloatArray, f: float, drag: FloatArray,
-                               out: FloatArray) -> None:
-    """``f z_B - g z_W - R D R^T v`` into ``out``, summed as NumPy's expression was (which
-    cost ~7 us a call, two calls a step of the reference)."""
-    body = np.empty(3)
-    for i in range(3):
-        body[i] = drag[i] * (r[0, i] * v[0] + r[1, i] * v[1] + r[2, i] * v[2])
-    for i in range(3):
-        out[i] = ((f * r[i, 2] - (GRAVITY if i == 2 else 0.0))
-                  + -(r[i, 0] * body[0] + r[i, 1] * body[1] + r[i, 2] * body[2]))
 
 
 @dataclass

@@ -38,8 +38,8 @@ from aerial_recovery_env.observation import ObsLayout
 from aerial_recovery_env.policy import PolicyDiagnostics
 from aerial_recovery_env.sensors import STATE_LAYOUT
 
-from .control import Reference, SE3Controller, make_controller
-from .gust import StepContext, features_for, model_acceleration
+from .control import Reference, SE3Controller, make_controller, model_acceleration
+from .gust import StepContext, features_for
 from .kalman import predict_window
 from .mission import PHASES, JoltMeter, Mission, blind_sink_rate
 from .mpc import MPCGenerator

@@ -5,6 +5,8 @@ interleaved, in one run.
                                          [--scenarios hover-terminal,circling-terminal,hover]
                                          [--set camera=False] [--observation state] [--cpu 1]
     python benchmarks/compare_commits.py BASE [HEAD] --bench pipeline [--rounds 3] [--cpu 0]
+    python benchmarks/compare_commits.py BASE [HEAD] --bench train --steps 32768 [--rounds 3]
+                                         [--base-runs subproc:2] [--head-runs batched:32:2]
 
 Checks both commits out as temporary git worktrees and runs this checkout's
 ``benchmarks/env_throughput.py`` against each (``PYTHONPATH`` set to the worktree, so the
@@ -17,7 +19,10 @@ HEAD defaults to the working tree as it is (uncommitted changes included). With 
 pipeline`` it runs this checkout's ``benchmarks/pipeline.py --json --solvers active-set``
 instead (a circling recovery flown by the reference; the commit's package under test) and
 prints per round each side's median whole step, its ratio to the same run's camera-off
-environment step, and HEAD over BASE.
+environment step, and HEAD over BASE. With ``--bench train`` it runs this checkout's
+``benchmarks/vector.py --train`` (PPO on ``hover-terminal``, the shipped configuration) with
+``--base-runs`` on BASE and ``--head-runs`` on HEAD, interleaved, and prints each run's agent
+steps per minute and its median over the rounds against BASE's first run.
 """
 
 from __future__ import annotations
@@ -34,6 +39,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 BENCH = ROOT / "benchmarks" / "env_throughput.py"
 PIPELINE = ROOT / "benchmarks" / "pipeline.py"
+VECTOR = ROOT / "benchmarks" / "vector.py"
 
 
 def _worktree(commit: str, where: Path) -> Path:
@@ -84,6 +90,35 @@ def _compare_pipeline(trees: dict[str, Path], args: argparse.Namespace) -> None:
               f"{h[whole]:10.3f} {h[whole] / h['env_step_ms']:9.2f} {h[whole] / b[whole]:10.3f}")
 
 
+def _run_train(tree: Path, args: argparse.Namespace, runs: str) -> dict[str, float]:
+    env = dict(os.environ, PYTHONPATH=str(tree), OMP_NUM_THREADS="1")
+    pin = ["taskset", "-c", str(args.cpu)] if args.cpu is not None else []
+    out = subprocess.run([*pin, sys.executable, str(VECTOR), "--train", "--timesteps",
+                          str(args.steps), "--runs", runs], env=env, cwd=tree,
+                         capture_output=True, text=True)
+    if out.returncode != 0:
+        raise SystemExit(f"the training benchmark failed on {tree}:\n{out.stderr[-2000:]}")
+    rows = [line.split() for line in out.stdout.strip().splitlines()[1:]]
+    return {name: float(rate) for name, rate in rows}
+
+
+def _compare_train(trees: dict[str, Path], args: argparse.Namespace) -> None:
+    print(f"PPO training, agent steps per minute ({args.steps} timesteps a run): base "
+          f"{args.base_runs}, head {args.head_runs}; {args.rounds} interleaved rounds")
+    rates: dict[str, list[float]] = {}
+    for k in range(args.rounds):
+        row = {}
+        for side, runs in (("base", args.base_runs), ("head", args.head_runs)):
+            for name, rate in _run_train(trees[side], args, runs).items():
+                row[f"{side} {name}"] = rate
+                rates.setdefault(f"{side} {name}", []).append(rate)
+        print(f"round {k + 1}: " + ", ".join(f"{n} {r:.0f}" for n, r in row.items()))
+    base = statistics.median(rates[f"base {args.base_runs.split(',')[0]}"])
+    for name, values in rates.items():
+        m = statistics.median(values)
+        print(f"{name:28s} median {m:8.0f}  x base {m / base:5.2f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("base")
@@ -96,17 +131,22 @@ def main() -> None:
                     help="pin every run to this core (taskset), as the README's figures are")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="scenario override passed on, e.g. camera=False (repeatable)")
-    ap.add_argument("--bench", default="env", choices=("env", "pipeline"),
-                    help="env: environment throughput (default); pipeline: the reference's step")
+    ap.add_argument("--bench", default="env", choices=("env", "pipeline", "train"),
+                    help="env: environment throughput (default); pipeline: the reference's "
+                         "step; train: PPO's agent steps per minute (--steps timesteps a run)")
+    ap.add_argument("--base-runs", default="subproc:2",
+                    help="--bench train: BASE's runs (benchmarks/vector.py --runs)")
+    ap.add_argument("--head-runs", default="batched:32:2",
+                    help="--bench train: HEAD's runs")
     args = ap.parse_args()
     if args.rounds < 1 or args.steps < 1:
         ap.error("--rounds and --steps must be at least 1")
     with tempfile.TemporaryDirectory() as tmp:
         trees = {"base": _worktree(args.base, Path(tmp))}
         trees["head"] = ROOT if args.head is None else _worktree(args.head, Path(tmp))
-        if args.bench == "pipeline":
+        if args.bench in ("pipeline", "train"):
             try:
-                _compare_pipeline(trees, args)
+                (_compare_pipeline if args.bench == "pipeline" else _compare_train)(trees, args)
             finally:
                 _remove(trees)
             return

@@ -9,7 +9,8 @@ Without ``--train``: aggregate environment steps per second of
 single ``gymnasium.make`` environment, interleaved round by round in this process; pin it
 with ``taskset -c 0`` for a one-core figure. With ``--train``: agent steps (SB3 timesteps) per
 minute of ``aerial-recovery train --algo ppo`` (the shipped PPO configuration, ``state``,
-``hover-terminal``) for each ``vector:envs`` run, wall time including PPO's updates.
+``hover-terminal``) for each ``vector:envs[:workers]`` run (``batched:32:2``: 32
+environments in two worker processes), wall time including PPO's updates.
 """
 
 from __future__ import annotations
@@ -59,17 +60,21 @@ def _vector(n: int, steps: int, seed: int) -> float:
     return n * steps / wall
 
 
-def _train(vector: str, envs: int, timesteps: int) -> float:
+def _train(vector: str, envs: int, timesteps: int, workers: int = 1) -> float:
     import dataclasses
 
     from train.training import TrainSettings, train
 
     # a release before the vector choice (run with PYTHONPATH at its checkout) has only
     # subprocesses
-    extra = ({"vector": vector} if "vector" in {f.name for f in dataclasses.fields(TrainSettings)}
-             else {})
+    names = {f.name for f in dataclasses.fields(TrainSettings)}
+    extra: dict = {"vector": vector} if "vector" in names else {}
     if not extra and vector != "subproc":
         raise SystemExit(f"this release's train has no --vector; {vector!r} needs one")
+    if workers > 1:
+        if "workers" not in names:
+            raise SystemExit("this release's train has no --workers")
+        extra["workers"] = workers
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         rec = train(TrainSettings(algo="ppo", scenario="hover-terminal", timesteps=timesteps,
@@ -92,8 +97,8 @@ def main() -> None:
     if args.train:
         print(f"{'run':16s} {'agent steps/min':>16s}")
         for run in args.runs.split(","):
-            vector, envs = run.split(":")
-            rate = _train(vector, int(envs), args.timesteps)
+            vector, envs, *workers = run.split(":")
+            rate = _train(vector, int(envs), args.timesteps, int(workers[0]) if workers else 1)
             print(f"{run:16s} {rate:16.0f}")
         return
     sizes = [int(x) for x in args.sizes.split(",")]

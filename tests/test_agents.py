@@ -11,6 +11,7 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
+import aerial_recovery_env  # noqa: E402, F401  (registers the environment)
 from agents.adapter import AdapterConfig, AgentEnv  # noqa: E402
 from agents.checkpoint import load_policy  # noqa: E402
 from agents.factory import check_config, default_config_path, load_config  # noqa: E402
@@ -163,7 +164,8 @@ def test_jump_start_hands_over_after_the_reference(tmp_path):
 
 
 @pytest.mark.parametrize("algo,observation,vector", [
-    ("ppo", "state", "subproc"), ("ppo", "state", "batched"), ("sac", "state", "subproc"),
+    ("ppo", "state", "subproc"), ("ppo", "state", "batched"), ("ppo", "state", "batched2"),
+    ("sac", "state", "subproc"),
     ("ppo", "vision", "subproc"), ("sac", "vision", "subproc")])
 def test_tiny_training_saves_loads_resumes_evaluates(tmp_path, algo, observation, vector):
     out = tmp_path / f"{algo}-{observation}"
@@ -179,7 +181,8 @@ def test_tiny_training_saves_loads_resumes_evaluates(tmp_path, algo, observation
     cfg_path = tmp_path / "config.json"
     cfg_path.write_text(json.dumps(cfg))
     common = dict(algo=algo, scenario="hover-terminal", observation=observation,
-                  envs=2 if vector == "batched" else 1, vector=vector, seed=0, out=str(out),
+                  envs=1 if vector == "subproc" else 2, vector=vector.rstrip("2"),
+                  workers=2 if vector == "batched2" else 1, seed=0, out=str(out),
                   eval_freq=64, eval_episodes=1, checkpoint_freq=128, progress=False,
                   overrides=overrides, device="cpu", config=str(cfg_path))
     rec = train(TrainSettings(timesteps=128, **common))
@@ -256,6 +259,9 @@ def test_bad_checkpoints_and_flags(tmp_path, capsys):
     assert "not a Stable-Baselines3 checkpoint" in capsys.readouterr().err
     for args, message in [
         (["--envs", "0"], "--envs must be an integer >= 1"),
+        (["--envs", "4", "--vector", "batched", "--workers", "5"],
+         "--workers must be an integer in [1, --envs=4], got 5"),
+        (["--envs", "4", "--workers", "2"], "--workers 2 needs --vector batched"),
         (["--scenario", "moon"], "unknown scenario 'moon'"),
         (["--timesteps", "-5"], "--timesteps must be an integer >= 1"),
         (["--resume", str(tmp_path / "none.zip")], "does not exist"),
@@ -300,6 +306,54 @@ def test_shipped_agents_load_and_fly(name, scenario):
     res = run_episode(env, policy, 2000)
     assert res.outcome in ("captured", "timeout", "hard_landing", "crashed_platform")
     env.close()
+
+
+def test_grouped_vec_env_gives_the_in_process_episodes():
+    """Five environments split over two worker processes (2 + 3) give what one in-process
+    vector environment of five gives on the same seed, step for step through auto-resets;
+    attribute and method calls reach the right environment; a failing worker's error
+    reaches the caller with its message."""
+    import functools
+
+    from agents.vec_env import GroupedVecEnv
+    from train.training import _batched
+
+    kw = dict(scenario="hover-terminal", camera=False, time_limit=0.3)
+    fns = [functools.partial(aerial_recovery_env.make_time_limited, **kw) for _ in range(5)]
+    ours = GroupedVecEnv([functools.partial(_batched, fns[:2]),
+                          functools.partial(_batched, fns[2:])])
+    theirs = _batched(fns)
+    try:
+        assert ours.num_envs == 5 and ours.observation_space == theirs.observation_space
+        ours.seed(7)
+        theirs.seed(7)
+        np.testing.assert_array_equal(ours.reset(), theirs.reset())
+        rng = np.random.default_rng(1)
+        dones = 0
+        for _ in range(70):
+            a = rng.uniform(-1, 1, (5, 4)).astype(np.float32)
+            o1, r1, d1, i1 = ours.step(a)
+            o2, r2, d2, i2 = theirs.step(a)
+            np.testing.assert_array_equal(o1, o2)
+            np.testing.assert_array_equal(r1, r2)
+            np.testing.assert_array_equal(d1, d2)
+            for i in np.flatnonzero(d1):
+                dones += 1
+                np.testing.assert_array_equal(i1[i]["terminal_observation"],
+                                              i2[i]["terminal_observation"])
+                assert i1[i]["outcome"] == i2[i]["outcome"]
+        assert dones >= 5
+        ours.step(np.zeros((5, 4), dtype=np.float32))  # env 3 takes one more step ...
+        theirs.step(np.zeros((5, 4), dtype=np.float32))
+        assert (ours.env_method("get_wrapper_attr", "steps", indices=[1, 3, 4])
+                == theirs.env_method("get_wrapper_attr", "steps", indices=[1, 3, 4]))
+        ours.set_attr("marker", 5, indices=[3])
+        assert ours.get_attr("marker", indices=[3]) == [5]
+        with pytest.raises(RuntimeError, match="worker failed: AttributeError.*no_such"):
+            ours.get_attr("no_such", indices=[4])
+    finally:
+        ours.close()
+        theirs.close()
 
 
 def test_sb3_vector_env_is_sb3s_own_in_process_vec_env():

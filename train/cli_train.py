@@ -57,7 +57,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     settings = TrainSettings(
         algo=args.algo, scenario=args.scenario, observation=args.observation,
         residual=args.residual, timesteps=args.timesteps, envs=args.envs, vector=args.vector,
-        seed=args.seed,
+        workers=args.workers, seed=args.seed,
         out=args.out, config=args.config, resume=args.resume, curriculum=args.curriculum,
         curriculum_threshold=args.curriculum_threshold, eval_freq=args.eval_freq,
         eval_episodes=args.eval_episodes, checkpoint_freq=args.checkpoint_freq,
@@ -84,7 +84,11 @@ def add_train_parser(sub: Any) -> None:
                     help="agent decisions in total (a resumed run counts from its checkpoint)")
     tr.add_argument("--envs", type=int, default=4, help="environments")
     tr.add_argument("--vector", default="subproc", choices=("subproc", "batched"),
-                    help="subproc: one process per environment; batched: all in this process")
+                    help="subproc: one process per environment; batched: all in this process "
+                         "(or in --workers processes)")
+    tr.add_argument("--workers", type=int, default=1,
+                    help="--vector batched: processes the environments are split over "
+                         "(1: this one; use the machine's cores)")
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--out", default="runs/train")
     tr.add_argument("--config", default=None, help="agent config file (default: the shipped "

@@ -27,7 +27,10 @@ class TrainSettings:
     """``subproc``: one process per environment (SB3's SubprocVecEnv; in this process when
     ``envs`` is 1); ``batched``: all of them in this process
     (:class:`aerial_recovery_env.vector.AerialRecoveryVectorEnv` through
-    :class:`agents.vec_env.SB3VectorEnv`)."""
+    :class:`agents.vec_env.SB3VectorEnv`), or, with ``workers`` above 1, split into that many
+    groups, each stepped in turn in its own process (:class:`agents.vec_env.GroupedVecEnv`)."""
+    workers: int = 1
+    """Processes for ``vector="batched"`` (1: this process); at most ``envs``."""
     seed: int = 0
     out: str = "runs/train"
     config: str | None = None
@@ -73,6 +76,13 @@ class TrainSettings:
         if self.vector not in VECTOR_MODES:
             raise ValueError(f"--vector must be one of {', '.join(VECTOR_MODES)}, got "
                              f"{self.vector!r}")
+        if isinstance(self.workers, bool) or not isinstance(self.workers, int) \
+                or not 1 <= self.workers <= self.envs:
+            raise ValueError(f"--workers must be an integer in [1, --envs={self.envs}], got "
+                             f"{self.workers!r}")
+        if self.workers > 1 and self.vector != "batched":
+            raise ValueError(f"--workers {self.workers} needs --vector batched (--vector "
+                             f"{self.vector} runs one process per environment already)")
         if not 0.0 < self.curriculum_threshold <= 1.0:
             raise ValueError(f"--curriculum-threshold must be in (0, 1], got "
                              f"{self.curriculum_threshold}")

@@ -24,6 +24,7 @@ the success rate of the last ``CURRICULUM_WINDOW`` training episodes reaches
 from __future__ import annotations
 
 import csv
+import functools
 import json
 import math
 import sys
@@ -73,6 +74,14 @@ def _env_factory(stages: list, observation: str, overrides: dict, adapter: Adapt
         return Monitor(CurriculumEnv(stages, observation, overrides, adapter, stage),
                        info_keywords=("is_success", "outcome"))
     return make
+
+
+def _batched(fns: list) -> Any:
+    """The environments of ``fns`` stepped in turn in this process, as an SB3 ``VecEnv``."""
+    from aerial_recovery_env.vector import AerialRecoveryVectorEnv
+    from agents.vec_env import SB3VectorEnv
+
+    return SB3VectorEnv(AerialRecoveryVectorEnv(env_fns=fns, autoreset_mode="SameStep"))
 
 
 def _stage_of(meta: dict[str, Any] | None) -> int:
@@ -126,11 +135,14 @@ class _Trainer:
         self.stage = min(_stage_of(resume_meta), len(self.stages) - 1) if s.curriculum else 0
         fns = [_env_factory(self.stages, s.observation, self.overrides, self.adapter,
                             self.stage) for _ in range(s.envs)]
-        if s.vector == "batched":
-            from aerial_recovery_env.vector import AerialRecoveryVectorEnv
-            from agents.vec_env import SB3VectorEnv
+        if s.vector == "batched" and s.workers > 1:
+            from agents.vec_env import GroupedVecEnv
 
-            venv = SB3VectorEnv(AerialRecoveryVectorEnv(env_fns=fns, autoreset_mode="SameStep"))
+            bounds = np.linspace(0, s.envs, s.workers + 1).round().astype(int)
+            venv = GroupedVecEnv([functools.partial(_batched, fns[a:b])
+                                  for a, b in zip(bounds[:-1], bounds[1:])])
+        elif s.vector == "batched":
+            venv = _batched(fns)
         else:
             venv = SubprocVecEnv(fns) if s.envs > 1 else DummyVecEnv(fns)
         venv.seed(s.seed)

@@ -163,6 +163,12 @@ class AdapterConfig:
         return self.actor_size + (PRIVILEGED_LAYOUT.size if self.privileged_critic else 0)
 
 
+def _clip(x: NDArray, lo: float, hi: float) -> NDArray:
+    """``np.clip``'s values (NaN passes through), as maximum then minimum: a quarter of its
+    cost on a few numbers."""
+    return np.minimum(np.maximum(x, lo), hi)
+
+
 class Adapter:
     """The stateful observation/action transformation for one environment."""
 
@@ -184,6 +190,9 @@ class Adapter:
         self.reference = (ReferencePolicy.from_env(env, controller=config.controller)
                           if config.residual else None)
         self.hover = np.asarray(u.hover_action, dtype=np.float64)
+        self._memoryless = not (config.history or config.steady_clock or config.residual)
+        """Whether the features, not only the tracker, are free of memory (then a step whose
+        features nobody reads need not build them)."""
         self.dt = 1.0 / pcfg.control_hz
         self.scale = np.asarray(config.action_scale, dtype=np.float64)
         n = config.feature_size
@@ -211,15 +220,19 @@ class Adapter:
         self.clock = 0.0
         self._steady_test.reset()
 
-    def observe(self, obs: Any, truth: Any = None) -> Any:
+    def observe(self, obs: Any, truth: Any = None, build: bool = True) -> Any:
         """Features of one environment observation (call once per control step).
         ``truth``: the environment's :meth:`~aerial_recovery_env.env.AerialRecoveryEnv.truth`
-        for a privileged critic's columns (training only; None: zeros)."""
+        for a privileged critic's columns (training only; None: zeros). ``build=False``
+        (a step whose features nobody reads, inside an action repeat) advances what has a
+        memory and may return None instead of the features."""
         state = obs["state"] if self.vision else obs
         state = np.asarray(state, dtype=np.float64)
         o = self.layout.decode(state)
         self.tracker.step(o, self.t)
         self.t += self.dt
+        if not build and self._memoryless:
+            return None
         turn = self._heading(o["rotation"]) if self.config.heading_frame else None
         parts = [state[s] for s in self._slices]
         if turn is not None:
@@ -232,7 +245,7 @@ class Adapter:
             kf = self.tracker.kf
             if kf.initialised:
                 raw = np.concatenate([kf.position - o["position"], kf.velocity - o["velocity"]])
-                rel = np.clip(raw / ESTIMATE_SCALE, -ESTIMATE_BOUND, ESTIMATE_BOUND)
+                rel = _clip(raw / ESTIMATE_SCALE, -ESTIMATE_BOUND, ESTIMATE_BOUND)
             else:
                 raw = rel = np.zeros(6)
             parts += [self._turned(rel, turn), [1.0 if kf.initialised else 0.0]]
@@ -291,10 +304,10 @@ class Adapter:
             a = np.asarray(agent_action, dtype=np.float64).reshape(-1)
             if a.shape != (4,) or not np.all(np.isfinite(a)):
                 raise ValueError(f"agent action must be 4 finite numbers, got {agent_action!r}")
-            a = np.clip(a, -1.0, 1.0)
+            a = _clip(a, -1.0, 1.0)
             s = self.config.smoothing
             self.held = s * self.held + (1.0 - s) * a if s > 0.0 else a
-        return np.clip(self.base + self.scale * self.held, -1.0, 1.0).astype(np.float32)
+        return _clip(self.base + self.scale * self.held, -1.0, 1.0).astype(np.float32)
 
 
 class AgentEnv(gym.Wrapper):
@@ -317,20 +330,21 @@ class AgentEnv(gym.Wrapper):
         self.adapter.reset()
         return self.features(obs), info
 
-    def features(self, obs: Any) -> Any:
+    def features(self, obs: Any, build: bool = True) -> Any:
         """The adapter's features of ``obs``, the last environment observation (with the
-        truth for a privileged critic)."""
+        truth for a privileged critic); ``build=False``: see :meth:`Adapter.observe`."""
         ad = self.adapter
         return ad.observe(obs, self.env.unwrapped.truth() if ad.config.privileged_critic
-                          else None)
+                          else None, build=build)
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
         ad = self.adapter
         total = 0.0
-        for k in range(ad.config.action_repeat):
+        last = ad.config.action_repeat - 1
+        for k in range(last + 1):
             obs, r, term, trunc, info = self.env.step(ad.action(action, decide=k == 0))
             total += float(r)
-            feats = self.features(obs)
+            feats = self.features(obs, build=k == last or term or trunc)
             if term or trunc:
                 break
         return feats, total, term, trunc, info

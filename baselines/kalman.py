@@ -133,18 +133,18 @@ class PlatformKalmanFilter:
         self.x, self.p = x, p
 
     def _update(self, h: FloatArray, z: FloatArray, var: float) -> FloatArray:
-        """Scalar-measurement update on each axis with row ``h`` (5,), values ``z`` (3,).
-        Returns the normalised innovation squared per axis."""
+        """Scalar-measurement update on each axis with row ``h`` (5,), values ``z`` (3,),
+        the covariance in Joseph form (it keeps P symmetric positive definite). Returns the
+        normalised innovation squared per axis."""
+        # P H^T and H P H^T by NumPy: its matrix-vector products (BLAS's gemv kernels) do
+        # not sum left to right, and their order is the kernel's own
         ph = self.p @ h                      # (3, 5)
         s = ph @ h + var                     # (3,)
-        k = ph / s[:, None]                  # (3, 5)
-        innov = z - h @ self.x               # (3,)
-        self.x += k.T * innov
-        # Joseph form keeps P symmetric positive definite
-        i_kh = np.eye(N)[None] - k[:, :, None] * h[None, None, :]
-        self.p = i_kh @ self.p @ i_kh.transpose(0, 2, 1) + var * k[:, :, None] * k[:, None, :]
-        self.p = 0.5 * (self.p + self.p.transpose(0, 2, 1))
-        return innov**2 / s
+        p, nis = np.empty((3, N, N)), np.empty(3)
+        _update_kernel(h, np.asarray(z, dtype=np.float64), float(var), ph, s, self.x, self.p,
+                       p, nis)
+        self.p = p
+        return nis
 
     def update_radio(self, position: FloatArray, velocity: FloatArray, age: float) -> None:
         """Radio fix of the platform (m, m/s, in W) measured ``age`` seconds ago."""
@@ -240,6 +240,47 @@ def _predict_kernel(f: FloatArray, x: FloatArray, p: FloatArray, q: FloatArray,
                 for k in range(1, n):
                     s += fp[i, k] * f[j, k]
                 p_out[a, i, j] = s + q[a, i, j]
+
+
+@njit(cache=True)
+def _update_kernel(h: FloatArray, z: FloatArray, var: float, ph: FloatArray, s: FloatArray,
+                   x: FloatArray, p: FloatArray, p_out: FloatArray, nis: FloatArray) -> None:
+    """Per axis, from ``PH`` and ``S = H P H^T + var``: ``K = PH / S``, ``x += K (z - H x)``
+    (in ``x``), ``P' = (I - K H) P (I - K H)^T + var K K^T`` symmetrised (in ``p_out``) and
+    the normalised innovation squared (in ``nis``); every product summed left to right as
+    NumPy's (the pinned BLAS kernels) summed them, so the episodes are the same bit for bit."""
+    n = h.shape[0]
+    hx = np.empty(3)
+    for c in range(3):
+        acc = h[0] * x[0, c]
+        for k in range(1, n):
+            acc += h[k] * x[k, c]
+        hx[c] = acc
+    gain, ikh, tmp, full = np.empty(n), np.empty((n, n)), np.empty((n, n)), np.empty((n, n))
+    for a in range(3):
+        innov = z[a] - hx[a]
+        for i in range(n):
+            gain[i] = ph[a, i] / s[a]
+            x[i, a] += gain[i] * innov
+        for i in range(n):
+            for j in range(n):
+                ikh[i, j] = (1.0 if i == j else 0.0) - gain[i] * h[j]
+        for i in range(n):
+            for j in range(n):
+                acc = ikh[i, 0] * p[a, 0, j]
+                for k in range(1, n):
+                    acc += ikh[i, k] * p[a, k, j]
+                tmp[i, j] = acc
+        for i in range(n):
+            for j in range(n):
+                acc = tmp[i, 0] * ikh[j, 0]
+                for k in range(1, n):
+                    acc += tmp[i, k] * ikh[j, k]
+                full[i, j] = acc + var * gain[i] * gain[j]
+        for i in range(n):
+            for j in range(n):
+                p_out[a, i, j] = 0.5 * (full[i, j] + full[j, i])
+        nis[a] = innov**2 / s[a]
 
 
 def predict_window(p: FloatArray, v: FloatArray, a: FloatArray, j: FloatArray,

@@ -145,3 +145,36 @@ def test_prediction_is_the_papers_equations():
     np.testing.assert_allclose(wp, ps, atol=1e-10)
     np.testing.assert_allclose(wv, vs, atol=1e-10)
     np.testing.assert_allclose(wa, as_, atol=1e-10)
+
+
+def _numpy_update(x, p, h, z, var):
+    """The filter's update as the NumPy expression it was before it was compiled."""
+    ph = p @ h
+    s = ph @ h + var
+    k = ph / s[:, None]
+    innov = z - h @ x
+    x = x + k.T * innov
+    i_kh = np.eye(5)[None] - k[:, :, None] * h[None, None, :]
+    p = i_kh @ p @ i_kh.transpose(0, 2, 1) + var * k[:, :, None] * k[:, None, :]
+    return x, 0.5 * (p + p.transpose(0, 2, 1)), innov**2 / s
+
+
+def test_compiled_update_is_the_numpy_expression_bit_for_bit():
+    """The compiled Joseph-form update gives the NumPy expression's state, covariance and
+    normalised innovation exactly (under the tests' pinned BLAS kernels), on random filter
+    states and measurement rows of the radio's and the camera's kinds."""
+    rng = np.random.default_rng(3)
+    kf = PlatformKalmanFilter()
+    kf.initialise(np.zeros(3), np.zeros(3))
+    for _ in range(2000):
+        a = rng.standard_normal((3, 5, 5))
+        kf.p = a @ a.transpose(0, 2, 1) + 0.1 * np.eye(5)
+        kf.x = rng.standard_normal((5, 3))
+        tau = rng.uniform(0.0, 0.2)
+        h = np.array([1.0, -tau, tau**2 / 2, -(tau**3) / 6, rng.choice([0.0, 1.0])])
+        z, var = rng.standard_normal(3), rng.uniform(1e-3, 0.1)
+        want = _numpy_update(kf.x, kf.p, h, z, var)
+        nis = kf._update(h, z, var)
+        np.testing.assert_array_equal(kf.x, want[0])
+        np.testing.assert_array_equal(kf.p, want[1])
+        np.testing.assert_array_equal(nis, want[2])

@@ -71,13 +71,18 @@ class GaussMarkov:
         self._dt = -1.0
         self._phi = self._q = 0.0
 
-    def step(self, dt: float, noise: FloatArray | None = None) -> FloatArray:
-        """Advance by ``dt``; ``noise`` (standard normal, one per channel) if drawn already."""
+    def coefficients(self, dt: float) -> tuple[float, float]:
+        """``(phi, q)`` of a step of ``dt``: ``x <- phi x + q w``."""
         if dt != self._dt:
             self._phi = math.exp(-dt / self.tau)
             self._q = self.sigma * math.sqrt(1.0 - self._phi**2)
             self._dt = dt
+        return self._phi, self._q
+
+    def step(self, dt: float, noise: FloatArray | None = None) -> FloatArray:
+        """Advance by ``dt``; ``noise`` (standard normal, one per channel) if drawn already."""
+        phi, q = self.coefficients(dt)
         if noise is None:
             noise = self.rng.standard_normal(self.value.size)
-        self.value = self._phi * self.value + self._q * noise
+        self.value = phi * self.value + q * noise
         return self.value

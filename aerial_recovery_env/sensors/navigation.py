@@ -12,11 +12,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from ..config import Scenario
 from ..observation import ObsField
-from ..rotations import quat_to_rot_rows
 from ..truth import Truth
 from .base import GaussMarkov, Sensor
 
@@ -83,15 +83,46 @@ class NavigationSensor(Sensor):
                 omega_b: FloatArray) -> NavSolution:
         sc = self.sc
         n = self.rng.standard_normal(15)  # one draw for all channels: cheaper at 100 Hz
-        p_err = self.bias.step(dt, n[0:3]) + self.fast.step(dt, n[3:6])
-        v_err = sc.nav_velocity_noise * n[6:9]
-        ex, ey, ez = (0.5 * sc.nav_attitude_noise * n[9:12]).tolist()
-        # small rotation through its quaternion (cheaper than Rodrigues, same to O(e^3)),
-        # and R R_err, in plain floats (cheaper than NumPy at 3 x 3)
-        k = 1.0 / math.sqrt(1.0 + ex * ex + ey * ey + ez * ez)
-        e = quat_to_rot_rows(ex * k, ey * k, ez * k, k)
-        rows = r.tolist()
-        r_est = np.array([[a * e[0] + b * e[3] + c * e[6], a * e[1] + b * e[4] + c * e[7],
-                           a * e[2] + b * e[5] + c * e[8]] for a, b, c in rows])
-        w_err = sc.nav_rate_noise * n[12:15]
-        return NavSolution(p + p_err, v + v_err, r_est, omega_b + w_err)
+        bias, fast = self.bias, self.fast
+        b_phi, b_q = bias.coefficients(dt)
+        f_phi, f_q = fast.coefficients(dt)
+        bias.value, fast.value, pos, vel, rot, rate = _measure_kernel(
+            n, bias.value, b_phi, b_q, fast.value, f_phi, f_q, sc.nav_velocity_noise,
+            0.5 * sc.nav_attitude_noise, sc.nav_rate_noise, p, v, r, omega_b)
+        return NavSolution(pos, vel, rot, rate)
+
+
+@njit(cache=True)
+def _measure_kernel(n: FloatArray, bias: FloatArray, b_phi: float, b_q: float,
+                    fast: FloatArray, f_phi: float, f_q: float, vel_noise: float,
+                    half_att_noise: float, rate_noise: float, p: FloatArray, v: FloatArray,
+                    r: FloatArray, w: FloatArray) -> tuple:
+    """The navigation errors of one measurement from the 15 normals ``n``: the two
+    Gauss-Markov position errors advanced (``x <- phi x + q n``), the velocity and rate
+    errors white, and the attitude turned by a small rotation through its quaternion
+    (``(e/2, 1)`` normalised; cheaper than Rodrigues, the same to O(e^3)), R R_err. Each
+    sum in the order the NumPy version summed, so the episodes are the same bit for bit."""
+    b_new, f_new = np.empty(3), np.empty(3)
+    pos, vel, rate = np.empty(3), np.empty(3), np.empty(3)
+    for i in range(3):
+        b_new[i] = b_phi * bias[i] + b_q * n[i]
+        f_new[i] = f_phi * fast[i] + f_q * n[3 + i]
+        pos[i] = p[i] + (b_new[i] + f_new[i])
+        vel[i] = v[i] + vel_noise * n[6 + i]
+        rate[i] = w[i] + rate_noise * n[12 + i]
+    ex, ey, ez = half_att_noise * n[9], half_att_noise * n[10], half_att_noise * n[11]
+    k = 1.0 / math.sqrt(1.0 + ex * ex + ey * ey + ez * ez)
+    x, y, z = ex * k, ey * k, ez * k
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz = x * y, x * z, y * z
+    wx, wy, wz = k * x, k * y, k * z
+    e = (1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy),
+         2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx),
+         2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy))
+    rot = np.empty((3, 3))
+    for i in range(3):
+        a, b, c = r[i, 0], r[i, 1], r[i, 2]
+        rot[i, 0] = a * e[0] + b * e[3] + c * e[6]
+        rot[i, 1] = a * e[1] + b * e[4] + c * e[7]
+        rot[i, 2] = a * e[2] + b * e[5] + c * e[8]
+    return b_new, f_new, pos, vel, rot, rate

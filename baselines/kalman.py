@@ -220,7 +220,7 @@ def _predict_kernel(f: FloatArray, x: FloatArray, p: FloatArray, q: FloatArray,
     """``F x`` and ``F P F^T + Q`` per axis, products summed left to right as NumPy's (the
     pinned BLAS kernels) sum them: 1.2 us a step where NumPy's three products took 3."""
     n = f.shape[0]
-    fp = np.empty((n, n))
+    fpf = np.empty((n, n))
     for i in range(n):
         for c in range(3):
             s = f[i, 0] * x[0, c]
@@ -228,18 +228,30 @@ def _predict_kernel(f: FloatArray, x: FloatArray, p: FloatArray, q: FloatArray,
                 s += f[i, k] * x[k, c]
             x_out[i, c] = s
     for a in range(3):
+        _congruence(f, p[a], fpf)
         for i in range(n):
             for j in range(n):
-                s = f[i, 0] * p[a, 0, j]
-                for k in range(1, n):
-                    s += f[i, k] * p[a, k, j]
-                fp[i, j] = s
-        for i in range(n):
-            for j in range(n):
-                s = fp[i, 0] * f[j, 0]
-                for k in range(1, n):
-                    s += fp[i, k] * f[j, k]
-                p_out[a, i, j] = s + q[a, i, j]
+                p_out[a, i, j] = fpf[i, j] + q[a, i, j]
+
+
+@njit(cache=True)
+def _congruence(m: FloatArray, p: FloatArray, out: FloatArray) -> None:
+    """``M P M^T`` into ``out``, ``(M P) M^T`` with each product summed left to right, as
+    NumPy's (the pinned BLAS kernels) sums ``m @ p @ m.T``."""
+    n = m.shape[0]
+    mp = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            acc = m[i, 0] * p[0, j]
+            for k in range(1, n):
+                acc += m[i, k] * p[k, j]
+            mp[i, j] = acc
+    for i in range(n):
+        for j in range(n):
+            acc = mp[i, 0] * m[j, 0]
+            for k in range(1, n):
+                acc += mp[i, k] * m[j, k]
+            out[i, j] = acc
 
 
 @njit(cache=True)
@@ -256,7 +268,7 @@ def _update_kernel(h: FloatArray, z: FloatArray, var: float, ph: FloatArray, s: 
         for k in range(1, n):
             acc += h[k] * x[k, c]
         hx[c] = acc
-    gain, ikh, tmp, full = np.empty(n), np.empty((n, n)), np.empty((n, n)), np.empty((n, n))
+    gain, ikh, full = np.empty(n), np.empty((n, n)), np.empty((n, n))
     for a in range(3):
         innov = z[a] - hx[a]
         for i in range(n):
@@ -265,18 +277,10 @@ def _update_kernel(h: FloatArray, z: FloatArray, var: float, ph: FloatArray, s: 
         for i in range(n):
             for j in range(n):
                 ikh[i, j] = (1.0 if i == j else 0.0) - gain[i] * h[j]
+        _congruence(ikh, p[a], full)
         for i in range(n):
             for j in range(n):
-                acc = ikh[i, 0] * p[a, 0, j]
-                for k in range(1, n):
-                    acc += ikh[i, k] * p[a, k, j]
-                tmp[i, j] = acc
-        for i in range(n):
-            for j in range(n):
-                acc = tmp[i, 0] * ikh[j, 0]
-                for k in range(1, n):
-                    acc += tmp[i, k] * ikh[j, k]
-                full[i, j] = acc + var * gain[i] * gain[j]
+                full[i, j] += var * gain[i] * gain[j]
         for i in range(n):
             for j in range(n):
                 p_out[a, i, j] = 0.5 * (full[i, j] + full[j, i])

@@ -308,6 +308,31 @@ def test_shipped_agents_load_and_fly(name, scenario):
     env.close()
 
 
+def _assert_same_episodes(ours, theirs, n: int, steps: int = 70) -> None:
+    """Two SB3 vector environments of ``n`` seeded alike give the same observations,
+    rewards, dones, terminal observations, time-limit flags and outcomes for ``steps`` steps
+    of random actions, through at least ``n`` auto-resets."""
+    ours.seed(7)
+    theirs.seed(7)
+    np.testing.assert_array_equal(ours.reset(), theirs.reset())
+    rng = np.random.default_rng(1)
+    dones = 0
+    for _ in range(steps):
+        a = rng.uniform(-1, 1, (n, 4)).astype(np.float32)
+        o1, r1, d1, i1 = ours.step(a)
+        o2, r2, d2, i2 = theirs.step(a)
+        np.testing.assert_array_equal(o1, o2)
+        np.testing.assert_array_equal(r1, r2)
+        np.testing.assert_array_equal(d1, d2)
+        for i in np.flatnonzero(d1):
+            dones += 1
+            np.testing.assert_array_equal(i1[i]["terminal_observation"],
+                                          i2[i]["terminal_observation"])
+            assert i1[i]["TimeLimit.truncated"] == i2[i]["TimeLimit.truncated"]
+            assert i1[i]["outcome"] == i2[i]["outcome"]
+    assert dones >= n
+
+
 def test_grouped_vec_env_gives_the_in_process_episodes():
     """Five environments split over two worker processes (2 + 3) give what one in-process
     vector environment of five gives on the same seed, step for step through auto-resets;
@@ -325,24 +350,7 @@ def test_grouped_vec_env_gives_the_in_process_episodes():
     theirs = _batched(fns)
     try:
         assert ours.num_envs == 5 and ours.observation_space == theirs.observation_space
-        ours.seed(7)
-        theirs.seed(7)
-        np.testing.assert_array_equal(ours.reset(), theirs.reset())
-        rng = np.random.default_rng(1)
-        dones = 0
-        for _ in range(70):
-            a = rng.uniform(-1, 1, (5, 4)).astype(np.float32)
-            o1, r1, d1, i1 = ours.step(a)
-            o2, r2, d2, i2 = theirs.step(a)
-            np.testing.assert_array_equal(o1, o2)
-            np.testing.assert_array_equal(r1, r2)
-            np.testing.assert_array_equal(d1, d2)
-            for i in np.flatnonzero(d1):
-                dones += 1
-                np.testing.assert_array_equal(i1[i]["terminal_observation"],
-                                              i2[i]["terminal_observation"])
-                assert i1[i]["outcome"] == i2[i]["outcome"]
-        assert dones >= 5
+        _assert_same_episodes(ours, theirs, 5)
         ours.step(np.zeros((5, 4), dtype=np.float32))  # env 3 takes one more step ...
         theirs.step(np.zeros((5, 4), dtype=np.float32))
         assert (ours.env_method("get_wrapper_attr", "steps", indices=[1, 3, 4])
@@ -371,25 +379,7 @@ def test_sb3_vector_env_is_sb3s_own_in_process_vec_env():
                                      autoreset_mode="SameStep", **kw))
     theirs = DummyVecEnv([lambda: gym.make("AerialRecovery-v0", **kw) for _ in range(n)])
     try:
-        ours.seed(7)
-        theirs.seed(7)
-        np.testing.assert_array_equal(ours.reset(), theirs.reset())
-        rng = np.random.default_rng(1)
-        dones = 0
-        for _ in range(70):
-            a = rng.uniform(-1, 1, (n, 4)).astype(np.float32)
-            o1, r1, d1, i1 = ours.step(a)
-            o2, r2, d2, i2 = theirs.step(a)
-            np.testing.assert_array_equal(o1, o2)
-            np.testing.assert_array_equal(r1, r2)
-            np.testing.assert_array_equal(d1, d2)
-            for i in np.flatnonzero(d1):
-                dones += 1
-                np.testing.assert_array_equal(i1[i]["terminal_observation"],
-                                              i2[i]["terminal_observation"])
-                assert i1[i]["TimeLimit.truncated"] == i2[i]["TimeLimit.truncated"]
-                assert i1[i]["outcome"] == i2[i]["outcome"]
-        assert dones >= n
+        _assert_same_episodes(ours, theirs, n)
     finally:
         ours.close()
         theirs.close()

@@ -115,7 +115,7 @@ class BulletWorld:
         self._child_params = child
         self._child_shapes = self._make_child_shapes(child)
         self.child = self._make_child()
-        self.mother = self._make_mother(scenario)
+        self.mother = self._make_mother(scenario, gui)
         self._constraint: int | None = None
 
     def _load_egl(self) -> None:
@@ -173,7 +173,7 @@ class BulletWorld:
                           restitution=0.0, physicsClientId=cid)
         return body
 
-    def _make_mother(self, sc: Scenario) -> int:
+    def _make_mother(self, sc: Scenario, gui: bool) -> int:
         cid = self.cid
 
         def shapes(boxes: list[Box]) -> tuple[int, int]:
@@ -205,11 +205,19 @@ class BulletWorld:
         for link in (-1, PLATFORM_LINK, TAG_LINK):
             pb.changeDynamics(body, link, linearDamping=0.0, angularDamping=0.0,
                               lateralFriction=0.8, restitution=0.0, physicsClientId=cid)
-        # loaded once per client, never per episode
-        self.tag_texture = pb.loadTexture(texture_path, physicsClientId=cid)
-        pb.changeVisualShape(body, TAG_LINK, textureUniqueId=self.tag_texture,
-                             physicsClientId=cid)
+        # loaded once per client, never per episode, and only once PyBullet draws the scene
+        # (the GUI, or its first camera image): most worlds never do, and the load is a
+        # third of a world's construction
+        self.tag_texture: int | None = None
+        self._tag_texture_path = texture_path
+        if gui:
+            self._load_tag_texture(body)
         return body
+
+    def _load_tag_texture(self, mother: int) -> None:
+        self.tag_texture = pb.loadTexture(self._tag_texture_path, physicsClientId=self.cid)
+        pb.changeVisualShape(mother, TAG_LINK, textureUniqueId=self.tag_texture,
+                             physicsClientId=self.cid)
 
     # --- state -----------------------------------------------------------------------------
     def new_child(self, params: QuadrotorParams | None = None) -> None:
@@ -329,6 +337,8 @@ class BulletWorld:
     def render(self, width: int, height: int, view: list[float],
                projection: list[float]) -> np.ndarray:
         """RGB image (height, width, 3) uint8 through ``getCameraImage``."""
+        if self.tag_texture is None:
+            self._load_tag_texture(self.mother)
         img = pb.getCameraImage(width, height, viewMatrix=view, projectionMatrix=projection,
                                 renderer=self.renderer, shadow=0,
                                 flags=pb.ER_NO_SEGMENTATION_MASK, physicsClientId=self.cid)

@@ -35,6 +35,10 @@ class SB3VectorEnv(VecEnv):
                          venv.single_action_space)
         self._actions: np.ndarray | None = None
         self._seed: int | None = None
+        # Gymnasium's own vector environment of environments in this process: stepped here
+        # environment by environment as SB3's DummyVecEnv steps them, which gives the same
+        # results without batching each step's infos only to split them again
+        self._envs = list(venv.envs) if isinstance(venv, gym.vector.SyncVectorEnv) else None
 
     def reset(self) -> Any:
         obs, info = self.venv.reset(seed=self._seed)
@@ -51,6 +55,8 @@ class SB3VectorEnv(VecEnv):
         self._actions = np.asarray(actions)
 
     def step_wait(self) -> tuple[Any, np.ndarray, np.ndarray, list[dict]]:
+        if self._envs is not None:
+            return self._step_each(self._envs)
         obs, reward, term, trunc, info = self.venv.step(self._actions)
         infos = self._split(info.get("final_info", {}), like=info)
         final = info.get("final_obs")
@@ -59,6 +65,26 @@ class SB3VectorEnv(VecEnv):
             infos[i]["terminal_observation"] = final[i]
             infos[i]["TimeLimit.truncated"] = bool(trunc[i] and not term[i])
         return obs, np.asarray(reward, dtype=np.float32), done, infos
+
+    def _step_each(self, envs: list[gym.Env]) -> tuple[Any, np.ndarray, np.ndarray, list[dict]]:
+        from gymnasium.vector.utils import concatenate, create_empty_array
+
+        assert self._actions is not None
+        observations, infos = [], []
+        reward = np.empty(self.num_envs, dtype=np.float32)
+        done = np.empty(self.num_envs, dtype=bool)
+        for i, (env, action) in enumerate(zip(envs, self._actions)):
+            obs, r, term, trunc, info = env.step(action)
+            reward[i], done[i] = r, term or trunc
+            if done[i]:
+                info = {**info, "terminal_observation": obs,
+                        "TimeLimit.truncated": bool(trunc and not term)}
+                obs, self.reset_infos[i] = env.reset()
+            observations.append(obs)
+            infos.append(info)
+        space = self.observation_space
+        return (concatenate(space, observations, create_empty_array(space, self.num_envs)),
+                reward, done, infos)
 
     def _split(self, info: dict, like: dict | None = None) -> list[dict]:
         """One dict per environment from Gymnasium's batched info (``_key`` masks); ``like``

@@ -364,19 +364,23 @@ def test_grouped_vec_env_gives_the_in_process_episodes():
         theirs.close()
 
 
-def test_sb3_vector_env_is_sb3s_own_in_process_vec_env():
+@pytest.mark.parametrize("wrapped", [False, True])
+def test_sb3_vector_env_is_sb3s_own_in_process_vec_env(wrapped):
     """SB3VectorEnv over the vector entry point hands SB3 what SB3's DummyVecEnv over
     single environments does: observations, rewards, dones, terminal observations and the
-    time-limit flag, step for step through several auto-resets."""
+    time-limit flag, step for step through several auto-resets; both the way it steps the
+    entry point's environments itself and, behind a vector wrapper, through Gymnasium's
+    batched step and infos."""
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     from agents.vec_env import SB3VectorEnv
 
     kw = dict(scenario="hover-terminal", camera=False, time_limit=0.3)
     n = 3
-    ours = SB3VectorEnv(gym.make_vec("AerialRecovery-v0", num_envs=n,
-                                     vectorization_mode="vector_entry_point",
-                                     autoreset_mode="SameStep", **kw))
+    venv = gym.make_vec("AerialRecovery-v0", num_envs=n, vectorization_mode="vector_entry_point",
+                        autoreset_mode="SameStep", **kw)
+    ours = SB3VectorEnv(gym.vector.VectorWrapper(venv) if wrapped else venv)
+    assert isinstance(ours.venv, gym.vector.SyncVectorEnv) != wrapped  # the two ways
     theirs = DummyVecEnv([lambda: gym.make("AerialRecovery-v0", **kw) for _ in range(n)])
     try:
         _assert_same_episodes(ours, theirs, n)

@@ -146,7 +146,8 @@ def _group_worker(remote: Any, parent: Any, make_group: Any) -> None:
                 name, args, kwargs = data
                 out = getattr(venv, name)(*args, **kwargs)
             elif cmd == "close":
-                venv.close()
+                venv, closing = None, venv
+                closing.close()
                 remote.send(("ok", None))
                 return
             else:  # pragma: no cover - the main side sends only the above

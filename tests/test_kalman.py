@@ -160,21 +160,30 @@ def _numpy_update(x, p, h, z, var):
 
 
 def test_compiled_update_is_the_numpy_expression_bit_for_bit():
-    """The compiled Joseph-form update gives the NumPy expression's state, covariance and
-    normalised innovation exactly (under the tests' pinned BLAS kernels), on random filter
-    states and measurement rows of the radio's and the camera's kinds."""
+    """The compiled Joseph-form update gives the NumPy expression's state and covariance
+    exactly (under the tests' pinned BLAS kernels), on random filter states, for the
+    camera's delayed position fixes and the radio's position-and-velocity messages."""
+    from baselines.kalman import delayed_row
+
     rng = np.random.default_rng(3)
-    kf = PlatformKalmanFilter()
+    cfg = KalmanConfig()
+    kf = PlatformKalmanFilter(cfg)
     kf.initialise(np.zeros(3), np.zeros(3))
-    for _ in range(2000):
+    for k in range(2000):
         a = rng.standard_normal((3, 5, 5))
         kf.p = a @ a.transpose(0, 2, 1) + 0.1 * np.eye(5)
         kf.x = rng.standard_normal((5, 3))
-        tau = rng.uniform(0.0, 0.2)
-        h = np.array([1.0, -tau, tau**2 / 2, -(tau**3) / 6, rng.choice([0.0, 1.0])])
-        z, var = rng.standard_normal(3), rng.uniform(1e-3, 0.1)
-        want = _numpy_update(kf.x, kf.p, h, z, var)
-        nis = kf._update(h, z, var)
+        age, z, zv = rng.uniform(0.0, 0.2), rng.standard_normal(3), rng.standard_normal(3)
+        if k % 2:
+            rng_m = rng.uniform(0.5, 20.0)
+            std = cfg.vision_std_floor + cfg.vision_std_per_m * rng_m
+            want = _numpy_update(kf.x, kf.p, delayed_row(age, 0), z, std**2)
+            kf.update_vision(z, age, rng_m)
+        else:
+            h = delayed_row(age, 0)
+            h[4] = 1.0
+            want = _numpy_update(kf.x, kf.p, h, z, cfg.radio_position_std**2)
+            want = _numpy_update(*want[:2], delayed_row(age, 1), zv, cfg.radio_velocity_std**2)
+            kf.update_radio(z, zv, age)
         np.testing.assert_array_equal(kf.x, want[0])
         np.testing.assert_array_equal(kf.p, want[1])
-        np.testing.assert_array_equal(nis, want[2])

@@ -190,7 +190,7 @@ class Adapter:
         self.reference = (ReferencePolicy.from_env(env, controller=config.controller)
                           if config.residual else None)
         self.hover = np.asarray(u.hover_action, dtype=np.float64)
-        self._memoryless = not (config.history or config.steady_clock or config.residual)
+        self.memoryless = not (config.history or config.steady_clock or config.residual)
         """Whether the features, not only the tracker, are free of memory (then a step whose
         features nobody reads need not build them)."""
         self.dt = 1.0 / pcfg.control_hz
@@ -231,7 +231,7 @@ class Adapter:
         o = self.layout.decode(state)
         self.tracker.step(o, self.t)
         self.t += self.dt
-        if not build and self._memoryless:
+        if not build and self.memoryless:
             return None
         turn = self._heading(o["rotation"]) if self.config.heading_frame else None
         parts = [state[s] for s in self._slices]
@@ -334,8 +334,10 @@ class AgentEnv(gym.Wrapper):
         """The adapter's features of ``obs``, the last environment observation (with the
         truth for a privileged critic); ``build=False``: see :meth:`Adapter.observe`."""
         ad = self.adapter
-        return ad.observe(obs, self.env.unwrapped.truth() if ad.config.privileged_critic
-                          else None, build=build)
+        # the truth only where features are built from it
+        needs_truth = ad.config.privileged_critic and (build or not ad.memoryless)
+        return ad.observe(obs, self.env.unwrapped.truth() if needs_truth else None,
+                          build=build)
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
         ad = self.adapter

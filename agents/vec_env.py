@@ -19,10 +19,21 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode
+from gymnasium.vector.utils import concatenate, create_empty_array
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 
-class SB3VectorEnv(VecEnv):
+class _SeedsNextReset(VecEnv):
+    """``seed(s)`` seeds the next reset: environment i (of the whole) gets ``s + i``."""
+
+    _seed: int | None = None
+
+    def seed(self, seed: int | None = None) -> list[int | None]:
+        self._seed = seed
+        return [None if seed is None else seed + i for i in range(self.num_envs)]
+
+
+class SB3VectorEnv(_SeedsNextReset):
     """SB3 ``VecEnv`` view of a Gymnasium vector environment in ``same-step`` autoreset."""
 
     def __init__(self, venv: gym.vector.VectorEnv) -> None:
@@ -34,7 +45,6 @@ class SB3VectorEnv(VecEnv):
         super().__init__(venv.num_envs, venv.single_observation_space,
                          venv.single_action_space)
         self._actions: np.ndarray | None = None
-        self._seed: int | None = None
         # Gymnasium's own vector environment of environments in this process: stepped here
         # environment by environment as SB3's DummyVecEnv steps them, which gives the same
         # results without batching each step's infos only to split them again
@@ -45,11 +55,6 @@ class SB3VectorEnv(VecEnv):
         self._seed = None
         self.reset_infos = self._split(info)
         return obs
-
-    def seed(self, seed: int | None = None) -> list[int | None]:
-        """Seed the next reset (environment i gets ``seed + i``)."""
-        self._seed = seed
-        return [None if seed is None else seed + i for i in range(self.num_envs)]
 
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = np.asarray(actions)
@@ -67,8 +72,6 @@ class SB3VectorEnv(VecEnv):
         return obs, np.asarray(reward, dtype=np.float32), done, infos
 
     def _step_each(self, envs: list[gym.Env]) -> tuple[Any, np.ndarray, np.ndarray, list[dict]]:
-        from gymnasium.vector.utils import concatenate, create_empty_array
-
         assert self._actions is not None
         observations, infos = [], []
         reward = np.empty(self.num_envs, dtype=np.float32)
@@ -174,7 +177,7 @@ def _concat(parts: list[Any]) -> Any:
     return np.concatenate(parts)
 
 
-class GroupedVecEnv(VecEnv):
+class GroupedVecEnv(_SeedsNextReset):
     """SB3 ``VecEnv`` over groups of environments, each group stepped in turn in its own
     worker process (``make_groups``: one function per group, each returning that group's
     in-process ``VecEnv``, e.g. :class:`SB3VectorEnv` over the vector entry point). One
@@ -211,10 +214,8 @@ class GroupedVecEnv(VecEnv):
         sizes = [int(self._call(r, "attr", "num_envs")) for r in self.remotes]
         spaces = self._call(self.remotes[0], "attr", "observation_space")
         action_space = self._call(self.remotes[0], "attr", "action_space")
-        self.sizes = sizes
         self.starts = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
         super().__init__(int(sum(sizes)), spaces, action_space)
-        self._seed: int | None = None
 
     def _answer(self, remote: Any) -> Any:
         try:
@@ -239,11 +240,6 @@ class GroupedVecEnv(VecEnv):
             g = int(np.searchsorted(self.starts, i, side="right") - 1)
             out.setdefault(g, []).append(i - int(self.starts[g]))
         return sorted(out.items())
-
-    def seed(self, seed: int | None = None) -> list[int | None]:
-        """Seed the next reset (environment i of the whole gets ``seed + i``)."""
-        self._seed = seed
-        return [None if seed is None else seed + i for i in range(self.num_envs)]
 
     def reset(self) -> Any:
         for g, remote in enumerate(self.remotes):

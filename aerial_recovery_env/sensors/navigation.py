@@ -116,6 +116,8 @@ def _measure_kernel(n: FloatArray, bias: FloatArray, b_phi: float, b_q: float,
     xx, yy, zz = x * x, y * y, z * z
     xy, xz, yz = x * y, x * z, y * z
     wx, wy, wz = k * x, k * y, k * z
+    # rotations.quat_to_rot_rows's rows, written out: a kernel here calls only kernels of
+    # its own file, since Numba's cache does not see a change in another file's
     e = (1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy),
          2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx),
          2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy))

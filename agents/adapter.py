@@ -12,7 +12,10 @@ an SB3 model, in training (as the :class:`AgentEnv` wrapper) and in evaluation (
   memory a policy needs to know how long the child has held steady over the platform, which
   is when the reference commands its landing), optionally that timer itself
   (``steady_clock``: the seconds for which the estimate has met the reference's steady
-  condition) and, for a residual agent, the reference's own action;
+  condition), optionally the acceleration that the nominal model does not explain
+  (``disturbance``: the reference's disturbance observer run on the child's own velocity,
+  attitude and last thrust; in wind the largest part of the command that no single
+  observation carries) and, for a residual agent, the reference's own action;
 * optionally all of it in the child's **heading frame** (``heading_frame``: world vectors
   turned by minus the child's yaw, the attitude as roll and pitch only), so that a policy
   flying a circle, whose heading turns through every angle, meets the same situation at
@@ -42,9 +45,12 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
+from aerial_recovery_env.actions import CtbrScaling
+from aerial_recovery_env.config import GRAVITY
 from aerial_recovery_env.observation import PRIVILEGED_LAYOUT, privileged_values
 from aerial_recovery_env.sensors import STATE_LAYOUT
 from baselines.control import CONTROLLERS
+from baselines.gust import DisturbanceObserver
 from baselines.mission import SteadyTest
 from baselines.reference import ReferencePolicy
 from baselines.settings import PolicyConfig
@@ -91,6 +97,12 @@ class AdapterConfig:
     low-passed over ``steady_filter``), over ``steady_time`` and clipped to 2: the timer the
     reference's landing command waits on, which no single observation carries (needs
     ``platform_estimate``)."""
+    disturbance: bool = False
+    """Append the external acceleration (m/s^2, W, over the observer's limit) that the
+    nominal model does not explain: wind, gusts, a mass or drag error. The reference's
+    disturbance observer (its bandwidth and limit on the scenario), fed the navigation
+    velocity, attitude and the last action's thrust; held while that thrust is under half
+    the weight (on the ground, landed)."""
     action_repeat: int = 4
     smoothing: float = 0.0
     """Weight of the previous (filtered) agent output in [0, 1)."""
@@ -156,7 +168,8 @@ class AdapterConfig:
                 for f in self.fields)
         return (n + (7 if self.platform_estimate else 0) + 6 * self.history
                 + (6 if self.estimate_near else 0)
-                + (1 if self.steady_clock else 0) + (4 if self.residual else 0))
+                + (1 if self.steady_clock else 0) + (3 if self.disturbance else 0)
+                + (4 if self.residual else 0))
 
     @property
     def feature_size(self) -> int:
@@ -190,6 +203,9 @@ class Adapter:
         self.reference = (ReferencePolicy.from_env(env, controller=config.controller)
                           if config.residual else None)
         self.hover = np.asarray(u.hover_action, dtype=np.float64)
+        self.dob = DisturbanceObserver(pcfg) if config.disturbance else None
+        self.scaling = CtbrScaling(pcfg.max_thrust, pcfg.max_body_rate)
+        self.weight = pcfg.mass * GRAVITY
         self.memoryless = not (config.history or config.steady_clock or config.residual)
         """Whether the features, not only the tracker, are free of memory (then a step whose
         features nobody reads need not build them)."""
@@ -219,6 +235,9 @@ class Adapter:
         self._k = 0
         self.clock = 0.0
         self._steady_test.reset()
+        if self.dob is not None:
+            self.dob.reset()
+        self._prev_rv: tuple[NDArray, NDArray] | None = None
 
     def observe(self, obs: Any, truth: Any = None, build: bool = True) -> Any:
         """Features of one environment observation (call once per control step).
@@ -230,6 +249,8 @@ class Adapter:
         state = np.asarray(state, dtype=np.float64)
         o = self.layout.decode(state)
         self.tracker.step(o, self.t)
+        if self.dob is not None:
+            self._disturbance(o)
         self.t += self.dt
         if not build and self.memoryless:
             return None
@@ -260,6 +281,9 @@ class Adapter:
                 self._k += 1
             if self.config.steady_clock:
                 parts.append([self._steady(kf, o)])
+        if self.dob is not None:
+            d = self.dob.d_hat / self.dob.limit
+            parts.append(d if turn is None else turn @ d)
         if self.reference is not None:
             self.base = np.asarray(self.reference.predict(state, episode_start=[self._first])[0],
                                    dtype=np.float64)
@@ -272,6 +296,17 @@ class Adapter:
         if self.vision:
             return {"state": feats, "image": obs["image"]}
         return feats
+
+    def _disturbance(self, o: dict[str, NDArray]) -> None:
+        """Advance the disturbance observer by the step that ended in observation ``o``
+        (flown from the last observation's attitude and velocity under ``o``'s last action),
+        as the reference's labelling mode advances its own."""
+        thrust = float(self.scaling.decode(o["last_action"])[0])
+        if self._prev_rv is not None:
+            self.dob.flown(*self._prev_rv, thrust)
+        v = np.array(o["velocity"], dtype=np.float64)
+        self.dob.update(v, thrust >= 0.5 * self.weight)
+        self._prev_rv = (np.array(o["rotation"], dtype=np.float64).reshape(3, 3), v)
 
     def _steady(self, kf: Any, o: dict[str, NDArray]) -> float:
         """Advance the steady timer on the reference's own test (:class:`SteadyTest`) and

@@ -156,9 +156,12 @@ class DisturbanceObserver(Feature):
         self._a_model_prev = np.zeros(3)
         self._prev_rv: tuple[FloatArray, FloatArray] | None = None
 
-    def correct(self, ctx, ref):
-        w, dt, v = self.w, self.dt, ctx.v
-        if self.v_hat is not None and ctx.phase != "takeoff" and ctx.height > self.freeze_height:
+    def update(self, v: FloatArray, active: bool) -> FloatArray:
+        """One control step's estimate from the navigation velocity ``v`` (W), the model's
+        acceleration under the last thrust (:meth:`flown`) taken as what moved the child;
+        ``active`` False holds it and restarts the velocity observer at ``v``."""
+        w, dt = self.w, self.dt
+        if self.v_hat is not None and active:
             self.v_hat += (self._a_model_prev + self.d_hat) * dt
             e = v - self.v_hat
             self.v_hat += 2.0 * w * dt * e
@@ -166,18 +169,26 @@ class DisturbanceObserver(Feature):
             np.clip(self.d_hat, -self.limit, self.limit, out=self.d_hat)
         else:
             self.v_hat = v.copy()
-        return Reference(ref.position, ref.velocity, ref.acceleration - self.d_hat, ref.jerk,
+        return self.d_hat
+
+    def flown(self, r: FloatArray, v: FloatArray, thrust: float) -> None:
+        """The step just commanded: attitude ``r``, velocity ``v`` and thrust (N) at its
+        start, whose model acceleration the next :meth:`update` integrates."""
+        self._a_model_prev = model_acceleration(r, v, thrust, self.mass, self.drag)
+        self._prev_rv = (r, v)
+
+    def correct(self, ctx, ref):
+        d_hat = self.update(ctx.v, ctx.phase != "takeoff" and ctx.height > self.freeze_height)
+        return Reference(ref.position, ref.velocity, ref.acceleration - d_hat, ref.jerk,
                          ref.yaw, ref.yaw_rate)
 
     def after(self, ctx, cmd):
-        self._a_model_prev = model_acceleration(ctx.r, ctx.v, cmd.thrust, self.mass, self.drag)
-        self._prev_rv = (ctx.r, ctx.v)
+        self.flown(ctx.r, ctx.v, cmd.thrust)
 
     def executed(self, thrust: float) -> None:
         """The thrust (N) that actually flew the last step (the labelling mode)."""
         if self._prev_rv is not None:
-            self._a_model_prev = model_acceleration(*self._prev_rv, thrust, self.mass,
-                                                    self.drag)
+            self.flown(*self._prev_rv, thrust)
 
 
 def features_for(cfg: PolicyConfig) -> list[Feature]:

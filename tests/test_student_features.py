@@ -175,3 +175,43 @@ def test_round_labeller_settings_apply_to_the_dagger_rounds_only(tmp_path):
     cfg["imitation"]["round_labeller"] = {"anchor": 0.5}
     with pytest.raises(ValueError, match="imitation.round_labeller: unknown reference"):
         imitation_settings(cfg)
+
+
+def test_disturbance_feature_is_the_reference_observer():
+    """disturbance: the reference's disturbance observer, run on the child's own velocity,
+    attitude and last action's thrust (nothing else of the observation), in the heading frame
+    and over its limit. Flown by the reference in wind it follows the reference's own
+    estimate (the two start apart: the reference's waits for its filter's first fix), to the
+    float32 rounding of the action it reads, and it only appends."""
+    from baselines.gust import DisturbanceObserver
+    from baselines.reference import ReferencePolicy
+
+    env = gym.make("AerialRecovery-v0", scenario="hover-terminal", observation="state",
+                   wind_speed=4.0, **FAST)
+    policy = ReferencePolicy.from_env(env)
+    plain = Adapter(AdapterConfig(heading_frame=True), env)
+    dist = Adapter(AdapterConfig(heading_frame=True, disturbance=True), env)
+    assert dist.config.feature_size == plain.config.feature_size + 3
+    obs, _ = env.reset(seed=2)
+    gaps, sizes = [], []
+    for k in range(400):
+        fp, fd = plain.observe(obs), dist.observe(obs)
+        np.testing.assert_array_equal(fd[:-3], fp)
+        action, _ = policy.predict(obs)
+        own = next(f for f in policy.pipeline(0).features if isinstance(f, DisturbanceObserver))
+        yaw = np.arctan2(*obs_rotation(env, obs)[[1, 0], [0, 0]])
+        turn = np.array([[np.cos(yaw), np.sin(yaw), 0.0], [-np.sin(yaw), np.cos(yaw), 0.0],
+                         [0.0, 0.0, 1.0]])
+        if k >= 250:
+            gaps.append(np.abs(fd[-3:] - turn @ own.d_hat / own.limit).max())
+            sizes.append(np.abs(own.d_hat).max())
+        obs, _, term, trunc, _ = env.step(action)
+        assert not (term or trunc)
+    assert np.median(sizes) > 0.3            # the wind's drag: a feature worth reading
+    assert max(gaps) < 1e-5                  # the reference's estimate, over its 3 m/s^2
+    env.close()
+
+
+def obs_rotation(env: gym.Env, obs: np.ndarray) -> np.ndarray:
+    """The child's attitude R_WB in a ``state`` observation."""
+    return env.unwrapped.layout.decode(np.asarray(obs, np.float64))["rotation"].reshape(3, 3)

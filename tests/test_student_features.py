@@ -179,9 +179,10 @@ def test_round_labeller_settings_apply_to_the_dagger_rounds_only(tmp_path):
 
 def test_disturbance_feature_is_the_reference_observer():
     """disturbance: the reference's disturbance observer, run on the child's own velocity,
-    attitude and last action's thrust, in the heading frame and over its limit. Flown by the reference in wind it follows the reference's own
-    estimate (the two start apart: the reference's waits for its filter's first fix), to the
-    float32 rounding of the action it reads, and it only appends."""
+    attitude and last action's thrust, in the heading frame and over its limit. Flown by the
+    reference in wind it follows the reference's own estimate (the two start apart: the
+    reference's waits for its filter's first fix), to the float32 rounding of the action it
+    reads, and it only appends."""
     from baselines.gust import DisturbanceObserver
     from baselines.reference import ReferencePolicy
 

@@ -237,7 +237,6 @@ class Adapter:
         self._steady_test.reset()
         if self.dob is not None:
             self.dob.reset()
-        self._prev_rv: tuple[NDArray, NDArray] | None = None
 
     def observe(self, obs: Any, truth: Any = None, build: bool = True) -> Any:
         """Features of one environment observation (call once per control step).
@@ -298,15 +297,12 @@ class Adapter:
         return feats
 
     def _disturbance(self, o: dict[str, NDArray]) -> None:
-        """Advance the disturbance observer by the step that ended in observation ``o``
-        (flown from the last observation's attitude and velocity under ``o``'s last action),
-        as the reference's labelling mode advances its own."""
+        """Advance the disturbance observer by the step that ended in observation ``o``,
+        flown under ``o``'s last action (:meth:`DisturbanceObserver.follow`)."""
         thrust = float(self.scaling.decode(o["last_action"])[0])
-        if self._prev_rv is not None:
-            self.dob.flown(*self._prev_rv, thrust)
-        v = np.array(o["velocity"], dtype=np.float64)
-        self.dob.update(v, thrust >= 0.5 * self.weight)
-        self._prev_rv = (np.array(o["rotation"], dtype=np.float64).reshape(3, 3), v)
+        self.dob.follow(np.array(o["rotation"], dtype=np.float64).reshape(3, 3),
+                        np.array(o["velocity"], dtype=np.float64), thrust,
+                        thrust >= 0.5 * self.weight)
 
     def _steady(self, kf: Any, o: dict[str, NDArray]) -> float:
         """Advance the steady timer on the reference's own test (:class:`SteadyTest`) and

@@ -190,6 +190,15 @@ class DisturbanceObserver(Feature):
         if self._prev_rv is not None:
             self.flown(*self._prev_rv, thrust)
 
+    def follow(self, r: FloatArray, v: FloatArray, thrust: float, active: bool) -> FloatArray:
+        """One step of an observer that reads what flew rather than what it commanded (a
+        student's features): the last step flew under ``thrust`` (N) from the attitude and
+        velocity of the previous call, and the child is now at ``r``, ``v``."""
+        self.executed(thrust)
+        d_hat = self.update(v, active)
+        self._prev_rv = (r, v)
+        return d_hat
+
 
 def features_for(cfg: PolicyConfig) -> list[Feature]:
     """The features ``cfg`` switches on, in the order they act."""

@@ -27,7 +27,7 @@ paper's settings have none.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -311,8 +311,13 @@ class ReferencePolicy:
                              "not 'privileged'")
         if u.action_mode != "ctbr":
             raise ValueError("the reference policy acts through action='ctbr'")
-        return cls(PolicyConfig.from_env(env, preset=preset, **overrides), controller,
-                   u.layout)
+        config = PolicyConfig.from_env(env, preset=preset, **overrides)
+        if ("horizontal_gains" not in overrides and config.horizontal_gains is not None
+                and not isinstance(make_controller(controller, 1.0, (0.0, 0.0, 0.0)),
+                                   SE3Controller)):
+            # the preset's gains are the SE(3) law's; another law keeps its own
+            config = replace(config, horizontal_gains=None)
+        return cls(config, controller, u.layout)
 
     def reset(self) -> None:
         for p in self._pipes:

@@ -51,6 +51,7 @@ TRACKING_SETTINGS: dict[str, Any] = {
     "lost_timeout": 1.0,
     "land_detect_jolt": 0.3,
     "land_detect_support": False,
+    "horizontal_gains": (4.5, 2.5),
 }
 """What the default reference adds to the real loop's (or the gust) settings (issue 15,
 tuned on seeds 3000-3011 of the suite; README, "The scenario suite"):
@@ -79,7 +80,18 @@ tuned on seeds 3000-3011 of the suite; README, "The scenario suite"):
   3000-3049: ``circling-gusty`` 35 of 50 landings against 29, ``hover-gusty`` 44 against
   39, ``randomized`` 46 against 44; on 3000-3029 in still air ``circling``, ``hover`` and
   ``cruise`` 30 of 30 either way and ``circling-fast`` 30 against 29, the median landing
-  error 0.01-0.12 m larger (the child stops where it first touches)."""
+  error 0.01-0.12 m larger (the child stops where it first touches);
+* the SE(3) controller's horizontal gains softened from Table 2's (6.78 /s^2, 3.0 /s) to
+  (4.5, 2.5) (:attr:`PolicyConfig.horizontal_gains`; the PID comparison law keeps its own).
+  The still-air touchdown is mostly sliding, and the slide is the position loop pulling the
+  child onto a target whose estimate, below the blind height, rests on two GPS fixes: on
+  ``circling`` seeds 3000-3049 the first contact's speed falls by 0.034 m/s per episode on
+  average (standard error 0.007; median 0.215 -> 0.173 m/s, p95 0.313 -> 0.266) with the
+  landing error unchanged (0.109 -> 0.107 m), and it falls in steps with the gain (6.78,
+  5.5, 4.5, 3.5: median 0.215, 0.192, 0.173, 0.154 m/s). (3.5, 2.0) lands 34 of 50
+  ``circling-gusty`` episodes, (4.5, 2.5) 39 and Table 2's 36; on the same seeds (4.5, 2.5)
+  lands ``circling-fast`` 49 (49), ``hover-gusty`` 50 and ``randomized`` 48 (the default
+  before it in brackets: see the README's scenario suite for all of them)."""
 
 CALM_SETTINGS: dict[str, Any] = {"flare_height": 0.4}
 """And, on a mission without wind or turbulence, the blind descent's sink eased from 0.2 m/s

@@ -124,3 +124,30 @@ def test_horizontal_gains_retune_only_x_and_y_and_bad_ones_are_named():
         ReferencePipeline(PolicyConfig(horizontal_gains=(4.5, -1.0)))
     with pytest.raises(ValueError, match="applies to the SE\\(3\\) controllers"):
         ReferencePipeline(PolicyConfig(horizontal_gains=(4.5, 2.5)), controller="pid")
+
+
+def test_default_reference_softens_the_se3_gains_and_pid_keeps_its_own():
+    """The default presets fly the SE(3) law at (4.5, 2.5) horizontally, the paper's at
+    Table 2's; the PID comparison law is built from the same presets without the SE(3)
+    gains, but an explicit horizontal_gains with it is still refused."""
+    import gymnasium as gym
+
+    from baselines.reference import ReferencePolicy
+
+    env = gym.make("AerialRecovery-v0", scenario="circling")
+    try:
+        for preset, gains in (("tracking", (4.5, 2.5)), ("tracking-gust", (4.5, 2.5)),
+                              ("paper", None)):
+            assert ReferencePolicy.from_env(env, preset=preset).config.horizontal_gains \
+                == gains
+        assert ReferencePolicy.from_env(env).config.horizontal_gains == (4.5, 2.5)
+        pid = ReferencePolicy.from_env(env, controller="pid")
+        assert pid.config.horizontal_gains is None
+        assert pid.config.track_q == ReferencePolicy.from_env(env).config.track_q
+        obs, _ = env.reset(seed=0)
+        pid.predict(obs)  # builds its pipeline: no error
+        bad = ReferencePolicy.from_env(env, controller="pid", horizontal_gains=(4.5, 2.5))
+        with pytest.raises(ValueError, match="applies to the SE\\(3\\) controllers"):
+            bad.predict(obs)
+    finally:
+        env.close()

@@ -179,9 +179,10 @@ ISSUE15 = {
     "hover": (0.99, None, None, None),
 }
 ISSUE15_UNMET = {
-    "circling-gusty": "measured 56 % (d882755): 21 hard touchdowns, 15 of them sliding",
-    "hover-gusty": "measured 76 % (d882755): 12 hard touchdowns",
-    "randomized": "measured 58 % (d882755): 16 hard touchdowns, 4 timeouts",
+    "circling-gusty": "measured 84 % (611614c): 5 sliding hard touchdowns, 2 landings too "
+                      "slow, 1 lost tag",
+    "randomized": "measured 78 % (611614c): 8 hard touchdowns, 2 lost tags, 1 never "
+                  "commanded",
 }
 
 

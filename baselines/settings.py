@@ -284,7 +284,8 @@ class PolicyConfig:
     flies and the pipeline only advises."""
     horizontal_gains: tuple[float, float] | None = None
     """The SE(3) controllers' horizontal position and velocity gains (1/s^2, 1/s); None =
-    Table 2's (6.78, 3.0). The vertical ones and the attitude gain stay."""
+    Table 2's (6.78, 3.0), as the ``paper`` preset flies; the default presets set (4.5, 2.5)
+    (:data:`TRACKING_SETTINGS`). The vertical ones and the attitude gain stay."""
     mpc: MPCConfig = field(default_factory=MPCConfig)
     kalman: KalmanConfig = field(default_factory=KalmanConfig)
 

@@ -52,6 +52,7 @@ TRACKING_SETTINGS: dict[str, Any] = {
     "land_detect_jolt": 0.3,
     "land_detect_support": False,
     "horizontal_gains": (4.5, 2.5),
+    "idle_follows_rate": True,
 }
 """What the default reference adds to the real loop's (or the gust) settings (issue 15,
 tuned on seeds 3000-3011 of the suite; README, "The scenario suite"):
@@ -91,7 +92,13 @@ tuned on seeds 3000-3011 of the suite; README, "The scenario suite"):
   5.5, 4.5, 3.5: median 0.215, 0.192, 0.173, 0.154 m/s). (3.5, 2.0) lands 34 of 50
   ``circling-gusty`` episodes, (4.5, 2.5) 39 and Table 2's 36; on the same seeds (4.5, 2.5)
   lands ``circling-fast`` 49 (49), ``hover-gusty`` 50 and ``randomized`` 48 (the default
-  before it in brackets: see the README's scenario suite for all of them)."""
+  before it in brackets: see the README's scenario suite for all of them);
+* once landed, the zero collective is commanded with the measured body rate, not zero rates
+  (:attr:`PolicyConfig.idle_follows_rate`): with zero rates the rate loop fought the pivot
+  onto the platform with two rotors at 400-500 rad/s and pushed the child along it. Only the
+  steps after the land detector change, so the episodes are the same up to it: on
+  ``circling-gusty`` seeds 3000-3049 it landed 43 of 50 against 39, the four it won (3012,
+  3020, 3042, 3043) all failures after a first contact under the limit, and lost none."""
 
 CALM_SETTINGS: dict[str, Any] = {"flare_height": 0.4}
 """And, on a mission without wind or turbulence, the blind descent's sink eased from 0.2 m/s
@@ -220,6 +227,14 @@ class PolicyConfig:
     """With ``land_detect_jolt``: whether the support test also counts. Near the platform
     ground effect holds the child up as a contact would (up to a third more thrust), so the
     support test can fire a few centimetres above it and drop the child."""
+    idle_follows_rate: bool = False
+    """Once landed, command the measured body rate with the zero collective instead of
+    zero rates. The autopilot's mixer keeps roll and pitch torque first and raises the
+    collective to make room for it, so a zero rate command is not idle: while the child
+    pivots down onto the platform the rate loop fights the turn with two rotors at 400-500
+    rad/s, whose thrust and rotor drag push it along the platform (``circling-gusty`` seed
+    3020: 1.1 m/s relative, lying flat, before its second onset). Commanding the rate it
+    turns at leaves the rate loop nothing to correct, and the rotors spin down."""
     lead_hover: float = 0.0
     lead_circling: float = 0.0
     """Start of the MPC's reference window in the future (s). The paper uses 0 s hovering

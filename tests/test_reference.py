@@ -205,3 +205,27 @@ def test_acceptance_scenario_suite(scenario):
         assert s["landing_error_m"]["median"] <= median_error
     if p95_touchdown is not None:
         assert s["touchdown_speed_mps"]["p95"] <= p95_touchdown
+
+
+@pytest.mark.parametrize("follow", [True, False])
+def test_landed_idle_commands_the_measured_rate(make_env, follow):
+    """Once landed the collective is zero; with ``idle_follows_rate`` (the default presets)
+    the rates commanded are the measured ones, so the autopilot's rate loop, whose mixer
+    keeps roll and pitch torque first, has nothing to fight; without it they are zero."""
+    env = make_env(realistic=True, scenario="hover-terminal", camera=False)
+    pol = ReferencePolicy.from_env(env, idle_follows_rate=follow)
+    assert ReferencePolicy.from_env(env).config.idle_follows_rate
+    obs, _ = env.reset(seed=3)
+    layout, landed = env.unwrapped.layout, 0
+    for _ in range(3000):
+        action, _ = pol.predict(obs)
+        if pol.pipeline(0).phase == "landed":
+            rate = layout.decode(obs)["body_rate"]
+            want = pol.pipeline(0).scaling.encode(0.0, rate if follow else np.zeros(3))
+            np.testing.assert_array_equal(action, want)
+            assert action[0] == -1.0
+            landed += 1
+        obs, _, term, trunc, _ = env.step(action)
+        if term or trunc:
+            break
+    assert landed > 0

@@ -183,7 +183,7 @@ class ReferencePipeline:
             self._jolt.reset()
             jolt = 0.0
         if mission.touchdown(height, float(est_v[2] - v[2]), support, jolt):
-            return self._idle_action(o["body_rate"] if cfg.idle_follows_rate else None)
+            return self._idle_action(o["body_rate"] if cfg.idle_follows_rate else np.zeros(3))
         # --- reference: predicted platform, lead window, height offset ---
         speed = float(np.linalg.norm(est_v[:2]))
         lead = cfg.lead_circling if speed > cfg.lead_speed else cfg.lead_hover
@@ -264,12 +264,12 @@ class ReferencePipeline:
             return np.zeros(3)
         return model_acceleration(r, v, self._last_thrust, self.cfg.mass, self.cfg.drag)
 
-    def _idle_action(self, rate: FloatArray | None) -> NDArray[np.float32]:
-        """Landed: no collective and ``rate`` (or no rate) commanded, for the rest of the
-        episode (:attr:`PolicyConfig.idle_follows_rate`)."""
+    def _idle_action(self, rate: FloatArray) -> NDArray[np.float32]:
+        """Landed: no collective and ``rate`` commanded, for the rest of the episode
+        (:attr:`PolicyConfig.idle_follows_rate`)."""
         self._last_thrust = 0.0
         self.t += self.dt
-        return self.scaling.encode(0.0, np.zeros(3) if rate is None else rate)
+        return self.scaling.encode(0.0, rate)
 
     def _hover_action(self) -> NDArray[np.float32]:
         """Before the first radio message: level out and hold the weight (zero thrust on

@@ -234,7 +234,8 @@ class PolicyConfig:
     pivots down onto the platform the rate loop fights the turn with two rotors at 400-500
     rad/s, whose thrust and rotor drag push it along the platform (``circling-gusty`` seed
     3020: 1.1 m/s relative, lying flat, before its second onset). Commanding the rate it
-    turns at leaves the rate loop nothing to correct, and the rotors spin down."""
+    turns at leaves the rate loop only the command latency's lag to correct (the rotors at
+    100-270 rad/s there)."""
     lead_hover: float = 0.0
     lead_circling: float = 0.0
     """Start of the MPC's reference window in the future (s). The paper uses 0 s hovering

@@ -179,9 +179,9 @@ ISSUE15 = {
     "hover": (0.99, None, None, None),
 }
 ISSUE15_UNMET = {
-    "circling-gusty": "measured 84 % (611614c): 5 sliding hard touchdowns, 2 landings too "
+    "circling-gusty": "measured 86 % (e470e16): 4 sliding hard touchdowns, 2 landings too "
                       "slow, 1 lost tag",
-    "randomized": "measured 78 % (611614c): 8 hard touchdowns, 2 lost tags, 1 never "
+    "randomized": "measured 74 % (e470e16): 10 hard touchdowns, 2 lost tags, 1 never "
                   "commanded",
 }
 

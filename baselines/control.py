@@ -171,8 +171,9 @@ def _flat_rates_kernel(vel: FloatArray, acc: FloatArray, jerk: FloatArray, yaw: 
 def _se3_kernel(p: FloatArray, v: FloatArray, r: FloatArray, ref_p: FloatArray,
                 ref_v: FloatArray, ref_a: FloatArray, ref_j: FloatArray, yaw: float,
                 yaw_rate: float, drag: FloatArray, kp: FloatArray, kv: FloatArray,
-                kr: FloatArray, mass: float, out: FloatArray) -> None:
-    """The SE(3) law with drag (module docstring): thrust (N), body rates into ``out``."""
+                kr: FloatArray, mass: float, min_lift: float, out: FloatArray) -> None:
+    """The SE(3) law with drag (module docstring): thrust (N), body rates into ``out``;
+    ``a_des``'s vertical component held at ``min_lift`` (m/s^2) or more."""
     r_ref = np.empty((3, 3))
     _flat_kernel(ref_a[0], ref_a[1], ref_a[2], ref_v[0], ref_v[1], ref_v[2], yaw,
                  drag[0], drag[1], drag[2], r_ref)
@@ -182,6 +183,8 @@ def _se3_kernel(p: FloatArray, v: FloatArray, r: FloatArray, ref_p: FloatArray,
     for i in range(3):
         a_des[i] = (-kp[i] * (p[i] - ref_p[i]) - kv[i] * (v[i] - ref_v[i]) + ref_a[i]
                     - a_rd[i] + (GRAVITY if i == 2 else 0.0))
+    if a_des[2] < min_lift:
+        a_des[2] = min_lift
     zx, zy, zz = _unit_kernel(a_des[0], a_des[1], a_des[2], True)
     ycx, ycy = -math.sin(yaw), math.cos(yaw)
     xx, xy, xz = _unit_kernel(ycy * zz - 0.0 * zy, 0.0 * zx - ycx * zz, ycx * zy - ycy * zx,
@@ -262,6 +265,9 @@ class SE3Controller:
         self._kv = np.asarray(self.gains.k_vel, dtype=float)
         self._kr = np.asarray(self.gains.k_r, dtype=float)
         self._drag = np.asarray(self.drag, dtype=float)
+        self.min_lift = -math.inf
+        """Least vertical component (m/s^2) of the commanded acceleration ``a_des`` (with
+        gravity's): -inf, no bound (Table 2's law); :attr:`PolicyConfig.min_lift`."""
 
     def reset(self) -> None:
         pass
@@ -282,7 +288,7 @@ class SE3Controller:
         _se3_kernel(_f64(p), _f64(v), _f64(r), _f64(ref.position), _f64(ref.velocity),
                     _f64(ref.acceleration), _f64(ref.jerk), float(ref.yaw),
                     float(ref.yaw_rate), self._drag, self._kp, self._kv, self._kr,
-                    float(self.mass), out)
+                    float(self.mass), self.min_lift, out)
         return Command(float(out[0]), out[1:])
 
 
@@ -352,6 +358,25 @@ def register_controller(name: str,
                         ) -> None:
     """Make ``name`` a controller choice (of the reference policy and the CLI)."""
     CONTROLLERS[name] = factory
+
+
+def tune_se3(controller: Controller, horizontal_gains: Sequence[float] | None = None,
+             min_lift: float | None = None) -> None:
+    """Set the SE(3) law's horizontal gains ``(k_pos, k_vel)`` and its ``min_lift``
+    (:class:`SE3Controller`); None leaves each as it is. Another law takes neither."""
+    for name, value in (("horizontal_gains", horizontal_gains), ("min_lift", min_lift)):
+        if value is not None and not isinstance(controller, SE3Controller):
+            raise ValueError(f"{name} applies to the SE(3) controllers, not "
+                             f"{type(controller).__name__}")
+    if horizontal_gains is not None:
+        gains = tuple(horizontal_gains)
+        if len(gains) != 2:
+            raise ValueError(f"horizontal_gains must be (k_pos, k_vel), got {gains!r}")
+        controller.set_horizontal_gains(*gains)
+    if min_lift is not None:
+        if not 0.0 <= min_lift < GRAVITY:
+            raise ValueError(f"min_lift must be in [0, {GRAVITY}) m/s^2, got {min_lift!r}")
+        controller.min_lift = float(min_lift)
 
 
 def make_controller(controller: str | Controller, mass: float,

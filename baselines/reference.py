@@ -38,7 +38,7 @@ from aerial_recovery_env.observation import ObsLayout
 from aerial_recovery_env.policy import PolicyDiagnostics
 from aerial_recovery_env.sensors import STATE_LAYOUT
 
-from .control import Reference, SE3Controller, make_controller, model_acceleration
+from .control import Reference, SE3Controller, make_controller, model_acceleration, tune_se3
 from .gust import StepContext, features_for
 from .kalman import predict_window
 from .mission import PHASES, JoltMeter, Mission, blind_sink_rate
@@ -100,14 +100,7 @@ class ReferencePipeline:
         self.kf = self.tracker.kf
         self.mpc = MPCGenerator(cfg.mpc)
         self.controller = make_controller(controller, cfg.mass, cfg.drag)
-        if cfg.horizontal_gains is not None:
-            if not isinstance(self.controller, SE3Controller):
-                raise ValueError(f"horizontal_gains applies to the SE(3) controllers, not "
-                                 f"{type(self.controller).__name__}")
-            gains = tuple(cfg.horizontal_gains)
-            if len(gains) != 2:
-                raise ValueError(f"horizontal_gains must be (k_pos, k_vel), got {gains!r}")
-            self.controller.set_horizontal_gains(*gains)
+        tune_se3(self.controller, cfg.horizontal_gains, cfg.min_lift)
         self.mission = Mission(cfg)
         self.features = features_for(cfg)
         self.scaling = CtbrScaling(cfg.max_thrust, cfg.max_body_rate)
@@ -313,11 +306,10 @@ class ReferencePolicy:
         if u.action_mode != "ctbr":
             raise ValueError("the reference policy acts through action='ctbr'")
         config = PolicyConfig.from_env(env, preset=preset, **overrides)
-        if ("horizontal_gains" not in overrides and config.horizontal_gains is not None
-                and not isinstance(make_controller(controller, 1.0, (0.0, 0.0, 0.0)),
-                                   SE3Controller)):
-            # the preset's gains are the SE(3) law's; another law keeps its own
-            config = replace(config, horizontal_gains=None)
+        if not isinstance(make_controller(controller, 1.0, (0.0, 0.0, 0.0)), SE3Controller):
+            # the preset's gains and lift bound are the SE(3) law's; another law keeps its own
+            config = replace(config, **{k: None for k in ("horizontal_gains", "min_lift")
+                                        if k not in overrides})
         return cls(config, controller, u.layout)
 
     def reset(self) -> None:

@@ -53,6 +53,7 @@ TRACKING_SETTINGS: dict[str, Any] = {
     "land_detect_support": False,
     "horizontal_gains": (4.5, 2.5),
     "idle_follows_rate": True,
+    "min_lift": 2.0,
 }
 """What the default reference adds to the real loop's (or the gust) settings (issue 15,
 tuned on seeds 3000-3011 of the suite; README, "The scenario suite"):
@@ -98,7 +99,17 @@ tuned on seeds 3000-3011 of the suite; README, "The scenario suite"):
   onto the platform with two rotors at 400-500 rad/s and pushed the child along it. Only the
   steps after the land detector change, so the episodes are the same up to it: on
   ``circling-gusty`` seeds 3000-3049 it landed 43 of 50 against 39, the four it won (3012,
-  3020, 3042, 3043) all failures after a first contact under the limit, and lost none."""
+  3020, 3042, 3043) all failures after a first contact under the limit, and lost none;
+* the SE(3) law's commanded acceleration keeps a vertical component of at least 2 m/s^2
+  (:attr:`PolicyConfig.min_lift`). In forward flight the rotor drag at the flat attitude
+  carries 3-4 m/s^2 of the weight, and where the disturbance observer (saturated at its
+  3 m/s^2) and the feedback on a rising child took the rest, the law asked for nearly free
+  fall: its thrust direction then followed the small horizontal part, the child rolled past
+  70 deg with its rotors near idle and fell onto the platform at 3-3.7 m/s (``randomized``
+  seeds 3229, 3245). It never binds in still air (the least vertical command over whole
+  ``circling-fast``, ``cruise`` and ``hover`` episodes is 4-7 m/s^2). On tuning seeds
+  3150-3249 ``randomized`` landed 91 of 100 against 89 (4.9 m/s^2, which binds in normal
+  cruise: 89, two flips won and two touchdowns lost; 3.0: 91)."""
 
 CALM_SETTINGS: dict[str, Any] = {"flare_height": 0.4}
 """And, on a mission without wind or turbulence, the blind descent's sink eased from 0.2 m/s
@@ -107,7 +118,7 @@ contact's vertical speed fell from 0.22 to 0.15 m/s (median; the largest touchdo
 0.37 m/s). Not in gusts: on ``hover-gusty`` it landed 5 of 12 against 10 (the slower last
 centimetres meet the mother's downwash and heave longer; the same with a 0.15 m/s sink)."""
 
-WINDY_TRACKING_SETTINGS: dict[str, Any] = {"sink_hold_speed": 0.4}
+WINDY_TRACKING_SETTINGS: dict[str, Any] = {"sink_hold_speed": 0.4, "lost_timeout": 2.5}
 """And, on a windy mission, the blind descent holds its sink while the child slides over the
 platform (:attr:`PolicyConfig.sink_hold_speed`): full under 0.2 m/s of estimated
 horizontal relative speed, none at 0.4. With the jolt's land detector most failures left in
@@ -115,7 +126,13 @@ turbulence were first contacts at 0.5-0.65 m/s, sliding. On tuning seeds 3000-30
 ``circling-gusty`` 36 of 50 against 35, ``hover-gusty`` 49 against 44, ``randomized`` 49
 against 46 (0.3 m/s: 36, 47, 45; 0.6: 32, 49). Not in still air: on seeds 3000-3029
 ``circling``, ``hover`` and ``cruise`` land 30 of 30 with it or without, ``circling-fast``
-29 against 30."""
+29 against 30. And the landing goes on through 2.5 s without a tag fix, not 1 s
+(``lost_timeout``): in gusts the child tilted 30-65 deg loses the tag at 1.0-1.3 m, above the
+blind height, and 13 of 50 ``circling-gusty`` episodes (seeds 3000-3049) broke a landing off
+for it with the filter's standard deviation still 0.02 m (its true error 0.05-0.24 m in the
+six looked at) a second later; with 2.5 s, 1 of 50 landed at a second attempt, and
+``circling-gusty`` landed 44 of 50 against 43, ``randomized`` (3150-3249, with the lift
+bound) 92 against 91, ``hover-gusty`` 50 of 50."""
 
 OSQP = {"mpc": MPCConfig(solver="osqp")}
 """The generator solved by OSQP, as the paper's pipeline and the previous release's presets
@@ -302,6 +319,11 @@ class PolicyConfig:
     """The SE(3) controllers' horizontal position and velocity gains (1/s^2, 1/s); None =
     Table 2's (6.78, 3.0), as the ``paper`` preset flies; the default presets set (4.5, 2.5)
     (:data:`TRACKING_SETTINGS`). The vertical ones and the attitude gain stay."""
+    min_lift: float | None = None
+    """The least vertical component (m/s^2) of the SE(3) law's commanded acceleration
+    (gravity's included); None = unbounded (Table 2's law, the ``paper`` preset). Where the
+    feedback and the disturbance observer together ask for nearly free fall, the thrust
+    direction ``a_des / |a_des|`` is set by the small horizontal part and swings far over."""
     mpc: MPCConfig = field(default_factory=MPCConfig)
     kalman: KalmanConfig = field(default_factory=KalmanConfig)
 

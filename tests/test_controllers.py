@@ -16,6 +16,7 @@ from baselines.control import (
     flat_attitude,
     flat_body_rates,
     make_controller,
+    tune_se3,
 )
 from train.reproduce import table4, table5
 
@@ -151,3 +152,35 @@ def test_default_reference_softens_the_se3_gains_and_pid_keeps_its_own():
             bad.predict(obs)
     finally:
         env.close()
+
+
+def test_min_lift_bounds_the_vertical_command_only_where_it_binds():
+    """PolicyConfig.min_lift: where the reference asks for nearly free fall, the SE(3)
+    law's thrust direction is set by the small horizontal part and tips far over; with the
+    bound its vertical component is held (a level child's thrust is then mass x min_lift and
+    the tilt asked is atan(a_x / min_lift)); where it does not bind, the command is the same
+    bit for bit; a bound outside [0, g) or on another law is named."""
+    from baselines.reference import ReferencePipeline
+    from baselines.settings import PolicyConfig
+
+    assert ReferencePipeline(PolicyConfig()).controller.min_lift == -math.inf
+    assert ReferencePipeline(PolicyConfig(min_lift=2.0)).controller.min_lift == 2.0
+    free, held = SE3Controller(1.0, (0.0, 0.0, 0.0)), SE3Controller(1.0, (0.0, 0.0, 0.0))
+    tune_se3(held, min_lift=2.0)
+    r, p = np.eye(3), np.zeros(3)
+    fall = Reference(p, np.zeros(3), np.array([1.0, 0.0, -GRAVITY + 0.5]), np.zeros(3))
+    c_free, c_held = free(p, np.zeros(3), r, fall), held(p, np.zeros(3), r, fall)
+    assert c_free.thrust == pytest.approx(0.5, abs=1e-6)
+    assert c_held.thrust == pytest.approx(2.0, abs=1e-6)
+    # a level child: the pitch rate asked is k_R sin(tilt asked), atan(1 / 0.5) or atan(1 / 2)
+    k_r = held.gains.k_r[1]
+    assert c_free.body_rate[1] == pytest.approx(k_r * math.sin(math.atan(1.0 / 0.5)), rel=1e-6)
+    assert c_held.body_rate[1] == pytest.approx(k_r * math.sin(math.atan(1.0 / 2.0)), rel=1e-6)
+    calm = Reference(p, np.zeros(3), np.array([1.0, 0.0, -1.0]), np.zeros(3))
+    a, b = free(p, np.zeros(3), r, calm), held(p, np.zeros(3), r, calm)
+    assert a.thrust == b.thrust and np.array_equal(a.body_rate, b.body_rate)
+    for bad in (-1.0, GRAVITY, math.nan):
+        with pytest.raises(ValueError, match="min_lift must be in"):
+            ReferencePipeline(PolicyConfig(min_lift=bad))
+    with pytest.raises(ValueError, match="min_lift applies to the SE\\(3\\) controllers"):
+        ReferencePipeline(PolicyConfig(min_lift=2.0), controller="pid")

@@ -179,10 +179,8 @@ ISSUE15 = {
     "hover": (0.99, None, None, None),
 }
 ISSUE15_UNMET = {
-    "circling-gusty": "measured 86 % (e470e16): 4 sliding hard touchdowns, 2 landings too "
-                      "slow, 1 lost tag",
-    "randomized": "measured 74 % (e470e16): 10 hard touchdowns, 2 lost tags, 1 never "
-                  "commanded",
+    "circling-gusty": "measured 86 % (9ec0758): 6 sliding and 1 heaving hard touchdowns",
+    "randomized": "measured 86 % (9ec0758): 6 hard touchdowns, 1 never commanded",
 }
 
 

@@ -106,10 +106,11 @@ tuned on seeds 3000-3011 of the suite; README, "The scenario suite"):
   3 m/s^2) and the feedback on a rising child took the rest, the law asked for nearly free
   fall: its thrust direction then followed the small horizontal part, the child rolled past
   70 deg with its rotors near idle and fell onto the platform at 3-3.7 m/s (``randomized``
-  seeds 3229, 3245). It never binds in still air (the least vertical command over whole
-  ``circling-fast``, ``cruise`` and ``hover`` episodes is 4-7 m/s^2). On tuning seeds
-  3150-3249 ``randomized`` landed 91 of 100 against 89 (4.9 m/s^2, which binds in normal
-  cruise: 89, two flips won and two touchdowns lost; 3.0: 91)."""
+  seeds 3229, 3245; the floor keeps 3245 upright, not 3229, which 3 m/s^2 does). It never
+  binds in still air (the least vertical command over whole ``circling-fast``, ``cruise``
+  and ``hover`` episodes is 4-7 m/s^2). On tuning seeds 3150-3249 ``randomized`` landed 91
+  of 100 against 89 (4.9 m/s^2, which binds in normal cruise: 89, two flips won and two
+  touchdowns lost; 3.0: 91)."""
 
 CALM_SETTINGS: dict[str, Any] = {"flare_height": 0.4}
 """And, on a mission without wind or turbulence, the blind descent's sink eased from 0.2 m/s

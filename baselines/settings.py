@@ -109,7 +109,7 @@ tuned on seeds 3000-3011 of the suite; README, "The scenario suite"):
   seeds 3229, 3245; the floor keeps 3245 upright, not 3229, which 3 m/s^2 does). It never
   binds in still air (the least vertical command over whole ``circling-fast``, ``cruise``
   and ``hover`` episodes is 4-7 m/s^2). On tuning seeds 3150-3249 ``randomized`` landed 91
-  of 100 against 89 (4.9 m/s^2, which binds in normal cruise: 89, two flips won and two
+  of 100 against 89 (4.9 m/s^2, which binds in normal cruise: 89, four won and four
   touchdowns lost; 3.0: 91)."""
 
 CALM_SETTINGS: dict[str, Any] = {"flare_height": 0.4}

@@ -350,7 +350,9 @@ LABEL_ANCHOR_WINDY = 1.0
 """The same gap on a scenario with wind or turbulence: gusts push the child off the model
 by more than 0.2 m all the time, and re-anchoring that often made the labelling reference
 crash (on ``circling-gusty`` seeds 500000-500005, flying alone: 6 of 6 on the ground or out
-of bounds at 0.2 m and 0.5 m, at 1 m the default reference's outcomes)."""
+of bounds at 0.2 m and 0.5 m, at 1 m the default reference's outcomes; with the lift floor,
+commit 9ec0758, camera off: 4 out of bounds after 42-50 s and 2 timeouts at 0.2 m, 4
+captured and 2 hard landings at 1 m)."""
 
 
 LABEL_REAPPROACH = 6.0

@@ -58,6 +58,18 @@ def test_a_short_tag_gap_is_flown_through_while_the_filter_is_confident():
     assert _landing(cfg, 1.1, 0.02).phase == "climb"             # too long, however sure
 
 
+def test_the_windy_default_flies_through_a_longer_gap_than_the_calm_one():
+    """``tracking-gust`` keeps a landing through 2.5 s without a fix (a child tilted by gusts
+    loses the tag for longer just above the blind height), ``tracking`` through 1 s."""
+    from baselines.settings import PRESETS
+
+    calm, windy = (PolicyConfig(**PRESETS[name]) for name in ("tracking", "tracking-gust"))
+    assert _landing(calm, 2.0, 0.02).phase == "climb"
+    assert _landing(windy, 2.0, 0.02).phase == "land"
+    assert _landing(windy, 2.6, 0.02).phase == "climb"
+    assert _landing(windy, 2.0, 0.2).phase == "climb"             # unsure: broken off
+
+
 def test_the_flare_eases_the_blind_sink_and_the_land_detector_follows_it():
     from baselines.mission import blind_sink_rate
 

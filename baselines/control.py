@@ -272,6 +272,12 @@ class SE3Controller:
     def reset(self) -> None:
         pass
 
+    def set_min_lift(self, min_lift: float) -> None:
+        """Bound ``a_des``'s vertical component from below (m/s^2, in [0, g))."""
+        if not 0.0 <= min_lift < GRAVITY:
+            raise ValueError(f"min_lift must be in [0, {GRAVITY}) m/s^2, got {min_lift!r}")
+        self.min_lift = float(min_lift)
+
     def set_horizontal_gains(self, k_pos: float, k_vel: float) -> None:
         """Replace the x and y position and velocity gains (1/s^2, 1/s)."""
         if not (k_pos > 0.0 and k_vel > 0.0):
@@ -374,9 +380,7 @@ def tune_se3(controller: Controller, horizontal_gains: Sequence[float] | None = 
             raise ValueError(f"horizontal_gains must be (k_pos, k_vel), got {gains!r}")
         controller.set_horizontal_gains(*gains)
     if min_lift is not None:
-        if not 0.0 <= min_lift < GRAVITY:
-            raise ValueError(f"min_lift must be in [0, {GRAVITY}) m/s^2, got {min_lift!r}")
-        controller.min_lift = float(min_lift)
+        controller.set_min_lift(min_lift)
 
 
 def make_controller(controller: str | Controller, mass: float,

@@ -93,6 +93,8 @@ class HeaveFeedforward(Feature):
         return self.datum, 0.0
 
     def shape(self, ctx, pos, vel, acc):
+        if ctx.phase == "takeoff":
+            return pos, vel, acc  # the climb is to a height over the ground, not over her
         pos = pos + np.array([0.0, 0.0, ctx.est_p[2] - ctx.z_plan])
         vel = vel + np.array([0.0, 0.0, ctx.est_v[2]])
         return pos, vel, acc

@@ -352,7 +352,9 @@ by more than 0.2 m all the time, and re-anchoring that often made the labelling 
 crash (on ``circling-gusty`` seeds 500000-500005, flying alone: 6 of 6 on the ground or out
 of bounds at 0.2 m and 0.5 m, at 1 m the default reference's outcomes; with the lift floor,
 commit 9ec0758, camera off: 4 out of bounds after 42-50 s and 2 timeouts at 0.2 m, 4
-captured and 2 hard landings at 1 m)."""
+captured and 2 hard landings at 1 m; with the take-off flown over the ground, camera off,
+60 s: 3 out of bounds after 43-48 s, 1 on the ground, 1 hard landing and 1 timeout at
+0.2 m, 3 captured and 3 hard landings at 1 m)."""
 
 
 LABEL_REAPPROACH = 6.0

@@ -129,6 +129,23 @@ def test_direct_touchdown_flies_the_estimate_below_the_blind_height(make_env):
     assert checked > 50
 
 
+def test_the_take_off_climbs_over_the_ground_whatever_the_mother_heaves(make_env):
+    """The heave feed-forward moves the reference with the platform's estimated height from
+    the approach on, not in the take-off, whose climb is to a height over the ground: on
+    ``circling-gusty`` seed 3048 (a tuning seed) a downdraft of 4-6 m/s pushes the mother
+    and the child down together 0.5 m up, and with her sink fed forward the child was
+    flown into the ground at 1.77 s."""
+    env = make_env(realistic=True, scenario="circling-gusty", camera=False)
+    pol = ReferencePolicy.from_env(env)
+    assert pol.config.heave_feedforward
+    obs, _ = env.reset(seed=3048)
+    while env.truth().time < 4.0:
+        a, _ = pol.predict(obs)
+        obs, _, term, trunc, info = env.step(a)
+        assert not (term or trunc), info["outcome"]
+    assert env.truth().position[2] > 1.0
+
+
 def test_the_land_detector_needs_support_beyond_the_models_free_flight_error():
     from baselines.mission import Mission
 

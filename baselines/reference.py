@@ -185,6 +185,10 @@ class ReferencePipeline:
         a = self.kf.acceleration
         ref_p, ref_v, ref_a = predict_window(est_p, est_v, a, self.kf.jerk, taus)
         blind = mission.blind(height)
+        if blind and cfg.blind_radio_velocity:
+            radio_v = self.tracker.radio_platform_velocity()
+            if radio_v is not None:
+                est_v = radio_v
         if cfg.sink_hold_speed > 0.0:  # only the hold reads it
             rel_xy_speed = math.hypot(est_v[0] - v[0], est_v[1] - v[1])
             self._sliding = (rel_xy_speed if math.isnan(self._sliding) else

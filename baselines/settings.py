@@ -119,7 +119,8 @@ contact's vertical speed fell from 0.22 to 0.15 m/s (median; the largest touchdo
 0.37 m/s). Not in gusts: on ``hover-gusty`` it landed 5 of 12 against 10 (the slower last
 centimetres meet the mother's downwash and heave longer; the same with a 0.15 m/s sink)."""
 
-WINDY_TRACKING_SETTINGS: dict[str, Any] = {"sink_hold_speed": 0.4, "lost_timeout": 2.5}
+WINDY_TRACKING_SETTINGS: dict[str, Any] = {"sink_hold_speed": 0.4, "lost_timeout": 2.5,
+                                           "blind_radio_velocity": True}
 """And, on a windy mission, the blind descent holds its sink while the child slides over the
 platform (:attr:`PolicyConfig.sink_hold_speed`): full under 0.2 m/s of estimated
 horizontal relative speed, none at 0.4. With the jolt's land detector most failures left in
@@ -133,7 +134,17 @@ blind height, and 13 of 50 ``circling-gusty`` episodes (seeds 3000-3049) broke a
 for it with the filter's standard deviation still 0.02 m (its true error 0.05-0.24 m in the
 six looked at) a second later; with 2.5 s, 1 of 50 landed at a second attempt, and
 ``circling-gusty`` landed 44 of 50 against 43, ``randomized`` (3150-3249, with the lift
-bound) 92 against 91, ``hover-gusty`` 50 of 50."""
+bound) 92 against 91, ``hover-gusty`` 50 of 50. And below the blind height the child matches
+the newest radio message's velocity instead of the filter's
+(:attr:`PolicyConfig.blind_radio_velocity`): over the blind landings of ``circling-gusty``
+seeds 3000-3019 the filter's vertical velocity was 0.14 m/s RMS off the platform's (p95
+0.28: its constant-jerk model with the gust settings' loose vertical snap overshoots her
+heave), the message's 0.09 (p95 0.18), and horizontally 0.06 m/s carried over its age
+against the filter's 0.08; on ``hover-gusty`` seeds 3000-3019 the two are alike (0.05-0.06
+against 0.06-0.07). On tuning seeds ``circling-gusty`` 3000-3149 landed 134 of 150 against
+125, its first contacts over 0.45 m/s falling from 23 % of the episodes to 13 %;
+``hover-gusty`` 3000-3099 95 of 100 against 94, ``randomized`` 3150-3249 91 against 92 (the
+horizontal part alone, on ``circling-gusty`` 3000-3049: 44 against 44)."""
 
 OSQP = {"mpc": MPCConfig(solver="osqp")}
 """The generator solved by OSQP, as the paper's pipeline and the previous release's presets
@@ -196,6 +207,13 @@ class PolicyConfig:
     of it, in proportion between (0 = never held, the paper's). The first contact is judged
     on the whole relative velocity: a child sliding at 0.45 m/s and sinking at 0.2 m/s
     touches down at 0.49 m/s."""
+    blind_radio_velocity: bool = False
+    """In the blind final descent, match the platform velocity of the newest radio message
+    (the mother's own navigation solution; horizontally carried over its age by the
+    filter's acceleration) instead of the filter's: the sink, the horizontal velocity
+    flown and the sliding estimate read it. With the tag out of view the filter runs on
+    the radio alone, and its constant-jerk extrapolation of a mother heaving in gusts
+    overshoots the messages it is fed (False = the filter's estimate, the paper's)."""
     final_height: float = 1.2
     touchdown_target: float = -0.15
     """Final reference height of the CoG relative to its resting height (m): below the

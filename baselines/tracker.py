@@ -22,6 +22,11 @@ from .kalman import PlatformKalmanFilter
 from .settings import PolicyConfig
 
 FloatArray = NDArray[np.float64]
+RADIO_FRESH = 0.25
+"""Age (s) up to which a radio message's velocity stands for the platform's on its own
+(:meth:`PlatformTracker.radio_platform_velocity`): at 20 Hz with 50 ms of latency a message
+is 0.05-0.1 s old; a few lost in a row make it older."""
+
 POSE_HISTORY = 101
 """Control steps of own position and attitude kept for delayed fixes (1 s at 100 Hz)."""
 
@@ -44,6 +49,10 @@ class PlatformTracker:
     def reset(self) -> None:
         self.kf.reset()
         self._last_radio_age = math.inf
+        self.radio_velocity: FloatArray | None = None
+        """The newest radio message's velocity of the mother (m/s, W), None before one."""
+        self.radio_age = math.inf
+        """Its age at the last step (s)."""
         self._last_tag_age = math.inf
         self.last_fix_time = -math.inf
         self._poses: deque[tuple[float, FloatArray, FloatArray]] = deque(maxlen=POSE_HISTORY)
@@ -58,7 +67,8 @@ class PlatformTracker:
         if age < self._last_radio_age + 0.5 * dt and age < 9.0:
             up = np.array([0.0, 0.0, self.cfg.platform_height])
             kf.update_radio(p + o["mother_relative_position"] + up, o["mother_velocity"], age)
-        self._last_radio_age = age
+            self.radio_velocity = o["mother_velocity"].copy()
+        self._last_radio_age = self.radio_age = age
         tag_age = float(o["tag_age"][0])
         fresh_fix = (self.use_tags and tag_age < self._last_tag_age + 0.5 * dt
                      and o["tag_level"][0] > 0)
@@ -70,6 +80,18 @@ class PlatformTracker:
             self.last_fix_time = t - tag_age
         self._last_tag_age = tag_age
         return fresh_fix
+
+    def radio_platform_velocity(self, max_age: float = RADIO_FRESH) -> FloatArray | None:
+        """The platform's velocity now from the newest radio message alone: its horizontal
+        part carried over the message's age by the filter's acceleration, its vertical part
+        as sent (:attr:`~baselines.settings.PolicyConfig.blind_radio_velocity`); None
+        before the first message or when it is older than ``max_age`` seconds (lost
+        messages: the filter's model then carries the estimate better)."""
+        if self.radio_velocity is None or self.radio_age > max_age:
+            return None
+        v = self.radio_velocity.copy()
+        v[:2] += self.kf.x[2, :2] * self.radio_age
+        return v
 
     def pose_at(self, t: float) -> tuple[FloatArray, FloatArray]:
         """Own position and attitude at the step nearest ``t`` of the last second."""

@@ -105,28 +105,62 @@ def test_disturbance_observer_finds_a_push_and_rolls_off_the_velocity_noise(band
     np.testing.assert_array_equal(obs.d_hat, held)
 
 
-def test_direct_touchdown_flies_the_estimate_below_the_blind_height(make_env):
+@pytest.mark.parametrize("radio", [False, True])
+def test_direct_touchdown_flies_the_estimate_below_the_blind_height(make_env, radio):
     """With ``direct_touchdown`` the last part of the descent tracks the platform estimate
-    (horizontally, once blended in) and sinks at the final rate relative to it."""
+    (horizontally, once blended in) and sinks at the final rate relative to it: the filter's
+    velocity, or with ``blind_radio_velocity`` the newest radio message's."""
     env = make_env(scenario="circling-terminal", camera=False)
-    pol = ReferencePolicy.from_env(env, direct_touchdown=True, direct_blend=0.3, flare_height=0.0)
+    pol = ReferencePolicy.from_env(env, direct_touchdown=True, direct_blend=0.3, flare_height=0.0,
+                                   blind_radio_velocity=radio)
     obs, _ = env.reset(seed=4)
-    cfg, checked = pol.config, 0
+    cfg, checked, apart = pol.config, 0, 0.0
     for _ in range(3000):
         a, _ = pol.predict(obs)
         pipe = pol.pipeline(0)
         direct = next(f for f in pipe.features if isinstance(f, DirectTouchdown))
         if direct.time > cfg.direct_blend:
             ref, kf = pipe.log.reference, pipe.kf
+            radio_v = pipe.tracker.radio_platform_velocity()
+            matched = radio_v if radio else kf.velocity
             np.testing.assert_allclose(ref.position[:2], kf.position[:2])
-            np.testing.assert_allclose(ref.velocity[:2], kf.velocity[:2])
-            assert ref.velocity[2] == pytest.approx(kf.velocity[2] - cfg.final_descent_rate)
+            np.testing.assert_allclose(ref.velocity[:2], matched[:2])
+            assert ref.velocity[2] == pytest.approx(matched[2] - cfg.final_descent_rate)
+            apart = max(apart, float(np.abs(radio_v - kf.velocity).max()))
             checked += 1
         obs, _, term, trunc, info = env.step(a)
         if term or trunc:
             break
     assert info["outcome"] == "captured", info["outcome"]
     assert checked > 50
+    assert apart > 0.01  # the two sources differ, so the test tells them apart
+
+
+def test_radio_platform_velocity_carries_the_message_over_its_age():
+    """The radio's platform velocity: the newest message's, horizontally carried over its
+    age by the filter's acceleration, vertically as sent; None before any message and once
+    the newest is too old."""
+    from aerial_recovery_env.sensors import STATE_LAYOUT
+    from baselines.tracker import PlatformTracker
+
+    tracker = PlatformTracker(PolicyConfig())
+    o = STATE_LAYOUT.decode(np.zeros(STATE_LAYOUT.size))
+    o["rotation"] = np.eye(3).ravel()
+    o["radio_age"] = np.array([10.0])  # no message yet
+    tracker.step(o, 0.0)
+    assert tracker.radio_platform_velocity() is None
+    o["mother_velocity"] = np.array([11.0, 2.0, 0.3])
+    o["radio_age"] = np.array([0.05])
+    tracker.step(o, 0.01)
+    o["radio_age"] = np.array([0.06])  # the same message, a step older
+    tracker.step(o, 0.02)
+    tracker.kf.x[2] = [1.0, -2.0, 5.0]  # the filter's acceleration estimate
+    np.testing.assert_allclose(tracker.radio_platform_velocity(),
+                               [11.0 + 0.06, 2.0 - 0.12, 0.3])
+    o["radio_age"] = np.array([0.3])  # messages lost since: too old to stand alone
+    tracker.step(o, 0.03)
+    assert tracker.radio_platform_velocity() is None
+    assert tracker.radio_platform_velocity(max_age=0.5) is not None
 
 
 def test_the_take_off_climbs_over_the_ground_whatever_the_mother_heaves(make_env):
@@ -196,8 +230,8 @@ ISSUE15 = {
     "hover": (0.99, None, None, None),
 }
 ISSUE15_UNMET = {
-    "circling-gusty": "measured 86 % (9ec0758): 6 sliding and 1 heaving hard touchdowns",
-    "randomized": "measured 86 % (9ec0758): 6 hard touchdowns, 1 never commanded",
+    "circling-gusty": "measured 90 % (blind_radio_velocity): 3 sliding and 2 heaving hard "
+                      "touchdowns",
 }
 
 

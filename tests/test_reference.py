@@ -232,6 +232,8 @@ ISSUE15 = {
 ISSUE15_UNMET = {
     "circling-gusty": "measured 90 % (blind_radio_velocity): 3 sliding and 2 heaving hard "
                       "touchdowns",
+    "randomized": "measured 88 % under the tests' pinned OpenBLAS kernels (90 % with the "
+                  "machine's own: turbulent episodes part at a rounding)",
 }
 
 

@@ -49,7 +49,8 @@ class StepContext:
     z_plan: float = 0.0
     """The height the generator planned over this step."""
     sliding: float = 0.0
-    """Estimated horizontal speed relative to the platform, low-passed (m/s)."""
+    """The speed the sink hold judges, low-passed (m/s): the estimated horizontal speed
+    relative to the platform (and her vertical speed, :func:`~baselines.mission.hold_speed`)."""
 
 
 class Feature:

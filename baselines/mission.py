@@ -41,6 +41,14 @@ def blind_sink_rate(cfg: PolicyConfig, height: float, sliding: float = 0.0) -> f
     return rate
 
 
+def hold_speed(cfg: PolicyConfig, platform_v: FloatArray, v: FloatArray) -> float:
+    """The speed (m/s) the sink hold judges (before its low-pass): the child's horizontal
+    speed relative to the platform's velocity ``platform_v``, and with ``sink_hold_heave``
+    her vertical speed with it (root sum of squares)."""
+    dx, dy = float(platform_v[0] - v[0]), float(platform_v[1] - v[1])
+    return math.hypot(dx, dy, float(platform_v[2])) if cfg.sink_hold_heave else math.hypot(dx, dy)
+
+
 def _low_pass(state: float, x: float, a: float) -> float:
     """One step of a first-order low-pass (gain ``a``) started at the first sample."""
     return x if math.isnan(state) else state + a * (x - state)

@@ -41,7 +41,7 @@ from aerial_recovery_env.sensors import STATE_LAYOUT
 from .control import Reference, SE3Controller, make_controller, model_acceleration, tune_se3
 from .gust import StepContext, features_for
 from .kalman import predict_window
-from .mission import PHASES, JoltMeter, Mission, blind_sink_rate
+from .mission import PHASES, JoltMeter, Mission, blind_sink_rate, hold_speed
 from .mpc import MPCGenerator
 from .settings import GUST_SETTINGS, PRESETS, PolicyConfig, windy
 from .tracker import PlatformTracker
@@ -190,9 +190,9 @@ class ReferencePipeline:
             if radio_v is not None:
                 est_v = radio_v
         if cfg.sink_hold_speed > 0.0:  # only the hold reads it
-            rel_xy_speed = math.hypot(est_v[0] - v[0], est_v[1] - v[1])
-            self._sliding = (rel_xy_speed if math.isnan(self._sliding) else
-                             self._sliding + dt / SLIDING_TIME * (rel_xy_speed - self._sliding))
+            rel = hold_speed(cfg, est_v, v)
+            self._sliding = (rel if math.isnan(self._sliding) else
+                             self._sliding + dt / SLIDING_TIME * (rel - self._sliding))
         ctx = StepContext(p, v, r, est_p, est_v, a, height, mission.phase, blind,
                           sliding=self._sliding)
         # the height the generator plans over, and its rate: the platform's (the paper), or

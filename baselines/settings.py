@@ -120,7 +120,8 @@ contact's vertical speed fell from 0.22 to 0.15 m/s (median; the largest touchdo
 centimetres meet the mother's downwash and heave longer; the same with a 0.15 m/s sink)."""
 
 WINDY_TRACKING_SETTINGS: dict[str, Any] = {"sink_hold_speed": 0.4, "lost_timeout": 2.5,
-                                           "blind_radio_velocity": True}
+                                           "blind_radio_velocity": True,
+                                           "sink_hold_heave": True}
 """And, on a windy mission, the blind descent holds its sink while the child slides over the
 platform (:attr:`PolicyConfig.sink_hold_speed`): full under 0.2 m/s of estimated
 horizontal relative speed, none at 0.4. With the jolt's land detector most failures left in
@@ -144,7 +145,12 @@ against the filter's 0.08; on ``hover-gusty`` seeds 3000-3019 the two are alike 
 against 0.06-0.07). On tuning seeds ``circling-gusty`` 3000-3149 landed 134 of 150 against
 125, its first contacts over 0.45 m/s falling from 23 % of the episodes to 13 %;
 ``hover-gusty`` 3000-3099 95 of 100 against 94, ``randomized`` 3150-3249 91 against 92 (the
-horizontal part alone, on ``circling-gusty`` 3000-3049: 44 against 44)."""
+horizontal part alone, on ``circling-gusty`` 3000-3049: 44 against 44). And the sink hold
+counts her vertical speed with the slide (:attr:`PolicyConfig.sink_hold_heave`): the child
+follows her heave through a radio message 50-100 ms old and its own vertical loop, so a
+mother rising or falling fast is met at her speed plus the sink. With the radio velocity,
+on tuning seeds: ``circling-gusty`` 3000-3149 138 of 150 against 134 and 3150-3249 89 of 100
+against 86, ``hover-gusty`` 3000-3099 96 against 95, ``randomized`` 3150-3249 96 against 91."""
 
 OSQP = {"mpc": MPCConfig(solver="osqp")}
 """The generator solved by OSQP, as the paper's pipeline and the previous release's presets
@@ -202,11 +208,17 @@ class PolicyConfig:
     flare_floor: float = 0.5
     """... down to this fraction of ``final_descent_rate``."""
     sink_hold_speed: float = 0.0
-    """Horizontal speed (m/s) relative to the platform, estimated and low-passed over
-    0.1 s, at which the blind descent stops sinking; it sinks at the full rate under half
-    of it, in proportion between (0 = never held, the paper's). The first contact is judged
+    """Horizontal speed (m/s) relative to the platform (with ``sink_hold_heave``, and her
+    vertical speed), estimated and low-passed over 0.1 s, at which the blind descent stops
+    sinking; it sinks at the full rate under half of it, in proportion between (0 = never
+    held, the paper's). The first contact is judged
     on the whole relative velocity: a child sliding at 0.45 m/s and sinking at 0.2 m/s
     touches down at 0.49 m/s."""
+    sink_hold_heave: bool = False
+    """The sink hold also counts the platform's estimated vertical speed: it judges the
+    horizontal speed relative to her and her vertical speed together (their root sum of
+    squares), for the part of the relative motion the child follows late (False = the
+    horizontal speed alone)."""
     blind_radio_velocity: bool = False
     """In the blind final descent, match the platform velocity of the newest radio message
     (the mother's own navigation solution; horizontally carried over its age by the

@@ -144,3 +144,22 @@ def test_the_blind_descent_holds_its_sink_while_sliding_over_the_platform():
     assert np.isclose(blind_sink_rate(cfg, 0.3, 0.3), 0.5 * full)
     assert blind_sink_rate(cfg, 0.3, 0.5) == 0.0
     assert blind_sink_rate(PolicyConfig(), 0.3, 0.5) == full            # off: the paper's
+
+
+def test_the_heave_hold_counts_her_vertical_speed_with_the_slide():
+    """With ``sink_hold_heave`` the sink hold judges the horizontal slide and the platform's
+    vertical speed together: a mother heaving at 0.4 m/s stops the sink of a child that is
+    not sliding at all, which the horizontal hold alone lets sink at the full rate."""
+    from baselines.mission import blind_sink_rate, hold_speed
+
+    child = np.array([10.0, 0.0, -0.2])
+    heaving = np.array([10.0, 0.0, 0.4])
+    plain = PolicyConfig(sink_hold_speed=0.4)
+    heave = PolicyConfig(sink_hold_speed=0.4, sink_hold_heave=True)
+    assert hold_speed(plain, heaving, child) == 0.0
+    assert hold_speed(heave, heaving, child) == 0.4
+    sliding = np.array([10.3, 0.4, 0.3])  # 0.5 m/s horizontally, 0.3 m/s up
+    assert np.isclose(hold_speed(plain, sliding, child), 0.5)
+    assert np.isclose(hold_speed(heave, sliding, child), np.hypot(0.5, 0.3))
+    assert blind_sink_rate(plain, 0.3, hold_speed(plain, heaving, child)) == 0.2
+    assert blind_sink_rate(heave, 0.3, hold_speed(heave, heaving, child)) == 0.0

@@ -230,10 +230,10 @@ ISSUE15 = {
     "hover": (0.99, None, None, None),
 }
 ISSUE15_UNMET = {
-    "circling-gusty": "measured 90 % (blind_radio_velocity): 3 sliding and 2 heaving hard "
+    "circling-gusty": "measured 94 % (sink_hold_heave): 2 sinking and 1 sliding hard "
                       "touchdowns",
-    "randomized": "measured 88 % under the tests' pinned OpenBLAS kernels (90 % with the "
-                  "machine's own: turbulent episodes part at a rounding)",
+    "randomized": "measured 88 % (sink_hold_heave; 90 % of seeds 2000-2099): 4 sliding "
+                  "touchdowns, 1 never commanded, 1 landing timeout",
 }
 
 

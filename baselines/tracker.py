@@ -48,11 +48,10 @@ class PlatformTracker:
 
     def reset(self) -> None:
         self.kf.reset()
-        self._last_radio_age = math.inf
         self.radio_velocity: FloatArray | None = None
         """The newest radio message's velocity of the mother (m/s, W), None before one."""
         self.radio_age = math.inf
-        """Its age at the last step (s)."""
+        """Its age at the last step (s; a message is new when younger than the last one)."""
         self._last_tag_age = math.inf
         self.last_fix_time = -math.inf
         self._poses: deque[tuple[float, FloatArray, FloatArray]] = deque(maxlen=POSE_HISTORY)
@@ -64,11 +63,11 @@ class PlatformTracker:
         p = o["position"]
         kf.predict(dt)
         age = float(o["radio_age"][0])
-        if age < self._last_radio_age + 0.5 * dt and age < 9.0:
+        if age < self.radio_age + 0.5 * dt and age < 9.0:
             up = np.array([0.0, 0.0, self.cfg.platform_height])
             kf.update_radio(p + o["mother_relative_position"] + up, o["mother_velocity"], age)
             self.radio_velocity = o["mother_velocity"].copy()
-        self._last_radio_age = self.radio_age = age
+        self.radio_age = age
         tag_age = float(o["tag_age"][0])
         fresh_fix = (self.use_tags and tag_age < self._last_tag_age + 0.5 * dt
                      and o["tag_level"][0] > 0)

@@ -70,13 +70,16 @@ class SteadyTest:
         self._xy_lp = math.nan
         self._speed_lp = math.nan
 
-    def __call__(self, rel_xy: float, rel_speed: float) -> bool:
+    def __call__(self, rel_xy: float, rel_speed: float, late: bool = False) -> bool:
+        """Whether the child is steady over the platform now; ``late``: the mission has
+        waited ``steady_patience`` for it, so the speed bound is ``steady_speed_late``."""
         cfg = self.cfg
         if cfg.steady_filter > 0.0:
             self._xy_lp = _low_pass(self._xy_lp, rel_xy, self.gain)
             self._speed_lp = _low_pass(self._speed_lp, rel_speed, self.gain)
             rel_xy, rel_speed = self._xy_lp, self._speed_lp
-        return rel_xy < cfg.steady_error and rel_speed < cfg.steady_speed
+        speed_bound = cfg.steady_speed_late if late else cfg.steady_speed
+        return rel_xy < cfg.steady_error and rel_speed < speed_bound
 
 
 class JoltMeter:
@@ -121,6 +124,8 @@ class Mission:
         self.aborts: list[str] = []
         """Why each landing was broken off: ``tag_lost`` or ``drifted``."""
         self._steady = 0.0
+        self.tracked_for = 0.0
+        """Seconds spent in ``track`` this episode (the landing command's patience)."""
         self._steady_test = SteadyTest(self.cfg)
         self._supported = 0.0
         self._support_base = math.nan
@@ -146,7 +151,8 @@ class Mission:
         fix_fresh = since_fix < cfg.tag_timeout
         # low-passed (steady_filter): gusts swing the relative speed by +-0.5 m/s for a
         # second at a time about a steady mean
-        steady_now = self._steady_test(rel_xy, rel_speed)
+        late = cfg.steady_patience > 0.0 and self.tracked_for >= cfg.steady_patience
+        steady_now = self._steady_test(rel_xy, rel_speed, late)
         # the tag counts as lost once no fix is fresh and, with a confidence bound, once the
         # filter's estimate has also grown too uncertain to land on
         lost_tag = not fix_fresh and (cfg.lost_std is None or est_std > cfg.lost_std
@@ -169,6 +175,7 @@ class Mission:
             if self.phase == "climb" and self.offset >= cfg.safe_height - 1e-9 and fix_fresh:
                 self.phase = "track"
             if self.phase == "track":
+                self.tracked_for += dt
                 steady = steady_now and (fix_fresh or not cfg.camera)
                 self._steady = self._steady + dt if steady else 0.0
                 if self._steady >= cfg.steady_time:

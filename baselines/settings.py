@@ -121,7 +121,8 @@ centimetres meet the mother's downwash and heave longer; the same with a 0.15 m/
 
 WINDY_TRACKING_SETTINGS: dict[str, Any] = {"sink_hold_speed": 0.4, "lost_timeout": 2.5,
                                            "blind_radio_velocity": True,
-                                           "sink_hold_heave": True}
+                                           "sink_hold_heave": True, "steady_patience": 15.0,
+                                           "steady_speed_late": 0.6}
 """And, on a windy mission, the blind descent holds its sink while the child slides over the
 platform (:attr:`PolicyConfig.sink_hold_speed`): full under 0.2 m/s of estimated
 horizontal relative speed, none at 0.4. With the jolt's land detector most failures left in
@@ -130,27 +131,16 @@ turbulence were first contacts at 0.5-0.65 m/s, sliding. On tuning seeds 3000-30
 against 46 (0.3 m/s: 36, 47, 45; 0.6: 32, 49). Not in still air: on seeds 3000-3029
 ``circling``, ``hover`` and ``cruise`` land 30 of 30 with it or without, ``circling-fast``
 29 against 30. And the landing goes on through 2.5 s without a tag fix, not 1 s
-(``lost_timeout``): in gusts the child tilted 30-65 deg loses the tag at 1.0-1.3 m, above the
-blind height, and 13 of 50 ``circling-gusty`` episodes (seeds 3000-3049) broke a landing off
-for it with the filter's standard deviation still 0.02 m (its true error 0.05-0.24 m in the
-six looked at) a second later; with 2.5 s, 1 of 50 landed at a second attempt, and
-``circling-gusty`` landed 44 of 50 against 43, ``randomized`` (3150-3249, with the lift
-bound) 92 against 91, ``hover-gusty`` 50 of 50. And below the blind height the child matches
-the newest radio message's velocity instead of the filter's
-(:attr:`PolicyConfig.blind_radio_velocity`): over the blind landings of ``circling-gusty``
-seeds 3000-3019 the filter's vertical velocity was 0.14 m/s RMS off the platform's (p95
-0.28: its constant-jerk model with the gust settings' loose vertical snap overshoots her
-heave), the message's 0.09 (p95 0.18), and horizontally 0.06 m/s carried over its age
-against the filter's 0.08; on ``hover-gusty`` seeds 3000-3019 the two are alike (0.05-0.06
-against 0.06-0.07). On tuning seeds ``circling-gusty`` 3000-3149 landed 134 of 150 against
-125, its first contacts over 0.45 m/s falling from 23 % of the episodes to 13 %;
-``hover-gusty`` 3000-3099 95 of 100 against 94, ``randomized`` 3150-3249 91 against 92 (the
-horizontal part alone, on ``circling-gusty`` 3000-3049: 44 against 44). And the sink hold
-counts her vertical speed with the slide (:attr:`PolicyConfig.sink_hold_heave`): the child
-follows her heave through a radio message 50-100 ms old and its own vertical loop, so a
-mother rising or falling fast is met at her speed plus the sink. With the radio velocity,
-on tuning seeds: ``circling-gusty`` 3000-3149 138 of 150 against 134 and 3150-3249 89 of 100
-against 86, ``hover-gusty`` 3000-3099 96 against 95, ``randomized`` 3150-3249 96 against 91."""
+(``lost_timeout``): tilted 30-65 deg, the child loses the tag at 1.0-1.3 m, just above the
+blind height, while the filter is still confident. Below the blind height the child matches
+the newest radio message's velocity (:attr:`PolicyConfig.blind_radio_velocity`; the
+filter's constant-jerk model with the loose vertical snap overshoots her heave) and the sink
+hold counts her vertical speed with the slide (:attr:`PolicyConfig.sink_hold_heave`: she is
+followed late, through a message 50-100 ms old). After 15 s of tracking without a landing
+command the steady test admits 0.6 m/s of relative speed, not 0.5
+(:attr:`PolicyConfig.steady_patience`): in moderate turbulence over a circling mother some
+children never hold under 0.5 m/s for 1.5 s and time out tracking. Measured on tuning seeds
+in ``docs/design.md`` ("The reference pipeline")."""
 
 OSQP = {"mpc": MPCConfig(solver="osqp")}
 """The generator solved by OSQP, as the paper's pipeline and the previous release's presets
@@ -198,6 +188,10 @@ class PolicyConfig:
     steady_error: float = 0.3
     steady_speed: float = 0.5
     steady_time: float = 1.5
+    steady_patience: float = 0.0
+    """Seconds of tracking after which the steady test admits a relative speed up to
+    ``steady_speed_late`` instead of ``steady_speed`` (0 = never, the paper's)."""
+    steady_speed_late: float = 0.75
     descent_rate: float = 0.4
     """Descent of the reference relative to the platform (m/s) during landing ..."""
     final_descent_rate: float = 0.2
@@ -211,9 +205,8 @@ class PolicyConfig:
     """Horizontal speed (m/s) relative to the platform (with ``sink_hold_heave``, and her
     vertical speed), estimated and low-passed over 0.1 s, at which the blind descent stops
     sinking; it sinks at the full rate under half of it, in proportion between (0 = never
-    held, the paper's). The first contact is judged
-    on the whole relative velocity: a child sliding at 0.45 m/s and sinking at 0.2 m/s
-    touches down at 0.49 m/s."""
+    held, the paper's). The first contact is judged on the whole relative velocity: a child
+    sliding at 0.45 m/s and sinking at 0.2 m/s touches down at 0.49 m/s."""
     sink_hold_heave: bool = False
     """The sink hold also counts the platform's estimated vertical speed: it judges the
     horizontal speed relative to her and her vertical speed together (their root sum of

@@ -47,6 +47,21 @@ def _landing(cfg, since_fix, est_std, height=1.5):
     return m
 
 
+def test_the_landing_command_relaxes_its_speed_bound_after_the_patience():
+    """With ``steady_patience`` a child that has tracked that long without a landing command
+    is held to ``steady_speed_late`` instead of ``steady_speed``: 0.6 m/s of relative speed,
+    never steady by the first bound, is commanded to land 1.5 s after 20 s; 0.9 m/s is not,
+    and without the patience 0.6 m/s never is (the paper's)."""
+    patient = PolicyConfig(steady_filter=1.0, steady_patience=20.0, steady_speed_late=0.75)
+    k = _steps_to_land(patient, [0.6] * 4000)
+    assert k is not None and 2000 + 150 <= k <= 2000 + 150 + 1
+    assert _steps_to_land(patient, [0.9] * 4000) is None
+    assert _steps_to_land(PolicyConfig(steady_filter=1.0), [0.6] * 4000) is None
+    # the patience counts tracking time: a child commanded early is not delayed by it
+    assert _steps_to_land(patient, [0.3] * 4000) == _steps_to_land(
+        PolicyConfig(steady_filter=1.0), [0.3] * 4000)
+
+
 def test_a_short_tag_gap_is_flown_through_while_the_filter_is_confident():
     paper = PolicyConfig()
     assert _landing(paper, paper.tag_timeout + 0.05, 0.02).phase == "climb"

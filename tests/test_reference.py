@@ -230,10 +230,8 @@ ISSUE15 = {
     "hover": (0.99, None, None, None),
 }
 ISSUE15_UNMET = {
-    "circling-gusty": "measured 94 % (sink_hold_heave): 2 sinking and 1 sliding hard "
+    "circling-gusty": "measured 92 % (steady_patience): 2 sinking, 1 heave and 1 sliding hard "
                       "touchdowns",
-    "randomized": "measured 88 % (sink_hold_heave; 90 % of seeds 2000-2099): 4 sliding "
-                  "touchdowns, 1 never commanded, 1 landing timeout",
 }
 
 

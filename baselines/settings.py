@@ -130,17 +130,14 @@ turbulence were first contacts at 0.5-0.65 m/s, sliding. On tuning seeds 3000-30
 ``circling-gusty`` 36 of 50 against 35, ``hover-gusty`` 49 against 44, ``randomized`` 49
 against 46 (0.3 m/s: 36, 47, 45; 0.6: 32, 49). Not in still air: on seeds 3000-3029
 ``circling``, ``hover`` and ``cruise`` land 30 of 30 with it or without, ``circling-fast``
-29 against 30. And the landing goes on through 2.5 s without a tag fix, not 1 s
-(``lost_timeout``): tilted 30-65 deg, the child loses the tag at 1.0-1.3 m, just above the
-blind height, while the filter is still confident. Below the blind height the child matches
-the newest radio message's velocity (:attr:`PolicyConfig.blind_radio_velocity`; the
-filter's constant-jerk model with the loose vertical snap overshoots her heave) and the sink
-hold counts her vertical speed with the slide (:attr:`PolicyConfig.sink_hold_heave`: she is
-followed late, through a message 50-100 ms old). After 15 s of tracking without a landing
-command the steady test admits 0.6 m/s of relative speed, not 0.5
+29 against 30. The landing goes on through 2.5 s without a tag fix (``lost_timeout``):
+tilted 30-65 deg, the child loses the tag just above the blind height with the filter still
+confident. Below it the child matches the newest radio message's velocity
+(:attr:`PolicyConfig.blind_radio_velocity`: the filter overshoots her heave) and the sink
+hold counts her vertical speed (:attr:`PolicyConfig.sink_hold_heave`: she is followed
+late). After 15 s of tracking the steady test admits 0.6 m/s, not 0.5
 (:attr:`PolicyConfig.steady_patience`): in moderate turbulence over a circling mother some
-children never hold under 0.5 m/s for 1.5 s and time out tracking. Measured on tuning seeds
-in ``docs/design.md`` ("The reference pipeline")."""
+children never hold under 0.5 m/s for 1.5 s. Measured in ``docs/design.md``."""
 
 OSQP = {"mpc": MPCConfig(solver="osqp")}
 """The generator solved by OSQP, as the paper's pipeline and the previous release's presets
@@ -189,8 +186,8 @@ class PolicyConfig:
     steady_speed: float = 0.5
     steady_time: float = 1.5
     steady_patience: float = 0.0
-    """Seconds of tracking after which the steady test admits a relative speed up to
-    ``steady_speed_late`` instead of ``steady_speed`` (0 = never, the paper's)."""
+    """Seconds of tracking after which the steady test's speed bound is ``steady_speed_late``
+    (0 = never, the paper's)."""
     steady_speed_late: float = 0.75
     descent_rate: float = 0.4
     """Descent of the reference relative to the platform (m/s) during landing ..."""
@@ -213,12 +210,10 @@ class PolicyConfig:
     squares), for the part of the relative motion the child follows late (False = the
     horizontal speed alone)."""
     blind_radio_velocity: bool = False
-    """In the blind final descent, match the platform velocity of the newest radio message
-    (the mother's own navigation solution; horizontally carried over its age by the
-    filter's acceleration) instead of the filter's: the sink, the horizontal velocity
-    flown and the sliding estimate read it. With the tag out of view the filter runs on
-    the radio alone, and its constant-jerk extrapolation of a mother heaving in gusts
-    overshoots the messages it is fed (False = the filter's estimate, the paper's)."""
+    """In the blind final descent, match the newest radio message's platform velocity (her
+    own navigation solution, horizontally carried over its age by the filter's acceleration)
+    for the sink, the velocity flown and the sliding estimate: the filter, on the radio alone,
+    overshoots a mother heaving in gusts (False = the filter's estimate, the paper's)."""
     final_height: float = 1.2
     touchdown_target: float = -0.15
     """Final reference height of the CoG relative to its resting height (m): below the
@@ -350,6 +345,21 @@ class PolicyConfig:
     direction ``a_des / |a_des|`` is set by the small horizontal part and swings far over."""
     mpc: MPCConfig = field(default_factory=MPCConfig)
     kalman: KalmanConfig = field(default_factory=KalmanConfig)
+
+    def __post_init__(self) -> None:
+        """Switches are bools and numbers numbers (or None where allowed; the controller
+        checks its own settings' ranges); the patience in range."""
+        for f in fields(self):
+            v, kind = getattr(self, f.name), str(f.type)
+            if kind == "bool" and not isinstance(v, bool):
+                raise ValueError(f"{f.name} must be True or False, got {v!r}")
+            real = isinstance(v, (int, float)) and not isinstance(v, bool)
+            if kind in ("float", "float | None") and not (real or (v is None and "None" in kind)):
+                raise ValueError(f"{f.name} must be a number{' or None' * ('None' in kind)} "
+                                 f"(PolicyConfig.{f.name}), got {v!r}")
+        if not (self.steady_patience >= 0.0 and self.steady_speed_late > 0.0):
+            raise ValueError(f"steady_patience must be >= 0 s (0 = never) and steady_speed_late "
+                             f"> 0 m/s, got {self.steady_patience} and {self.steady_speed_late}")
 
     @classmethod
     def from_env(cls, env: Any, preset: str | None = None, **overrides: Any) -> PolicyConfig:

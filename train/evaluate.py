@@ -31,7 +31,7 @@ from aerial_recovery_env.names import did_you_mean
 from aerial_recovery_env.policy import DiagnosablePolicy, Policy, PolicyDiagnostics
 from baselines.control import CONTROLLERS
 from baselines.reference import PRESETS, ReferencePolicy
-from baselines.settings import NESTED, setting_names
+from baselines.settings import NESTED, PolicyConfig, setting_names
 
 from .backend import Backend
 from .report import breakdown, episode_cause
@@ -76,6 +76,8 @@ class PolicySpec:
                 part, dot, name = key.partition(".")
                 if dot:
                     NESTED[part](**{name: value})   # a nested setting's own checks
+                elif key != "preset":
+                    PolicyConfig(**{key: value})   # and a setting of its own
             preset = settings.get("preset")
             if preset is not None and preset not in PRESETS:
                 raise ValueError(f"unknown reference preset {preset!r}; choose one of "

@@ -177,3 +177,43 @@ def quat_turned(q: tuple[float, float, float, float], omega_w: ArrayLike,
     qx, qy, qz, qw = (float(c) for c in q)
     return (uw * qx + ux * qw + uy * qz - uz * qy, uw * qy - ux * qz + uy * qw + uz * qx,
             uw * qz + ux * qy - uy * qx + uz * qw, uw * qw - ux * qx - uy * qy - uz * qz)
+
+
+@njit(cache=True)
+def bullet_quaternion(x: float, y: float, z: float, w: float) -> tuple[float, float, float,
+                                                                       float]:
+    """The quaternion PyBullet reports for a body reset to ``(x, y, z, w)``: Bullet keeps a
+    body's attitude as a 3 x 3 matrix (``btMatrix3x3::setRotation``) and reads it back with
+    ``getRotation``, which changes the last bits of most quaternions. The same arithmetic in
+    the same order, so equal bit for bit (``tests/test_physics.py``); lets the world answer
+    for a reset body without asking PyBullet."""
+    s = 2.0 / (x * x + y * y + z * z + w * w)
+    xs, ys, zs = x * s, y * s, z * s
+    wx, wy, wz = w * xs, w * ys, w * zs
+    xx, xy, xz = x * xs, x * ys, x * zs
+    yy, yz, zz = y * ys, y * zs, z * zs
+    m = ((1.0 - (yy + zz), xy - wz, xz + wy),
+         (xy + wz, 1.0 - (xx + zz), yz - wx),
+         (xz - wy, yz + wx, 1.0 - (xx + yy)))
+    t = [0.0, 0.0, 0.0, 0.0]
+    trace = m[0][0] + m[1][1] + m[2][2]
+    if trace > 0.0:
+        r = math.sqrt(trace + 1.0)
+        t[3] = r * 0.5
+        r = 0.5 / r
+        t[0] = (m[2][1] - m[1][2]) * r
+        t[1] = (m[0][2] - m[2][0]) * r
+        t[2] = (m[1][0] - m[0][1]) * r
+    else:
+        if m[0][0] < m[1][1]:
+            i = 2 if m[1][1] < m[2][2] else 1
+        else:
+            i = 2 if m[0][0] < m[2][2] else 0
+        j, k = (i + 1) % 3, (i + 2) % 3
+        r = math.sqrt(m[i][i] - m[j][j] - m[k][k] + 1.0)
+        t[i] = r * 0.5
+        r = 0.5 / r
+        t[3] = (m[k][j] - m[j][k]) * r
+        t[j] = (m[j][i] + m[i][j]) * r
+        t[k] = (m[k][i] + m[i][k]) * r
+    return t[0], t[1], t[2], t[3]

@@ -21,6 +21,11 @@ Modelling choices, and why:
   prescribed motion.
 * Contact between the child and the ground, platform or airframe is PyBullet's own.
   Capture (the electromagnet) is a fixed constraint created by :meth:`BulletWorld.capture`.
+* A reset is only recorded, and handed to PyBullet (:meth:`BulletWorld.sync`) by the first
+  method that asks it: in free flight both bodies are reset every control step and PyBullet
+  has nothing to do with them until contact is possible or a frame is drawn. Meanwhile
+  :meth:`BulletWorld.child_state` answers as PyBullet would, bit for bit: positions and
+  velocities come back exact, the quaternion through Bullet's matrix (``bullet_quaternion``).
 """
 
 from __future__ import annotations
@@ -36,6 +41,7 @@ import numpy as np
 from .chase import chase_angles, chase_eye
 from .config import QuadrotorParams, Scenario
 from .geometry import GROUND_RGB, Box, airframe_boxes, platform_boxes
+from .rotations import bullet_quaternion
 from .vision import tag_assets
 
 
@@ -117,6 +123,8 @@ class BulletWorld:
         self.child = self._make_child()
         self.mother = self._make_mother(scenario, gui)
         self._constraint: int | None = None
+        self._pending: dict[int, tuple] = {}  # the resets not yet handed to PyBullet
+        self._child_now: tuple | None = None  # the child's state as PyBullet would report it
 
     def _load_egl(self) -> None:
         """Hardware rendering through PyBullet's EGL plugin (same images in distribution)."""
@@ -229,6 +237,8 @@ class BulletWorld:
         depends on the ones before it (same seed, same episode, bit for bit).
         """
         self.release()
+        self._pending.pop(self.child, None)
+        self._child_now = None
         pb.removeBody(self.child, physicsClientId=self.cid)
         if params is not None:
             self._child_params = params
@@ -236,33 +246,42 @@ class BulletWorld:
 
     def set_child_state(self, position: np.ndarray, quaternion: np.ndarray,
                         velocity: np.ndarray, angular_velocity_w: np.ndarray) -> None:
-        self._set_base(self.child, position, quaternion, velocity, angular_velocity_w)
+        state = tuple(map(_floats, (position, quaternion, velocity, angular_velocity_w)))
+        self._pending[self.child] = state
+        self._child_now = (tuple(state[0]), bullet_quaternion(*state[1]), tuple(state[2]),
+                           tuple(state[3]))
 
     def set_mother_state(self, position: np.ndarray, quaternion: np.ndarray,
                          velocity: np.ndarray, angular_velocity_w: np.ndarray) -> None:
-        self._set_base(self.mother, position, quaternion, velocity, angular_velocity_w)
+        self._pending[self.mother] = tuple(map(_floats, (position, quaternion, velocity,
+                                                         angular_velocity_w)))
 
-    def _set_base(self, body: int, position: np.ndarray, quaternion: np.ndarray,
-                  velocity: np.ndarray, angular_velocity_w: np.ndarray) -> None:
+    def sync(self, forget: bool = True) -> None:
+        """Hand PyBullet the resets held back (module docstring). Call it before using the
+        client directly: with ``forget`` the child's state is read back from PyBullet."""
         cid = self.cid
-        # plain floats: PyBullet converts a list of NumPy scalars one by one, far slower
-        pb.resetBasePositionAndOrientation(body, _floats(position), _floats(quaternion),
-                                           physicsClientId=cid)
-        pb.resetBaseVelocity(body, _floats(velocity), _floats(angular_velocity_w),
-                             physicsClientId=cid)
+        for body, (pos, quat, vel, angw) in self._pending.items():
+            pb.resetBasePositionAndOrientation(body, pos, quat, physicsClientId=cid)
+            pb.resetBaseVelocity(body, vel, angw, physicsClientId=cid)
+        self._pending.clear()
+        if forget:
+            self._child_now = None
 
     def child_state(self) -> tuple[tuple[float, ...], tuple[float, ...],
                                    tuple[float, ...], tuple[float, ...]]:
         """Position (m), quaternion (x, y, z, w), velocity (m/s), angular velocity (rad/s, W)."""
-        cid = self.cid
-        pos, quat = pb.getBasePositionAndOrientation(self.child, physicsClientId=cid)
-        vel, ang = pb.getBaseVelocity(self.child, physicsClientId=cid)
-        return pos, quat, vel, ang
+        if self._child_now is None:
+            cid = self.cid
+            pos, quat = pb.getBasePositionAndOrientation(self.child, physicsClientId=cid)
+            vel, ang = pb.getBaseVelocity(self.child, physicsClientId=cid)
+            self._child_now = (pos, quat, vel, ang)
+        return self._child_now
 
     def platform_pose(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Platform frame now, from the simulator: origin (m, W), R_WP, velocity of the
         origin (m/s, W) and angular velocity (rad/s, W). Exact within a control step, where
         the environment's mother state is from the step's start."""
+        self.sync(False)
         st = pb.getLinkState(self.mother, PLATFORM_LINK, computeLinkVelocity=True,
                              computeForwardKinematics=True, physicsClientId=self.cid)
         r = np.array(pb.getMatrixFromQuaternion(st[5], physicsClientId=self.cid)).reshape(3, 3)
@@ -279,6 +298,7 @@ class BulletWorld:
         with ``wrench``'s answer and the state before the step; True from it stops the
         loop. (The hot path: PyBullet's functions are bound once per call.)
         """
+        self.sync()
         cid, child = self.cid, self.child
         get_pose, get_vel = pb.getBasePositionAndOrientation, pb.getBaseVelocity
         apply_force, apply_torque = pb.applyExternalForce, pb.applyExternalTorque
@@ -292,12 +312,14 @@ class BulletWorld:
             apply_force(child, -1, out[0], pos, world_frame, physicsClientId=cid)
             apply_torque(child, -1, out[1], world_frame, physicsClientId=cid)
             step_sim(physicsClientId=cid)
+            self._child_now = None
             if after(out, pos, vel):
                 break
 
     def contact_kinds(self, with_ground: bool, with_mother: bool) -> set[str]:
         """The kinds of body the child touches (``ground``, ``platform``, ``airframe``),
         asked only where one is possible (on the ground this runs every physics step)."""
+        self.sync(False)
         kinds: set[str] = set()
         cid = self.cid
         if with_mother:
@@ -312,6 +334,7 @@ class BulletWorld:
         """Fix the child to the platform where it is now (the electromagnet)."""
         if self._constraint is not None:
             return
+        self.sync(False)
         cid = self.cid
         state = pb.getLinkState(self.mother, PLATFORM_LINK, computeForwardKinematics=True,
                                 physicsClientId=cid)
@@ -337,6 +360,7 @@ class BulletWorld:
     def render(self, width: int, height: int, view: list[float],
                projection: list[float]) -> np.ndarray:
         """RGB image (height, width, 3) uint8 through ``getCameraImage``."""
+        self.sync(False)
         if self.tag_texture is None:
             self._load_tag_texture(self.mother)
         img = pb.getCameraImage(width, height, viewMatrix=view, projectionMatrix=projection,
@@ -357,6 +381,7 @@ class BulletWorld:
 
     def show(self, position: np.ndarray, rotation: np.ndarray) -> None:
         """Point the GUI window's camera as the chase camera (``gui`` worlds only)."""
+        self.sync(False)
         dist, yaw, pitch = chase_angles(rotation)
         pb.resetDebugVisualizerCamera(dist, yaw, pitch, _floats(position),
                                       physicsClientId=self.cid)
@@ -367,6 +392,7 @@ class BulletWorld:
         import statistics
         import time
 
+        self.sync()
         cid, step_sim, runs = self.cid, pb.stepSimulation, []
         for _ in range(repeats):
             t0 = time.perf_counter()

@@ -20,6 +20,9 @@ LONG_FILES: dict[str, str] = {
     "aerial_recovery_env/quadrotor.py":
         "the child's whole dynamics in one module (mixer, rate loop, rate gyro, motors and "
         "the force model): the one place the simulation and the tests compute it from",
+    "aerial_recovery_env/sim.py":
+        "the one module that calls PyBullet (test_pybullet_is_called_only_in_sim): the "
+        "world's bodies, its state, contacts, capture and rendering all go through it",
 }
 """Files allowed over MAX_LINES, and why."""
 MAX_LINES = 400

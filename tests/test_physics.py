@@ -130,6 +130,7 @@ def test_mother_motion_in_simulator_follows_trajectory(make_env):
 
     for _ in range(50):
         env.step(env.hover_action)
+    env.world.sync()  # the world hands PyBullet its resets lazily
     pos, _ = pb.getBasePositionAndOrientation(env.world.mother, physicsClientId=env.world.cid)
     np.testing.assert_allclose(pos, env.truth().mother.position, atol=1e-9)
 
@@ -226,6 +227,7 @@ def test_free_flight_step_is_bullets_step_to_rounding(make_env):
                                    env.scenario.platform_size, env.physics_dt, False)
         force, torque, *_ = substep(0, tuple(p0), tuple(q0), tuple(v0), tuple(w0))
         cid = world.cid
+        world.sync()  # the reset, handed to PyBullet before it is used directly
         pb.applyExternalForce(world.child, -1, force, list(p0), pb.WORLD_FRAME,
                               physicsClientId=cid)
         pb.applyExternalTorque(world.child, -1, torque, pb.WORLD_FRAME, physicsClientId=cid)
@@ -306,3 +308,32 @@ def test_free_flight_test_never_skips_a_possible_contact(make_env, scenario):
         world.set_mother_state(ms.position, ms.quaternion, ms.velocity, ms.angular_velocity)
         world.advance_child(n, substep, after)
     assert 100 < free_count < 600 and near_ground > 10  # both answers were exercised
+
+
+def test_the_world_answers_for_a_reset_child_as_pybullet_would(make_env):
+    """The world holds resets back from PyBullet until it is used (``sim.py``); meanwhile
+    ``child_state`` must report what PyBullet would, bit for bit, including the quaternion's
+    round trip through Bullet's matrix (``rotations.bullet_quaternion``)."""
+    import pybullet as pb
+
+    from aerial_recovery_env.rotations import bullet_quaternion
+
+    env = make_env(scenario="hover", child_start=(0.0, 0.0, 30.0))
+    env.reset(seed=0)
+    world = env.world
+    rng = np.random.default_rng(3)
+    for k in range(3000):
+        q = rng.standard_normal(4)
+        if k % 3 == 0:
+            q[k % 4] = 0.0  # every branch of Bullet's matrix-to-quaternion conversion
+        if k % 5 == 0:
+            q = np.array([0.0, 0.0, 0.0, 1.0]) + 1e-9 * q
+        q = q / np.linalg.norm(q) * (1.0 + 1e-12 * rng.standard_normal())
+        p, v, w = rng.uniform(-50, 50, 3), rng.standard_normal(3), rng.standard_normal(3)
+        world.set_child_state(p, q, v, w)
+        held = world.child_state()
+        assert pb.getBasePositionAndOrientation(world.child, physicsClientId=world.cid)[0] \
+            != tuple(p)  # not handed over yet
+        world.sync()
+        assert world.child_state() == held
+        assert bullet_quaternion(*q.tolist()) == held[1]

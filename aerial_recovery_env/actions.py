@@ -21,12 +21,15 @@ from .config import GRAVITY
 
 def parse_action(action: Any) -> list[float]:
     """One action's 4 entries: checked (shape ``(4,)``, finite) and clipped to [-1, 1]."""
-    shape = np.shape(action)
-    if shape != (4,):
-        hint = (" (one environment takes one action: pass action[0], or use a vector "
-                "environment for a batch)" if len(shape) == 2 and shape[-1] == 4 else "")
-        raise ValueError(f"action must have shape (4,), got {shape}{hint}")
-    al = np.asarray(action, dtype=np.float64).tolist()
+    if type(action) is np.ndarray and action.shape == (4,) and action.dtype.kind == "f":
+        al = action.tolist()  # a policy's float array: the same floats, without a copy
+    else:
+        shape = np.shape(action)
+        if shape != (4,):
+            hint = (" (one environment takes one action: pass action[0], or use a vector "
+                    "environment for a batch)" if len(shape) == 2 and shape[-1] == 4 else "")
+            raise ValueError(f"action must have shape (4,), got {shape}{hint}")
+        al = np.asarray(action, dtype=np.float64).tolist()
     if not all(map(math.isfinite, al)):
         raise ValueError(f"action must be finite; got {al} (NaN or inf); each entry "
                          "must lie in [-1, 1] (larger finite values are clipped)")

@@ -314,12 +314,12 @@ class AerialRecoveryEnv(PicklesByArguments, gym.Env):
         if sc.free_flight and not captured:
             body, top, first = self.dynamics.fly(n, *world.child_state(), self.contact_zone.array)
             if first:
-                # nothing to touch in these: the compiled step flew them, PyBullet holds the
-                # result and the mother where her coasting would have put her
+                # nothing to touch in these: compiled; then the world holds it (and her coast)
                 if judge.touching:
                     judge.contact_lost()
                 judge.airborne = judge.airborne or judge.is_airborne_height(top)
-                world.set_child_state(body[0:3], body[3:7], body[7:10], body[10:13])
+                b = body.tolist()
+                world.set_child_state(b[0:3], b[3:7], b[7:10], b[10:13])
                 if first == n:
                     return
                 world.set_mother_state(*self.ms.coasted(first * self.physics_dt))

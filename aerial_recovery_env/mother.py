@@ -27,7 +27,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from .config import GRAVITY, MOTHER_MODES, Scenario
-from .rotations import euler_frame, frame_quaternion, quat_turned
+from .rotations import euler_frame, euler_frame_into, frame_quaternion, quat_turned
 
 FloatArray = NDArray[np.float64]
 
@@ -157,6 +157,9 @@ class HoverMotion(MotherMotion):
         p = np.asarray(self.scenario.mother_position, dtype=float) + dp
         return p, dv, da, self.heading0, 0.0, 0.0
 
+    def kernel_params(self) -> tuple[int, list[float]]:
+        return 0, [*map(float, self.scenario.mother_position), self.heading0]
+
 
 class CirclingMotion(MotherMotion):
     """A banked, coordinated turn at ``mother_speed`` on ``mother_radius`` about the origin,
@@ -181,6 +184,14 @@ class CirclingMotion(MotherMotion):
         bank = -sc.mother_direction * math.atan(sc.mother_speed**2 / (GRAVITY * r))
         return p, v, a, heading, bank, sc.mother_direction * sc.mother_speed / sc.mother_radius
 
+    def kernel_params(self) -> tuple[int, list[float]]:
+        # the constants of path's expressions, each evaluated as path evaluates it
+        sc, r = self.scenario, self.scenario.mother_radius
+        omega = sc.mother_direction * sc.mother_speed / sc.mother_radius
+        return 1, [self.angle0, omega, r, sc.mother_altitude, -r * omega, r * omega,
+                   -r * omega**2, sc.mother_direction * math.pi / 2.0,
+                   -sc.mother_direction * math.atan(sc.mother_speed**2 / (GRAVITY * r))]
+
 
 class CruiseMotion(MotherMotion):
     """Straight and level from ``mother_position`` along ``mother_heading``."""
@@ -195,6 +206,11 @@ class CruiseMotion(MotherMotion):
         v = np.array([sc.mother_speed * ch, sc.mother_speed * sh, dv[2]])
         a = np.array([0.0, 0.0, da[2]])
         return p, v, a, h, 0.0, 0.0
+
+    def kernel_params(self) -> tuple[int, list[float]]:
+        sc, h = self.scenario, self.scenario.mother_heading
+        return 2, [sc.mother_position[0], sc.mother_position[1], math.cos(h), math.sin(h),
+                   sc.mother_speed, sc.mother_altitude, h]
 
 
 MOTHER_MOTIONS: dict[str, type[MotherMotion]] = {
@@ -222,9 +238,29 @@ class MotherTrajectory:
         self._wander.amp[:3] *= scenario.mother_wander_position
         self._wander.amp[3:] *= scenario.mother_wander_attitude
         self.motion = MOTHER_MOTIONS[self.mode](scenario, rng)
+        # the built-in motions' paths also run inside one compiled call (:func:`_state_kernel`)
+        kind = type(self.motion)
+        self._kernel = None
+        if kind in (HoverMotion, CirclingMotion, CruiseMotion):
+            mode, prm = self.motion.kernel_params()
+            wd = self._wander  # one array for the kernel: one argument is cheaper than six
+            self._kernel = np.concatenate([[mode, scenario.platform_height, wd.amp.shape[1]],
+                                           wd.amp.ravel(), wd.freq.ravel(), wd.phase.ravel(),
+                                           prm])
 
     def state(self, t: float) -> MotherState:
         """Mother state at time ``t`` (s)."""
+        if self._kernel is not None:  # a built-in motion: one compiled call, the same numbers
+            out = np.empty(31)
+            _state_kernel(float(t), self._kernel, out)
+            return MotherState(out[0:3], out[3:6], out[6:9], out[9:18].reshape(3, 3),
+                               tuple(out[18:22].tolist()), out[22:25],
+                               self.scenario.platform_height, out[25:28], out[28:31])
+        return self.path_state(t)
+
+    def path_state(self, t: float) -> MotherState:
+        """Mother state at time ``t`` (s) through the motion's :meth:`MotherMotion.path` (any
+        motion; :meth:`state` gives the built-in ones' the same, bit for bit, compiled)."""
         sc = self.scenario
         w, w_rate, w_acc = self._wander(t)
         p, v, a, heading, bank, path_yaw_rate = self.motion.path(t, w[:3], w_rate[:3],
@@ -237,3 +273,40 @@ class MotherTrajectory:
             p, v, a, (float(roll), float(pitch), float(yaw)),
             (float(att_rate[0]), float(att_rate[1]), float(att_rate[2] + path_yaw_rate)),
             sc.platform_height)
+
+
+@njit(cache=True)
+def _state_kernel(t: float, packed: FloatArray, out: FloatArray) -> None:
+    """:meth:`MotherTrajectory.path_state` of a built-in motion in the same operations in the
+    same order: position, velocity, acceleration, then :func:`.rotations.euler_frame`'s 22
+    numbers, into ``out``. ``packed``: the mode (0 hover, 1 circling, 2 cruise), the platform
+    offset, the wander's terms per channel, its amplitudes, frequencies and phases (6 channels),
+    then the motion's ``kernel_params``."""
+    mode, offset, terms = int(packed[0]), packed[1], int(packed[2])
+    size = 6 * terms
+    amp = packed[3:3 + size].reshape(6, terms)
+    freq = packed[3 + size:3 + 2 * size].reshape(6, terms)
+    phase = packed[3 + 2 * size:3 + 3 * size].reshape(6, terms)
+    prm = packed[3 + 3 * size:]
+    w = np.empty((3, 6))
+    _wander_kernel(t, amp, freq, phase, w)
+    if mode == 0:
+        out[0], out[1], out[2] = prm[0] + w[0, 0], prm[1] + w[0, 1], prm[2] + w[0, 2]
+        out[3], out[4], out[5] = w[1, 0], w[1, 1], w[1, 2]
+        out[6], out[7], out[8] = w[2, 0], w[2, 1], w[2, 2]
+        heading, bank, path_rate = prm[3], 0.0, 0.0
+    elif mode == 1:
+        th = prm[0] + prm[1] * t
+        ct, st = math.cos(th), math.sin(th)
+        out[0], out[1], out[2] = prm[2] * ct, prm[2] * st, prm[3] + w[0, 2]
+        out[3], out[4], out[5] = prm[4] * st, prm[5] * ct, w[1, 2]
+        out[6], out[7], out[8] = prm[6] * ct, prm[6] * st, w[2, 2]
+        heading, bank, path_rate = th + prm[7], prm[8], prm[1]
+    else:
+        d = prm[4] * t
+        out[0], out[1], out[2] = prm[0] + d * prm[2], prm[1] + d * prm[3], prm[5] + w[0, 2]
+        out[3], out[4], out[5] = prm[4] * prm[2], prm[4] * prm[3], w[1, 2]
+        out[6], out[7], out[8] = 0.0, 0.0, w[2, 2]
+        heading, bank, path_rate = prm[6], 0.0, 0.0
+    euler_frame_into(bank + w[0, 3], w[0, 4], heading + w[0, 5], w[1, 3], w[1, 4],
+                        w[1, 5] + path_rate, offset, out[0:3], out[3:6], out[9:31])

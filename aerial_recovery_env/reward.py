@@ -36,10 +36,15 @@ CLOSENESS_LENGTH = 3.0
 def funnel_distance(p: NDArray[np.float64], mother: MotherState, rest_height: float,
                     safe_height: float) -> float:
     """Distance (m) of the CoG ``p`` to the landing funnel over the platform."""
+    return _funnel(*map(float, p), mother.rotation.tolist(),
+                   mother.platform_position.tolist(), rest_height, safe_height)
+
+
+def _funnel(x: float, y: float, z: float, rows: list[list[float]], plat: list[float],
+            rest_height: float, safe_height: float) -> float:
     # R^T (p - platform) in plain floats: cheaper than NumPy on 3-vectors
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = mother.rotation.tolist()
-    px, py, pz = mother.platform_position.tolist()
-    dx, dy, dz = float(p[0]) - px, float(p[1]) - py, float(p[2]) - pz
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rows
+    dx, dy, dz = x - plat[0], y - plat[1], z - plat[2]
     d_xy = math.hypot(r00 * dx + r10 * dy + r20 * dz, r01 * dx + r11 * dy + r21 * dz)
     goal_h = rest_height + min(d_xy, safe_height)
     return math.hypot(d_xy, r02 * dx + r12 * dy + r22 * dz - goal_h)
@@ -69,23 +74,26 @@ class Reward:
               landing_error: float) -> dict[str, float]:
         """This step's terms, from the true state after it and the action that led there."""
         w = REWARD_WEIGHTS
-        phi = self._potential(p, mother)
+        px, py, pz = p.tolist()
+        plat = mother.platform_position.tolist()
+        phi = -_funnel(px, py, pz, mother.rotation.tolist(), plat, self.rest_height,
+                       self.safe_height)
         progress = w["progress"] * (phi - self._phi)
         self._phi = phi
-        px, py, _ = mother.platform_position.tolist()
-        closeness = math.exp(-math.hypot(float(p[0]) - px, float(p[1]) - py)
-                             / CLOSENESS_LENGTH)
-        dx, dy, dz = (v - mother.platform_velocity).tolist()
+        closeness = math.exp(-math.hypot(px - plat[0], py - plat[1]) / CLOSENESS_LENGTH)
+        (vx, vy, vz), (ux, uy, uz) = v.tolist(), mother.platform_velocity.tolist()
+        dx, dy, dz = vx - ux, vy - uy, vz - uz
         v_rel = math.sqrt(dx * dx + dy * dy + dz * dz)
         tilt = math.acos(max(-1.0, min(1.0, float(r[2, 2]))))
         wx, wy, wz = omega_b.tolist()
-        da = [x - float(y) for x, y in zip(action.tolist(), prev_action.tolist())]
+        (a0, a1, a2, a3), (b0, b1, b2, b3) = action.tolist(), prev_action.tolist()
+        d0, d1, d2, d3 = a0 - b0, a1 - b1, a2 - b2, a3 - b3
         terms = {
             "progress": progress,
             "velocity": w["velocity"] * v_rel * closeness,
             "tilt": w["tilt"] * tilt * tilt,
             "spin": w["spin"] * (wx * wx + wy * wy + wz * wz),
-            "action_rate": w["action_rate"] * sum(x * x for x in da),
+            "action_rate": w["action_rate"] * (d0 * d0 + d1 * d1 + d2 * d2 + d3 * d3),
             "capture": 0.0,
             "failure": 0.0,
         }

@@ -75,7 +75,7 @@ def rot_to_quat(r: ArrayLike) -> FloatArray:
 def euler_to_rot(roll: float, pitch: float, yaw: float) -> FloatArray:
     """``R_WB`` of Z-Y-X Euler angles (rad): ``Rz(yaw) @ Ry(pitch) @ Rx(roll)``."""
     out = np.empty(FRAME_SIZE)
-    _euler_frame_kernel(float(roll), float(pitch), float(yaw), 0.0, 0.0, 0.0, 0.0, _ZERO3,
+    euler_frame_into(float(roll), float(pitch), float(yaw), 0.0, 0.0, 0.0, 0.0, _ZERO3,
                         _ZERO3, out)
     return out[:9].reshape(3, 3)
 
@@ -84,7 +84,7 @@ def euler_to_quat(roll: float, pitch: float, yaw: float) -> tuple[float, float, 
     """Quaternion ``(x, y, z, w)`` of Z-Y-X Euler angles (rad), same rotation as
     :func:`euler_to_rot`."""
     out = np.empty(FRAME_SIZE)
-    _euler_frame_kernel(float(roll), float(pitch), float(yaw), 0.0, 0.0, 0.0, 0.0, _ZERO3,
+    euler_frame_into(float(roll), float(pitch), float(yaw), 0.0, 0.0, 0.0, 0.0, _ZERO3,
                         _ZERO3, out)
     return frame_quaternion(out)
 
@@ -110,7 +110,7 @@ def euler_frame(roll: float, pitch: float, yaw: float, roll_rate: float, pitch_r
     ``position`` moving at ``velocity`` (W), the point ``offset`` (m) along its z axis and
     that point's velocity; laid out as :data:`FRAME_SIZE` says."""
     out = np.empty(FRAME_SIZE)
-    _euler_frame_kernel(float(roll), float(pitch), float(yaw), float(roll_rate),
+    euler_frame_into(float(roll), float(pitch), float(yaw), float(roll_rate),
                         float(pitch_rate), float(yaw_rate), float(offset),
                         np.asarray(position, dtype=float), np.asarray(velocity, dtype=float),
                         out)
@@ -118,7 +118,7 @@ def euler_frame(roll: float, pitch: float, yaw: float, roll_rate: float, pitch_r
 
 
 @njit(cache=True)
-def _euler_frame_kernel(roll: float, pitch: float, yaw: float, roll_rate: float,
+def euler_frame_into(roll: float, pitch: float, yaw: float, roll_rate: float,
                         pitch_rate: float, yaw_rate: float, offset: float,
                         position: FloatArray, velocity: FloatArray, out: FloatArray) -> None:
     cr, sr = math.cos(roll), math.sin(roll)

@@ -337,3 +337,19 @@ def test_the_world_answers_for_a_reset_child_as_pybullet_would(make_env):
         world.sync()
         assert world.child_state() == held
         assert bullet_quaternion(*q.tolist()) == held[1]
+
+
+@pytest.mark.parametrize("scenario", ["hover", "circling", "cruise", "circling-fast"])
+def test_mother_state_kernel_equals_the_python_path(scenario):
+    """The built-in motions' state comes from one compiled call; it must give the Python
+    path's numbers bit for bit (every field, at random and at control-step times)."""
+    import dataclasses
+
+    for seed in range(5):
+        m = MotherTrajectory(make_scenario(scenario), np.random.default_rng(seed))
+        times = np.random.default_rng(seed).uniform(0.0, 200.0, 50).tolist()
+        for t in times + [k * 0.01 for k in range(50)]:
+            fast, slow = m.state(t), m.path_state(t)
+            for f in dataclasses.fields(fast):
+                assert (np.asarray(getattr(fast, f.name), dtype=float).tobytes()
+                        == np.asarray(getattr(slow, f.name), dtype=float).tobytes()), f.name

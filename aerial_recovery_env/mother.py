@@ -244,7 +244,7 @@ class MotherTrajectory:
         if kind in (HoverMotion, CirclingMotion, CruiseMotion):
             mode, prm = self.motion.kernel_params()
             wd = self._wander  # one array for the kernel: one argument is cheaper than six
-            self._kernel = np.concatenate([[mode, scenario.platform_height, wd.amp.shape[1]],
+            self._kernel = np.concatenate([[mode, wd.amp.shape[1]],
                                            wd.amp.ravel(), wd.freq.ravel(), wd.phase.ravel(),
                                            prm])
 
@@ -252,7 +252,10 @@ class MotherTrajectory:
         """Mother state at time ``t`` (s)."""
         if self._kernel is not None:  # a built-in motion: one compiled call, the same numbers
             out = np.empty(31)
-            _state_kernel(float(t), self._kernel, out)
+            # two compiled calls: Numba's cache would not see a change to the second's file
+            angles = _state_kernel(float(t), self._kernel, out)
+            euler_frame_into(*angles, self.scenario.platform_height, out[0:3], out[3:6],
+                             out[9:31])
             return MotherState(out[0:3], out[3:6], out[6:9], out[9:18].reshape(3, 3),
                                tuple(out[18:22].tolist()), out[22:25],
                                self.scenario.platform_height, out[25:28], out[28:31])
@@ -276,18 +279,19 @@ class MotherTrajectory:
 
 
 @njit(cache=True)
-def _state_kernel(t: float, packed: FloatArray, out: FloatArray) -> None:
+def _state_kernel(t: float, packed: FloatArray, out: FloatArray
+                  ) -> tuple[float, float, float, float, float, float]:
     """:meth:`MotherTrajectory.path_state` of a built-in motion in the same operations in the
-    same order: position, velocity, acceleration, then :func:`.rotations.euler_frame`'s 22
-    numbers, into ``out``. ``packed``: the mode (0 hover, 1 circling, 2 cruise), the platform
-    offset, the wander's terms per channel, its amplitudes, frequencies and phases (6 channels),
-    then the motion's ``kernel_params``."""
-    mode, offset, terms = int(packed[0]), packed[1], int(packed[2])
+    same order, up to :func:`.rotations.euler_frame`: position, velocity and acceleration
+    into ``out[0:9]``; returns the Euler angles and rates. ``packed``: the mode (0 hover, 1
+    circling, 2 cruise), the wander's terms per channel, its amplitudes, frequencies and
+    phases (6 channels), then the motion's ``kernel_params``."""
+    mode, terms = int(packed[0]), int(packed[1])
     size = 6 * terms
-    amp = packed[3:3 + size].reshape(6, terms)
-    freq = packed[3 + size:3 + 2 * size].reshape(6, terms)
-    phase = packed[3 + 2 * size:3 + 3 * size].reshape(6, terms)
-    prm = packed[3 + 3 * size:]
+    amp = packed[2:2 + size].reshape(6, terms)
+    freq = packed[2 + size:2 + 2 * size].reshape(6, terms)
+    phase = packed[2 + 2 * size:2 + 3 * size].reshape(6, terms)
+    prm = packed[2 + 3 * size:]
     w = np.empty((3, 6))
     _wander_kernel(t, amp, freq, phase, w)
     if mode == 0:
@@ -308,5 +312,4 @@ def _state_kernel(t: float, packed: FloatArray, out: FloatArray) -> None:
         out[3], out[4], out[5] = prm[4] * prm[2], prm[4] * prm[3], w[1, 2]
         out[6], out[7], out[8] = 0.0, 0.0, w[2, 2]
         heading, bank, path_rate = prm[6], 0.0, 0.0
-    euler_frame_into(bank + w[0, 3], w[0, 4], heading + w[0, 5], w[1, 3], w[1, 4],
-                        w[1, 5] + path_rate, offset, out[0:3], out[3:6], out[9:31])
+    return bank + w[0, 3], w[0, 4], heading + w[0, 5], w[1, 3], w[1, 4], w[1, 5] + path_rate

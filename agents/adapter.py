@@ -228,6 +228,7 @@ class Adapter:
         self.t = 0.0
         self.base = self.hover.copy()
         self.held = np.zeros(4)
+        self._repeat: NDArray[np.float32] | None = None
         self._first = True
         c = self.config
         # the estimate's last history * stride samples, oldest first (zeros before the start)
@@ -338,7 +339,13 @@ class Adapter:
             a = _clip(a, -1.0, 1.0)
             s = self.config.smoothing
             self.held = s * self.held + (1.0 - s) * a if s > 0.0 else a
-        return _clip(self.base + self.scale * self.held, -1.0, 1.0).astype(np.float32)
+            self._repeat = None
+        elif self._repeat is not None:  # the held output on a constant base: as computed
+            return self._repeat.copy()
+        out = _clip(self.base + self.scale * self.held, -1.0, 1.0).astype(np.float32)
+        if self.reference is None:  # (a residual agent's base moves every step)
+            self._repeat = out.copy()
+        return out
 
 
 class AgentEnv(gym.Wrapper):

@@ -71,7 +71,8 @@ class PlatformTracker:
         tag_age = float(o["tag_age"][0])
         fresh_fix = (self.use_tags and tag_age < self._last_tag_age + 0.5 * dt
                      and o["tag_level"][0] > 0)
-        self._poses.append((t, p.copy(), o["rotation"].reshape(3, 3).copy()))
+        if self.use_tags:  # (only a tag fix looks up the pose it was seen from)
+            self._poses.append((t, p.copy(), o["rotation"].reshape(3, 3).copy()))
         if fresh_fix:
             p_then, r_then = self.pose_at(t - tag_age)
             rel = r_then @ o["tag_position"]

@@ -238,7 +238,7 @@ class MotherTrajectory:
         self._wander.amp[:3] *= scenario.mother_wander_position
         self._wander.amp[3:] *= scenario.mother_wander_attitude
         self.motion = MOTHER_MOTIONS[self.mode](scenario, rng)
-        # the built-in motions' paths also run inside one compiled call (:func:`_state_kernel`)
+        # the built-in motions' paths also run compiled (:func:`_state_kernel`)
         kind = type(self.motion)
         self._kernel = None
         if kind in (HoverMotion, CirclingMotion, CruiseMotion):
@@ -250,7 +250,7 @@ class MotherTrajectory:
 
     def state(self, t: float) -> MotherState:
         """Mother state at time ``t`` (s)."""
-        if self._kernel is not None:  # a built-in motion: one compiled call, the same numbers
+        if self._kernel is not None:  # a built-in motion: compiled, the same numbers
             out = np.empty(31)
             # two compiled calls: Numba's cache would not see a change to the second's file
             angles = _state_kernel(float(t), self._kernel, out)

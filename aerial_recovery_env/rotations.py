@@ -76,7 +76,7 @@ def euler_to_rot(roll: float, pitch: float, yaw: float) -> FloatArray:
     """``R_WB`` of Z-Y-X Euler angles (rad): ``Rz(yaw) @ Ry(pitch) @ Rx(roll)``."""
     out = np.empty(FRAME_SIZE)
     euler_frame_into(float(roll), float(pitch), float(yaw), 0.0, 0.0, 0.0, 0.0, _ZERO3,
-                        _ZERO3, out)
+                     _ZERO3, out)
     return out[:9].reshape(3, 3)
 
 
@@ -85,7 +85,7 @@ def euler_to_quat(roll: float, pitch: float, yaw: float) -> tuple[float, float, 
     :func:`euler_to_rot`."""
     out = np.empty(FRAME_SIZE)
     euler_frame_into(float(roll), float(pitch), float(yaw), 0.0, 0.0, 0.0, 0.0, _ZERO3,
-                        _ZERO3, out)
+                     _ZERO3, out)
     return frame_quaternion(out)
 
 
@@ -111,16 +111,15 @@ def euler_frame(roll: float, pitch: float, yaw: float, roll_rate: float, pitch_r
     that point's velocity; laid out as :data:`FRAME_SIZE` says."""
     out = np.empty(FRAME_SIZE)
     euler_frame_into(float(roll), float(pitch), float(yaw), float(roll_rate),
-                        float(pitch_rate), float(yaw_rate), float(offset),
-                        np.asarray(position, dtype=float), np.asarray(velocity, dtype=float),
-                        out)
+                     float(pitch_rate), float(yaw_rate), float(offset),
+                     np.asarray(position, dtype=float), np.asarray(velocity, dtype=float), out)
     return out
 
 
 @njit(cache=True)
 def euler_frame_into(roll: float, pitch: float, yaw: float, roll_rate: float,
-                        pitch_rate: float, yaw_rate: float, offset: float,
-                        position: FloatArray, velocity: FloatArray, out: FloatArray) -> None:
+                     pitch_rate: float, yaw_rate: float, offset: float,
+                     position: FloatArray, velocity: FloatArray, out: FloatArray) -> None:
     cr, sr = math.cos(roll), math.sin(roll)
     cp, sp = math.cos(pitch), math.sin(pitch)
     cy, sy = math.cos(yaw), math.sin(yaw)

@@ -246,6 +246,8 @@ class BulletWorld:
 
     def set_child_state(self, position: np.ndarray, quaternion: np.ndarray,
                         velocity: np.ndarray, angular_velocity_w: np.ndarray) -> None:
+        # float arrays or sequences of floats (as the environment passes them): the held state
+        # is then exactly what PyBullet would report
         state = tuple(map(_floats, (position, quaternion, velocity, angular_velocity_w)))
         self._pending[self.child] = state
         self._child_now = (tuple(state[0]), bullet_quaternion(*state[1]), tuple(state[2]),

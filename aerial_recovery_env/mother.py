@@ -63,6 +63,12 @@ class MotherState:
         """State from Z-Y-X Euler angles (rad) and their rates (rad/s): one compiled call
         (:func:`.rotations.euler_frame`)."""
         frame = euler_frame(*euler, *euler_rates, platform_offset, position, velocity)
+        return cls.from_frame(position, velocity, acceleration, frame, platform_offset)
+
+    @classmethod
+    def from_frame(cls, position: FloatArray, velocity: FloatArray, acceleration: FloatArray,
+                   frame: FloatArray, platform_offset: float) -> MotherState:
+        """State from an :func:`.rotations.euler_frame` output (views into it, no copies)."""
         return cls(position, velocity, acceleration, frame[:9].reshape(3, 3),
                    frame_quaternion(frame), frame[13:16], platform_offset, frame[16:19],
                    frame[19:22])
@@ -256,9 +262,8 @@ class MotherTrajectory:
             angles = _state_kernel(float(t), self._kernel, out)
             euler_frame_into(*angles, self.scenario.platform_height, out[0:3], out[3:6],
                              out[9:31])
-            return MotherState(out[0:3], out[3:6], out[6:9], out[9:18].reshape(3, 3),
-                               tuple(out[18:22].tolist()), out[22:25],
-                               self.scenario.platform_height, out[25:28], out[28:31])
+            return MotherState.from_frame(out[0:3], out[3:6], out[6:9], out[9:31],
+                                          self.scenario.platform_height)
         return self.path_state(t)
 
     def path_state(self, t: float) -> MotherState:

@@ -42,7 +42,6 @@ class CtbrScaling:
     def __init__(self, max_thrust: float, max_body_rate: Sequence[float]) -> None:
         self.max_thrust = float(max_thrust)
         self.max_body_rate = tuple(float(x) for x in max_body_rate)
-        self._rate = np.asarray(self.max_body_rate)
 
     def decode(self, a: Sequence[float]) -> tuple[float, tuple[float, float, float]]:
         """Thrust (N) and body rates of a clipped action (Python floats: the hot path)."""
@@ -54,10 +53,12 @@ class CtbrScaling:
                dtype: type = np.float32) -> NDArray:
         """The action (clipped to [-1, 1]) that commands ``thrust`` and ``rates`` (``dtype``
         float32 as a policy returns it, or float64 for a script that wants no rounding)."""
-        a = np.empty(4, dtype=dtype)
-        a[0] = 2.0 * thrust / self.max_thrust - 1.0
-        a[1:] = rates / self._rate
-        return np.clip(a, -1.0, 1.0)
+        br = self.max_body_rate
+        a = (2.0 * thrust / self.max_thrust - 1.0, float(rates[0]) / br[0],
+             float(rates[1]) / br[1], float(rates[2]) / br[2])
+        # clipped in float64, then rounded: the same as rounding first, since the bounds are
+        # exact in float32 and rounding keeps the order
+        return np.array([-1.0 if x < -1.0 else 1.0 if x > 1.0 else x for x in a], dtype=dtype)
 
     def hover(self, mass: float) -> NDArray[np.float32]:
         """The action that holds ``mass`` (kg) level with zero rates."""

@@ -60,6 +60,7 @@ class CondensedQP:
         self.t = horizon
         self.phi, self.gam = responses(a_mat, b_vec, horizon)
         self.c_mat = constraint_matrix(self.gam)
+        self.c_cols = np.ascontiguousarray(self.c_mat.T)
         nonzero = self.c_mat != 0.0
         self.band = np.array([[np.argmax(r), len(r) - np.argmax(r[::-1])] for r in nonzero],
                              dtype=np.int64)
@@ -97,6 +98,7 @@ class CondensedQP:
         w[-1] = q_final
         self.m = np.ascontiguousarray(
             np.stack([2.0 * self.gam[s].T * w[:, s] for s in range(3)]))   # (3, T, T)
+        self.mt = np.ascontiguousarray(self.m.transpose(0, 2, 1))  # the kernel's (columns)
         self.k = np.ascontiguousarray(sum(self.m[s] @ self.phi[s] for s in range(3)))
         h_core = sum(self.m[s] @ self.gam[s] for s in range(3))
         self.j = np.ascontiguousarray(np.stack(
@@ -114,7 +116,7 @@ class CondensedQP:
         speed and acceleration bounds, which could not all hold) or the first failing
         axis's code."""
         plan = np.zeros((self.t, 3))
-        out = solve_axes(self.j, self.m, self.k, self.phi, self.c_mat, self.band,
+        out = solve_axes(self.j, self.mt, self.k, self.phi, self.c_mat, self.band, self.c_cols,
                           np.ascontiguousarray(x0),
                           np.ascontiguousarray(ref), np.ascontiguousarray(u_prev), self.u_max,
                           self.s, self.v_max, self.a_max, self.tol, self.max_iter, plan,

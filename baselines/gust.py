@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from .control import Command, Reference, model_acceleration
@@ -165,11 +166,9 @@ class DisturbanceObserver(Feature):
         ``active`` False holds it and restarts the velocity observer at ``v``."""
         w, dt = self.w, self.dt
         if self.v_hat is not None and active:
-            self.v_hat += (self._a_model_prev + self.d_hat) * dt
-            e = v - self.v_hat
-            self.v_hat += 2.0 * w * dt * e
-            self.d_hat += w * w * dt * e
-            np.clip(self.d_hat, -self.limit, self.limit, out=self.d_hat)
+            _observer_kernel(self.v_hat, self.d_hat, self._a_model_prev,
+                             np.asarray(v, dtype=np.float64), dt, 2.0 * w * dt, w * w * dt,
+                             float(self.limit))
         else:
             self.v_hat = v.copy()
         return self.d_hat
@@ -201,6 +200,19 @@ class DisturbanceObserver(Feature):
         d_hat = self.update(v, active)
         self._prev_rv = (r, v)
         return d_hat
+
+
+@njit(cache=True)
+def _observer_kernel(v_hat: FloatArray, d_hat: FloatArray, a_prev: FloatArray, v: FloatArray,
+                     dt: float, gain_v: float, gain_d: float, limit: float) -> None:
+    """One Euler step of :class:`DisturbanceObserver` in place, each element's operations
+    as NumPy's expressions made them (``gain_v = 2 w dt``, ``gain_d = w^2 dt``)."""
+    for i in range(3):
+        v_hat[i] += (a_prev[i] + d_hat[i]) * dt
+        e = v[i] - v_hat[i]
+        v_hat[i] += gain_v * e
+        d = d_hat[i] + gain_d * e
+        d_hat[i] = -limit if d < -limit else limit if d > limit else d   # NaN stays, as clip
 
 
 def features_for(cfg: PolicyConfig) -> list[Feature]:

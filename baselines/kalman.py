@@ -287,15 +287,23 @@ def _update_kernel(h: FloatArray, z: FloatArray, var: float, ph: FloatArray, s: 
         nis[a] = innov**2 / s[a]
 
 
+def window_powers(taus: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """``taus^2 / 2`` and ``taus^3 / 6``, the powers :func:`predict_window` weighs with (by
+    NumPy: its t**3 is not t * t * t, nor libm's pow, in the last bit)."""
+    t = np.asarray(taus, dtype=float)
+    return t**2 / 2, t**3 / 6
+
+
 def predict_window(p: FloatArray, v: FloatArray, a: FloatArray, j: FloatArray,
-                   taus: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+                   taus: FloatArray, powers: tuple[FloatArray, FloatArray] | None = None
+                   ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Positions, velocities and accelerations (each (len(taus), 3)) at the times ``taus``
     (s) ahead under the constant-jerk model: the closed form of iterating eqs 24-26, which is
-    exact for it (``tests/test_kalman.py`` checks the two agree)."""
+    exact for it (``tests/test_kalman.py`` checks the two agree). ``powers``: the times'
+    :func:`window_powers`, when a caller keeps them for a window it predicts over again."""
     t = np.asarray(taus, dtype=float)
-    # the powers by NumPy (its t**3 is not t * t * t, nor libm's pow, in the last bit), the
-    # rest compiled: the NumPy expression cost ~14 us a step of the reference
-    half, sixth = t**2 / 2, t**3 / 6
+    # the powers by NumPy, the rest compiled: the NumPy expression cost ~14 us a step
+    half, sixth = window_powers(t) if powers is None else powers
     out = np.empty((3, len(t), 3))
     _window_kernel(np.asarray(p, dtype=float), np.asarray(v, dtype=float),
                    np.asarray(a, dtype=float), np.asarray(j, dtype=float), t, half, sixth, out)

@@ -236,11 +236,12 @@ class Mission:
         return np.where(np.asarray(offset) > c.final_height, c.descent_rate,
                         c.final_descent_rate)
 
-    def offset_profile(self, taus: FloatArray) -> FloatArray:
-        """Height offset over the horizon (m above the resting height)."""
+    def offset_profile(self, taus: FloatArray) -> FloatArray | float:
+        """Height offset over the horizon (m above the resting height): at ``taus`` (s
+        ahead), or one float where it is the same at every time (no descent)."""
         c = self.cfg
         if self.phase != "land" or self.holding:
-            return np.full_like(taus, self.offset)
+            return self.offset
         # two-rate descent: fast to final_height, then slow, down to touchdown_target
         fast = max(0.0, self.offset - c.final_height)
         t_fast = fast / c.descent_rate
@@ -258,3 +259,25 @@ class Mission:
     def blind(self, height: float) -> bool:
         """In the landing below the height where the tag stays in view."""
         return self.phase == "land" and height < self.cfg.blind_height
+
+
+class TrackGuard:
+    """Hysteresis on the gap (m) between the generator's model and its reference while the
+    tracking weights fly (:attr:`~baselines.settings.PolicyConfig.track_guard`;
+    :class:`~baselines.reference.ReferencePipeline` holds one): armed once
+    the gap has come under a third of ``limit``, it withdraws the tracking weights when the
+    gap passes ``limit`` and gives them back under a third of it."""
+
+    def __init__(self, limit: float) -> None:
+        self.limit = limit
+        self.reset()
+
+    def reset(self) -> None:
+        self.armed = self.tripped = False
+
+    def allows(self, gap: float) -> bool:
+        if gap < self.limit / 3.0:
+            self.armed, self.tripped = True, False
+        elif self.armed and gap > self.limit:
+            self.tripped = True
+        return not self.tripped

@@ -196,17 +196,15 @@ class MPCGenerator:
         """Solve from ``x0`` (3 axes x [p, v, a]; default: the model state) towards the
         reference over the horizon (each (T, 3): steps 1..T). Returns ``(solved, plan)``
         with the input plan (T, 3); ``plan`` is the solver's output only when solved."""
-        x0 = (self.state if x0 is None else np.asarray(x0, dtype=float)).copy()
         # solve in positions relative to the start: the model is translation invariant and
         # OSQP's tolerances are relative to the size of the data, so 80 m of absolute
         # position would cost decimetres of accuracy
-        origin = x0[:, 0].copy()
-        x0[:, 0] = 0.0
+        start, origin = np.empty((3, 3)), np.empty(3)
         ref = np.empty((len(ref_v), 3, 3))  # (T, 3 axes, [p, v, a])
-        ref[:, :, 0] = np.asarray(ref_p) - origin
-        ref[:, :, 1] = ref_v
-        ref[:, :, 2] = ref_a
-        status, plan = self._qp.solve(x0, ref, self.u_prev, origin)
+        _relative_kernel(self.state if x0 is None else np.asarray(x0, dtype=float),
+                         np.asarray(ref_p, dtype=float), np.asarray(ref_v, dtype=float),
+                         np.asarray(ref_a, dtype=float), start, origin, ref)
+        status, plan = self._qp.solve(start, ref, self.u_prev, origin)
         self.solves += 1
         self.last_status, self.last_iterations = self._qp.status, self._qp.iterations
         if status == RELAXED:
@@ -222,7 +220,7 @@ class MPCGenerator:
         """One 100 Hz step: solve, advance the model by the first input, return the
         model's next state as the tracking reference."""
         c = self.cfg
-        gap = _norm3(self.state[:, 0] - measured_p)
+        gap = norm3(self.state[:, 0] - measured_p)
         if not self.started or gap > c.resync_distance:
             self.sync(measured_p, measured_v, measured_a)
         elif c.anchor_distance is not None and gap > c.anchor_distance:
@@ -256,10 +254,34 @@ class MPCGenerator:
         return np.array(xs)
 
 
-def _norm3(d: FloatArray) -> float:
+def norm3(d: FloatArray) -> float:
     """``|d|`` of a 3-vector, summed as NumPy's norm is under the pinned BLAS kernels."""
     x, y, z = d.tolist()
     return math.sqrt((x * x + z * z) + y * y)
+
+
+def norm2(d: FloatArray) -> float:
+    """``|d[:2]|``, the horizontal length of a vector, as NumPy's norm of the slice is."""
+    x, y = float(d[0]), float(d[1])
+    return math.sqrt(x * x + y * y)
+
+
+@njit(cache=True)
+def _relative_kernel(x0: FloatArray, ref_p: FloatArray, ref_v: FloatArray, ref_a: FloatArray,
+                     start: FloatArray, origin: FloatArray, ref: FloatArray) -> None:
+    """The problem relative to the start's position: ``start`` (3 axes, [p, v, a]) is
+    ``x0`` with zero positions, ``origin`` its positions, ``ref`` (T, 3 axes, 3) the
+    reference with ``ref_p - origin``."""
+    for i in range(3):
+        origin[i] = x0[i, 0]
+        start[i, 0] = 0.0
+        start[i, 1] = x0[i, 1]
+        start[i, 2] = x0[i, 2]
+    for k in range(ref.shape[0]):
+        for i in range(3):
+            ref[k, i, 0] = ref_p[k, i] - origin[i]
+            ref[k, i, 1] = ref_v[k, i]
+            ref[k, i, 2] = ref_a[k, i]
 
 
 @njit(cache=True)

@@ -109,35 +109,43 @@ def _drop(jt: np.ndarray, r_mat: np.ndarray, active: np.ndarray, mult: np.ndarra
 
 
 @njit(cache=True)
-def _most_violated(c_mat: np.ndarray, band: np.ndarray, b: np.ndarray, x: np.ndarray,
-                   tol: float) -> tuple[int, float]:
+def most_violated(c_cols: np.ndarray, b: np.ndarray, x: np.ndarray, tol: float,
+                   slack: np.ndarray) -> tuple[int, float]:
     """The row with the largest violation of ``C x >= b`` beyond ``tol`` and its slack
-    (``-1`` if none)."""
+    (``-1`` if none); ``c_cols`` is ``C`` by columns (C'), ``slack`` work space (rows,).
+    Each row's ``C_i x - b_i`` is summed over the columns in order, all rows side by side;
+    the zeros outside a row's band add nothing (at most the sign of a zero sum, which is
+    never a violation), so the sums are a banded row-by-row sum's to the bit."""
+    rows = b.shape[0]
+    for con in range(rows):
+        slack[con] = -b[con]
+    for i in range(c_cols.shape[0]):
+        xi = x[i]
+        col = c_cols[i]
+        for con in range(rows):
+            slack[con] += col[con] * xi
     p = -1
     worst = -tol
-    for con in range(b.shape[0]):
-        acc = -b[con]
-        crow = c_mat[con]
-        for i in range(band[con, 0], band[con, 1]):
-            acc += crow[i] * x[i]
-        if acc < worst:
-            worst = acc
+    for con in range(rows):
+        if slack[con] < worst:
+            worst = slack[con]
             p = con
     return p, worst
 
 
 @njit(cache=True)
-def _project(jt: np.ndarray, c_mat: np.ndarray, band: np.ndarray, p: int,
+def project(jt: np.ndarray, c_mat: np.ndarray, band: np.ndarray, p: int,
              d: np.ndarray) -> None:
     """``d = J' n_p`` for constraint row ``p``."""
     lo, hi = band[p, 0], band[p, 1]
     n_p = c_mat[p]
-    for k in range(jt.shape[0]):
-        row = jt[k]
-        acc = 0.0
-        for i in range(lo, hi):
-            acc += row[i] * n_p[i]
-        d[k] = acc
+    n = jt.shape[0]
+    for k in range(n):
+        d[k] = 0.0
+    for i in range(lo, hi):     # each d[k] summed over i in order, the sums side by side
+        ni = n_p[i]
+        for k in range(n):
+            d[k] += jt[k, i] * ni
 
 
 @njit(cache=True)
@@ -149,18 +157,21 @@ def _on_active_set(jt: np.ndarray, r_mat: np.ndarray, g: np.ndarray, b: np.ndarr
     ``x = J [w; -(J' g)_2]`` and the multipliers ``R^-1 (w + (J' g)_1)``."""
     n = g.shape[0]
     e = np.zeros(n)
-    for k in range(n):
-        row = jt[k]
-        acc = 0.0
-        for i in range(n):
-            acc += row[i] * g[i]
-        e[k] = acc
-    w = np.zeros(q)
+    # e = J' g, each e[k] summed over i in order; the sums side by side (i outer), so
+    # they do not wait on one another
+    for i in range(n):
+        gi = g[i]
+        for k in range(n):
+            e[k] += jt[k, i] * gi
+    w = np.zeros(q)             # forward substitution by columns: each w[k]'s terms in order
     for k in range(q):
-        acc = b[active[k]]
-        for i in range(k):
-            acc -= r_mat[i, k] * w[i]
-        w[k] = acc / r_mat[k, k]
+        w[k] = b[active[k]]
+    for i in range(q):
+        w[i] /= r_mat[i, i]
+        wi = w[i]
+        row = r_mat[i]
+        for k in range(i + 1, q):
+            w[k] -= row[k] * wi
     for i in range(n):
         x[i] = 0.0
     for k in range(n):
@@ -177,10 +188,12 @@ def _on_active_set(jt: np.ndarray, r_mat: np.ndarray, g: np.ndarray, b: np.ndarr
 
 @njit(cache=True)
 def solve_qp(jt_init: np.ndarray, g: np.ndarray, c_mat: np.ndarray, band: np.ndarray,
-             b: np.ndarray, x: np.ndarray, tol: float, max_iter: int, active: np.ndarray,
-             n_guess: int, jt: np.ndarray, r_mat: np.ndarray) -> tuple[int, int, int]:
+             c_cols: np.ndarray, b: np.ndarray, x: np.ndarray, tol: float, max_iter: int,
+             active: np.ndarray, n_guess: int, jt: np.ndarray,
+             r_mat: np.ndarray) -> tuple[int, int, int]:
     """Minimise ``1/2 x' H x + g' x`` subject to ``C x >= b`` (``c_mat``: one row a
-    constraint, nonzero only in columns ``band[row, 0] <= i < band[row, 1]``) for ``H``'s
+    constraint, nonzero only in columns ``band[row, 0] <= i < band[row, 1]``; ``c_cols``
+    the same by columns, C') for ``H``'s
     transposed inverse factor ``jt_init`` (``L^-1``, :func:`inverse_factor`'s transpose; not
     changed). ``active[:n_guess]``: rows guessed to be the optimal active set, tried first,
     with their factorisation in the work arrays ``jt`` (n, n) and ``r_mat`` (n, n) (as a
@@ -192,6 +205,7 @@ def solve_qp(jt_init: np.ndarray, g: np.ndarray, c_mat: np.ndarray, band: np.nda
     (``tol`` absolute)."""
     n = g.shape[0]
     d = np.zeros(n)
+    slacks = np.empty(b.shape[0])
     mult = np.zeros(n)
     z = np.zeros(n)
     r = np.zeros(n)
@@ -224,7 +238,7 @@ def solve_qp(jt_init: np.ndarray, g: np.ndarray, c_mat: np.ndarray, band: np.nda
     it = 0
     while True:
         # step 1: the most violated constraint
-        p, slack = _most_violated(c_mat, band, b, x, tol)
+        p, slack = most_violated(c_cols, b, x, tol, slacks)
         if p < 0:
             return SOLVED, it, q
         mult_p = 0.0
@@ -235,7 +249,7 @@ def solve_qp(jt_init: np.ndarray, g: np.ndarray, c_mat: np.ndarray, band: np.nda
             if it > max_iter:
                 return MAX_ITER, it, q
             # step 2: directions. d = J' n_p; primal z = J2 d2; dual r = R^-1 d1
-            _project(jt, c_mat, band, p, d)
+            project(jt, c_mat, band, p, d)
             for i in range(n):
                 z[i] = 0.0
             zz = 0.0
@@ -299,8 +313,8 @@ def solve_qp(jt_init: np.ndarray, g: np.ndarray, c_mat: np.ndarray, band: np.nda
 
 
 @njit(cache=True)
-def solve_axes(j_all, m, k_mat, phi, c_mat, band, x0, ref, u_prev, u_max, s, v_max, a_max, tol,
-               max_iter, plan, guess, n_guess, jt_work, r_work):
+def solve_axes(j_all, mt, k_mat, phi, c_mat, band, c_cols, x0, ref, u_prev, u_max, s, v_max,
+               a_max, tol, max_iter, plan, guess, n_guess, jt_work, r_work):
     """The MPC generator's three condensed axis problems (:class:`.condensed.CondensedQP`
     holds the arrays and documents them): form each axis's ``g`` and ``b``, solve from its
     last active set, write the plan. An axis whose bounds cannot all hold (the model's own
@@ -321,15 +335,20 @@ def solve_axes(j_all, m, k_mat, phi, c_mat, band, x0, ref, u_prev, u_max, s, v_m
     for axis in range(3):
         xa = x0[axis]
         um, sa = u_max[axis], s[axis]
+        # g = K x0 - sum_s M_s r_s, each g[kk] summed in the written order (the start
+        # state's terms, then each component's over the horizon); the sums side by side
         for kk in range(t):
             acc = 0.0
             for c in range(3):
                 acc += k_mat[kk, c] * xa[c]
-            for comp in range(3):
-                mrow = m[comp, kk]
-                for jj in range(t):
-                    acc -= mrow[jj] * ref[jj, axis, comp]
             g[kk] = acc
+        for comp in range(3):
+            for jj in range(t):
+                rj = ref[jj, axis, comp]
+                mcol = mt[comp, jj]
+                for kk in range(t):
+                    g[kk] -= mcol[kk] * rj
+        for kk in range(t):
             # the bounds' right-hand sides; the speed and acceleration ones less the
             # start state's free response
             fv = 0.0
@@ -348,12 +367,13 @@ def solve_axes(j_all, m, k_mat, phi, c_mat, band, x0, ref, u_prev, u_max, s, v_m
         b[2 * t] += u_prev[axis]
         b[3 * t] -= u_prev[axis]
         # first from the last solve's active set, as it was (its factorisation is kept)
-        status, it, q = solve_qp(j_all[axis], g, c_mat, band, b, x, tol, max_iter,
+        status, it, q = solve_qp(j_all[axis], g, c_mat, band, c_cols, b, x, tol, max_iter,
                                  guess[axis], n_guess[axis], jt_work[axis], r_work[axis])
         if status == INFEASIBLE:
             inputs = 4 * t                  # the jerk and jerk-rate rows come first
             status, it2, q = solve_qp(j_all[axis], g, c_mat[:inputs], band[:inputs],
-                                      b[:inputs], x, tol, max_iter, guess[axis], 0,
+                                      c_cols[:, :inputs], b[:inputs], x, tol, max_iter,
+                                      guess[axis], 0,
                                       jt_work[axis], r_work[axis])
             it += it2
             if status == SOLVED:

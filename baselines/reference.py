@@ -40,9 +40,9 @@ from aerial_recovery_env.sensors import STATE_LAYOUT
 
 from .control import Reference, SE3Controller, make_controller, model_acceleration, tune_se3
 from .gust import StepContext, features_for
-from .kalman import predict_window
-from .mission import PHASES, JoltMeter, Mission, blind_sink_rate, hold_speed
-from .mpc import MPCGenerator
+from .kalman import predict_window, window_powers
+from .mission import PHASES, JoltMeter, Mission, TrackGuard, blind_sink_rate, hold_speed
+from .mpc import MPCGenerator, norm2, norm3
 from .settings import GUST_SETTINGS, PRESETS, PolicyConfig, windy
 from .tracker import PlatformTracker
 
@@ -68,27 +68,6 @@ class StepLog:
     """The desired point the generator chases (first of the window), nav frame."""
 
 
-class TrackGuard:
-    """Hysteresis on the gap (m) between the generator's model and its reference while the
-    tracking weights fly (:attr:`~baselines.settings.PolicyConfig.track_guard`): armed once
-    the gap has come under a third of ``limit``, it withdraws the tracking weights when the
-    gap passes ``limit`` and gives them back under a third of it."""
-
-    def __init__(self, limit: float) -> None:
-        self.limit = limit
-        self.reset()
-
-    def reset(self) -> None:
-        self.armed = self.tripped = False
-
-    def allows(self, gap: float) -> bool:
-        if gap < self.limit / 3.0:
-            self.armed, self.tripped = True, False
-        elif self.armed and gap > self.limit:
-            self.tripped = True
-        return not self.tripped
-
-
 class ReferencePipeline:
     """The pipeline for one environment. ``controller``: a name in
     :data:`~baselines.control.CONTROLLERS` or a controller instance."""
@@ -104,6 +83,8 @@ class ReferencePipeline:
         self.mission = Mission(cfg)
         self.features = features_for(cfg)
         self.scaling = CtbrScaling(cfg.max_thrust, cfg.max_body_rate)
+        self._windows: dict[float, tuple[FloatArray, tuple[FloatArray, FloatArray],
+                                         FloatArray]] = {}
         self.reset()
 
     def reset(self) -> None:
@@ -161,11 +142,11 @@ class ReferencePipeline:
             return self._hover_action()
         # --- state machine ---
         est_p, est_v = self.kf.position, self.kf.velocity
-        rel_xy = float(np.hypot(*(est_p[:2] - p[:2])))
+        rel_xy = float(np.hypot(est_p[0] - p[0], est_p[1] - p[1]))
         height = p[2] - est_p[2] - cfg.rest_height
         since_fix = self.t - self.tracker.last_fix_time
         mission.advance(p, self._start_p, rel_xy, height, since_fix,
-                        float(np.linalg.norm(est_v - v)), self.kf.horizontal_std)
+                        norm3(est_v - v), self.kf.horizontal_std)
         # the land detector's support: only the landing reads it
         support = (float(self.kf.acceleration[2] - self._measured_acceleration(r, v)[2])
                    if mission.phase == "land" else math.nan)
@@ -178,12 +159,11 @@ class ReferencePipeline:
         if mission.touchdown(height, float(est_v[2] - v[2]), support, jolt):
             return self._idle_action(o["body_rate"] if cfg.idle_follows_rate else np.zeros(3))
         # --- reference: predicted platform, lead window, height offset ---
-        speed = float(np.linalg.norm(est_v[:2]))
+        speed = norm2(est_v)
         lead = cfg.lead_circling if speed > cfg.lead_speed else cfg.lead_hover
-        n = cfg.mpc.horizon
-        taus = lead + dt * np.arange(1, n + 1)
+        taus, powers, ahead = self._window(lead)
         a = self.kf.acceleration
-        ref_p, ref_v, ref_a = predict_window(est_p, est_v, a, self.kf.jerk, taus)
+        ref_p, ref_v, ref_a = predict_window(est_p, est_v, a, self.kf.jerk, taus, powers)
         blind = mission.blind(height)
         if blind and cfg.blind_radio_velocity:
             radio_v = self.tracker.radio_platform_velocity()
@@ -203,7 +183,7 @@ class ReferencePipeline:
             if planned is not None:
                 z_plan, vz_plan = planned
         ctx.z_plan = z_plan
-        ref_p[:, 2] += cfg.rest_height + mission.offset_profile(taus - lead)
+        ref_p[:, 2] += cfg.rest_height + mission.offset_profile(ahead)
         if mission.phase == "takeoff":
             ref_p[:, :2] = self._start_p[:2]
             ref_v[:, :2] = 0.0
@@ -246,6 +226,19 @@ class ReferencePipeline:
         self.log = StepLog(mission.phase, est_p, ref, out.solved, ref_p[0].copy())
         self.t += dt
         return self.scaling.encode(cmd.thrust, cmd.body_rate)
+
+    def _window(self, lead: float) -> tuple[FloatArray, tuple[FloatArray, FloatArray],
+                                            FloatArray]:
+        """The prediction's times for ``lead`` (s): ``lead + dt k`` for k = 1..horizon,
+        their powers (:func:`~baselines.kalman.window_powers`) and the times less the lead,
+        computed once a lead (read-only: every step shares them)."""
+        if lead not in self._windows:
+            taus = lead + self.dt * np.arange(1, self.cfg.mpc.horizon + 1)
+            made = (taus, window_powers(taus), taus - lead)
+            for arr in (made[0], *made[1], made[2]):
+                arr.setflags(write=False)
+            self._windows[lead] = made
+        return self._windows[lead]
 
     def _guarded(self, target: FloatArray, dt: float) -> bool:
         """Whether the tracking weights may stay (:class:`TrackGuard`): the model's next

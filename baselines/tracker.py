@@ -12,6 +12,7 @@ The prediction over a horizon is :func:`baselines.kalman.predict_window`.
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections import deque
 
@@ -44,6 +45,7 @@ class PlatformTracker:
         self.dt = 1.0 / cfg.control_hz
         self.use_tags = use_tags
         self.kf = PlatformKalmanFilter(cfg.kalman)
+        self._up = np.array([0.0, 0.0, cfg.platform_height])
         self.reset()
 
     def reset(self) -> None:
@@ -64,8 +66,8 @@ class PlatformTracker:
         kf.predict(dt)
         age = float(o["radio_age"][0])
         if age < self.radio_age + 0.5 * dt and age < 9.0:
-            up = np.array([0.0, 0.0, self.cfg.platform_height])
-            kf.update_radio(p + o["mother_relative_position"] + up, o["mother_velocity"], age)
+            kf.update_radio(p + o["mother_relative_position"] + self._up, o["mother_velocity"],
+                            age)
             self.radio_velocity = o["mother_velocity"].copy()
         self.radio_age = age
         tag_age = float(o["tag_age"][0])
@@ -95,5 +97,10 @@ class PlatformTracker:
 
     def pose_at(self, t: float) -> tuple[FloatArray, FloatArray]:
         """Own position and attitude at the step nearest ``t`` of the last second."""
-        best = min(self._poses, key=lambda e: abs(e[0] - t))
-        return best[1], best[2]
+        # the times rise, so the nearest is next to where t falls among them (the earlier
+        # of two as near, as min over them all would pick)
+        poses = self._poses
+        k = bisect.bisect_left(poses, t, key=lambda e: e[0])
+        if k == len(poses) or (k > 0 and abs(poses[k - 1][0] - t) <= abs(poses[k][0] - t)):
+            k -= 1
+        return poses[k][1], poses[k][2]

@@ -315,7 +315,7 @@ def test_warm_started_solves_equal_cold_ones_along_a_recovery():
 def test_track_guard_withdraws_the_tracking_weights_only_once_converged():
     """Armed only after the gap has come under a third of the limit (the acquisition starts
     metres off), then tripped past the limit and released under the third."""
-    from baselines.reference import TrackGuard
+    from baselines.mission import TrackGuard
 
     g = TrackGuard(1.5)
     assert [g.allows(x) for x in (2.8, 2.0, 1.6)] == [True, True, True]   # not armed yet
@@ -324,3 +324,41 @@ def test_track_guard_withdraws_the_tracking_weights_only_once_converged():
         [True, False, False, False, True, True]
     g.reset()
     assert not g.armed and g.allows(3.0)
+
+
+def test_the_solver_sums_by_columns_as_its_rows_would_to_the_bit():
+    """The active-set kernels sum matrix-vector products column by column (independent
+    sums side by side, several times faster on this CPU) instead of row by row; each sum
+    still adds its terms in order, so the slacks of every bound and the products with the
+    factor are the row-wise ones bit for bit, zeros outside a row's band included."""
+    from baselines import qp
+    from baselines.condensed import CondensedQP
+
+    gen = MPCGenerator(MPCConfig(solver="active-set"))
+    c = gen.cfg
+    cqp = CondensedQP(gen.a_mat, gen.b_vec, c.horizon, c.p, c.u_max, c.s, c.v_max, c.a_max,
+                      c.active_set_tol, c.max_iter)
+    rng = np.random.default_rng(7)
+    t, rows = c.horizon, cqp.c_mat.shape[0]
+    for _ in range(200):
+        x, b = rng.normal(size=t) * 3.0, rng.normal(size=rows)
+        want = np.empty(rows)
+        for con in range(rows):             # row by row over the band, as written out
+            acc = -b[con]
+            for i in range(cqp.band[con, 0], cqp.band[con, 1]):
+                acc += cqp.c_mat[con, i] * x[i]
+            want[con] = acc
+        got = np.empty(rows)
+        p, worst = qp.most_violated(cqp.c_cols, b, x, 1e-9, got)
+        assert np.array_equal(got, want)
+        assert p == int(np.argmin(want)) and worst == want.min()
+        jt = rng.normal(size=(t, t))
+        con = int(rng.integers(4 * t, rows))
+        d = np.empty(t)
+        qp.project(jt, cqp.c_mat, cqp.band, con, d)
+        lo, hi = cqp.band[con]
+        for k in range(t):
+            acc = 0.0
+            for i in range(lo, hi):
+                acc += jt[k, i] * cqp.c_mat[con, i]
+            assert d[k] == acc

@@ -334,9 +334,10 @@ class ReferencePolicy:
             for i, start in enumerate(np.atleast_1d(episode_start)):
                 if start:
                     self._pipes[i].reset()
-        actions = np.stack([self._pipes[i].step(self.layout.decode(batch[i]))
-                            for i in range(len(batch))])
-        return (actions[0] if single else actions), None
+        if single:  # (each step's action is a new array already)
+            return self._pipes[0].step(self.layout.decode(obs)), None
+        return np.stack([self._pipes[i].step(self.layout.decode(batch[i]))
+                         for i in range(len(batch))]), None
 
 
 LABEL_ANCHOR = 0.2

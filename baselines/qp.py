@@ -110,7 +110,7 @@ def _drop(jt: np.ndarray, r_mat: np.ndarray, active: np.ndarray, mult: np.ndarra
 
 @njit(cache=True)
 def most_violated(c_cols: np.ndarray, b: np.ndarray, x: np.ndarray, tol: float,
-                   slack: np.ndarray) -> tuple[int, float]:
+                  slack: np.ndarray) -> tuple[int, float]:
     """The row with the largest violation of ``C x >= b`` beyond ``tol`` and its slack
     (``-1`` if none); ``c_cols`` is ``C`` by columns (C'), ``slack`` work space (rows,).
     Each row's ``C_i x - b_i`` is summed over the columns in order, all rows side by side;
@@ -135,7 +135,7 @@ def most_violated(c_cols: np.ndarray, b: np.ndarray, x: np.ndarray, tol: float,
 
 @njit(cache=True)
 def project(jt: np.ndarray, c_mat: np.ndarray, band: np.ndarray, p: int,
-             d: np.ndarray) -> None:
+            d: np.ndarray) -> None:
     """``d = J' n_p`` for constraint row ``p``."""
     lo, hi = band[p, 0], band[p, 1]
     n_p = c_mat[p]

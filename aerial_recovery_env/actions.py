@@ -33,7 +33,12 @@ def parse_action(action: Any) -> list[float]:
     if not all(map(math.isfinite, al)):
         raise ValueError(f"action must be finite; got {al} (NaN or inf); each entry "
                          "must lie in [-1, 1] (larger finite values are clipped)")
-    return [-1.0 if x < -1.0 else 1.0 if x > 1.0 else x for x in al]
+    return clip_unit(al)
+
+
+def clip_unit(values: Sequence[float]) -> list[float]:
+    """``values`` clipped to [-1, 1] as plain floats (NaN passes, as with ``np.clip``)."""
+    return [-1.0 if x < -1.0 else 1.0 if x > 1.0 else x for x in values]
 
 
 class CtbrScaling:
@@ -58,7 +63,7 @@ class CtbrScaling:
              float(rates[1]) / br[1], float(rates[2]) / br[2])
         # clipped in float64, then rounded: the same as rounding first, since the bounds are
         # exact in float32 and rounding keeps the order
-        return np.array([-1.0 if x < -1.0 else 1.0 if x > 1.0 else x for x in a], dtype=dtype)
+        return np.array(clip_unit(a), dtype=dtype)
 
     def hover(self, mass: float) -> NDArray[np.float32]:
         """The action that holds ``mass`` (kg) level with zero rates."""

@@ -109,7 +109,9 @@ class SB3VectorEnv(_SeedsNextReset):
         self.venv.close()
 
     def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
-        return [getattr(self.venv.envs[i], attr_name) for i in self._get_indices(indices)]
+        # through the wrappers (a Monitor around each), as SB3's DummyVecEnv reads them
+        return [self.venv.envs[i].get_wrapper_attr(attr_name)
+                for i in self._get_indices(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
         for i in self._get_indices(indices):
@@ -117,7 +119,7 @@ class SB3VectorEnv(_SeedsNextReset):
 
     def env_method(self, method_name: str, *method_args: Any, indices: Any = None,
                    **method_kwargs: Any) -> list[Any]:
-        return [getattr(self.venv.envs[i], method_name)(*method_args, **method_kwargs)
+        return [self.venv.envs[i].get_wrapper_attr(method_name)(*method_args, **method_kwargs)
                 for i in self._get_indices(indices)]
 
     def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:

@@ -40,7 +40,7 @@ def _assert_same_episodes(ours, theirs, n: int, steps: int = 70) -> None:
 def test_grouped_vec_env_gives_the_in_process_episodes():
     """Five environments split over two worker processes (2 + 3) give what one in-process
     vector environment of five gives on the same seed, step for step through auto-resets;
-    attribute and method calls reach the right environment; a failing worker's error
+    attribute and method calls reach the right environment, through its wrappers; a failing worker's error
     reaches the caller with its message."""
     import functools
 
@@ -59,6 +59,10 @@ def test_grouped_vec_env_gives_the_in_process_episodes():
         theirs.step(np.zeros((5, 4), dtype=np.float32))
         assert (ours.env_method("get_wrapper_attr", "steps", indices=[1, 3, 4])
                 == theirs.env_method("get_wrapper_attr", "steps", indices=[1, 3, 4]))
+        # attributes and methods of the environment under its wrappers, by name
+        assert ours.get_attr("steps", indices=[3]) == theirs.get_attr("steps", indices=[3])
+        t1, t2 = (v.env_method("truth", indices=[3])[0] for v in (ours, theirs))
+        np.testing.assert_array_equal(t1.position, t2.position)
         ours.set_attr("marker", 5, indices=[3])
         assert ours.get_attr("marker", indices=[3]) == [5]
         with pytest.raises(RuntimeError, match="worker failed: AttributeError.*no_such"):

@@ -189,6 +189,50 @@ def test_jump_start_hands_over_after_the_reference(tmp_path):
         TrainSettings(jump_start=5.0, jump_start_steps=0).check()
 
 
+def test_jump_start_from_a_phase_hands_over_after_the_landing_command(tmp_path):
+    """With a phase the reference flies until it first enters it and then the drawn
+    duration more, the adapter watching; the phase and horizon reach the environments of a
+    batched vector in worker processes (through their Monitor wrappers)."""
+    from train.curriculum import CurriculumEnv
+
+    cfg = AdapterConfig(fields=("position", "velocity"), history=2, history_stride=5)
+    extra = {"camera": False}
+    env = CurriculumEnv([("hover-terminal", {})], "state", extra, cfg)
+    env.set_jump_start(0.0, "land")  # at the phase itself
+    obs, info = env.reset(seed=5)
+    raw = env.inner.env.unwrapped
+    assert info["handover_s"] == raw.t > 0.0
+    # the same flight by hand: one step after the reference first commands the landing
+    twin = AgentEnv(_env(**extra), cfg)
+    twin.reset(seed=5)
+    ref, o, phase = ReferencePolicy.from_env(twin.env), twin.raw_obs, None
+    while phase != "land":
+        o, *_ = twin.env.step(ref.predict(o, episode_start=[phase is None])[0])
+        feats, phase = twin.adapter.observe(o), ref.pipeline(0).phase
+    assert twin.env.unwrapped.t == raw.t
+    np.testing.assert_array_equal(obs, feats)
+    landing = raw.t
+    env.set_jump_start(1.0, "land")  # up to a second into the landing
+    obs, info = env.reset(seed=5)
+    assert landing < info["handover_s"] == raw.t <= landing + 1.0 + 1e-9
+    env.close()
+    twin.close()
+    with pytest.raises(ValueError, match="--jump-start-phase must be one of"):
+        TrainSettings(jump_start_phase="hover").check()
+    with pytest.raises(ValueError, match="--jump-start"):
+        TrainSettings(jump_start_phase="land", residual=True).check()
+    cfg_file = json.loads(default_config_path("ppo", "state").read_text())
+    cfg_file["hyperparameters"].update({"n_steps": 64, "batch_size": 32})
+    (tmp_path / "config.json").write_text(json.dumps(cfg_file))
+    rec = train(TrainSettings(algo="ppo", timesteps=128, envs=2, vector="batched", workers=2,
+                              out=str(tmp_path / "js"), eval_freq=128, eval_episodes=1,
+                              progress=False, device="cpu", config=str(tmp_path / "config.json"),
+                              jump_start=0.5, jump_start_phase="land",
+                              jump_start_steps=10**6,
+                              overrides={"camera": False, "time_limit": 8.0}))
+    assert rec["jump_start_horizon_s"] == 0.5  # sent at the start, phase with it
+
+
 @pytest.mark.parametrize("algo,observation,vector", [
     ("ppo", "state", "subproc"), ("ppo", "state", "batched"), ("ppo", "state", "batched2"),
     ("sac", "state", "subproc"),

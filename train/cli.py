@@ -11,8 +11,8 @@
     aerial-recovery train --algo ppo|sac|bc|dagger [--scenario NAME] [--observation state|vision]
         [--residual] [--timesteps N] [--envs K] [--seed S] [--out DIR] [--config FILE]
         [--resume CKPT.zip | --init-from CKPT.zip [--critic-warmup N] [--init-std S]
-        [--student-coef C]] [--jump-start SECONDS [--jump-start-steps N]] [--curriculum]
-        [--eval-freq N] [--eval-episodes N]
+        [--student-coef C]] [--jump-start SECONDS [--jump-start-steps N]]
+        [--jump-start-phase PHASE] [--curriculum] [--eval-freq N] [--eval-episodes N]
         [--checkpoint-freq N] [--device auto|cpu|cuda] [--set KEY=VALUE ...]
         [--demos N] [--rounds R] [--jobs J]     (bc, dagger: train.imitate)
     aerial-recovery sweep FILE [--out DIR] [--backend local|ray [--address ADDR]] [--resume]

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.factory import ALGORITHMS
+from baselines.mission import PHASES
 
 from .cliutil import CLIError, parse_overrides
 
@@ -65,7 +66,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         init_from=args.init_from, critic_warmup=args.critic_warmup, init_std=args.init_std,
         student_coef=args.student_coef, jump_start=args.jump_start,
         privileged_critic=args.privileged_critic,
-        jump_start_steps=args.jump_start_steps)
+        jump_start_steps=args.jump_start_steps, jump_start_phase=args.jump_start_phase)
     return _run_training(train, settings, args.out, lambda r, ev: (
         f"trained {r['timesteps']} steps in {r['wall_time_s']:.0f} s; final evaluation on "
         f"{ev['scenario']} (stage {ev['stage']}): success {ev['success_rate']:.0%}, mean "
@@ -113,6 +114,9 @@ def add_train_parser(sub: Any) -> None:
     tr.add_argument("--jump-start-steps", type=int, default=None,
                     help="timesteps over which the jump-start falls to 0 (default: half of "
                          "--timesteps)")
+    tr.add_argument("--jump-start-phase", default=None, choices=PHASES[1:], metavar="PHASE",
+                    help="the jump-start counts from the reference's first entry into this "
+                         f"phase ({', '.join(PHASES[1:])}; land: train on touchdowns)")
     tr.add_argument("--curriculum", action="store_true")
     tr.add_argument("--curriculum-threshold", type=float, default=0.8)
     tr.add_argument("--eval-freq", type=int, default=50_000)

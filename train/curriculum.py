@@ -67,9 +67,10 @@ class CurriculumEnv(gym.Env):
         self.inner = AgentEnv(raw, self.adapter_config)
         self.stage = stage
 
-    def set_jump_start(self, horizon: float) -> None:
-        """Let the reference fly up to ``horizon`` seconds of each episode from now on."""
-        self.jump.horizon = float(horizon)
+    def set_jump_start(self, horizon: float, phase: str | None = None) -> None:
+        """Let the reference fly up to ``horizon`` seconds of each episode from now on
+        (with ``phase``: until it enters that phase, then up to ``horizon`` seconds more)."""
+        self.jump.horizon, self.jump.phase = float(horizon), phase
 
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[Any, dict]:
         super().reset(seed=seed)
@@ -77,7 +78,7 @@ class CurriculumEnv(gym.Env):
             seed = int(self.np_random.integers(0, 2**31 - 1))
         obs, info = self.inner.reset(seed=seed, options=options)
         handover = draw_handover(self.np_random, self.jump.horizon)
-        if handover > 0.0:
+        if handover > 0.0 or self.jump.phase is not None:
             feats, ended = self.jump.fly(self.inner, self.inner.raw_obs, handover)
             if ended:  # over before the handover: the next episode, flown by the agent
                 handover = 0.0
@@ -85,6 +86,8 @@ class CurriculumEnv(gym.Env):
                                              options=options)
             else:
                 obs = feats
+                if self.jump.phase is not None:  # the episode's time at the handover
+                    handover = float(self.inner.env.unwrapped.t)
         return obs, {**info, "stage": self.stage, "handover_s": handover}
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from aerial_recovery_env import SCENARIOS, make_scenario
+from baselines.mission import PHASES
 
 from .curriculum import curriculum_stages
 from .finetune import check_fine_tuning
@@ -52,6 +53,9 @@ class TrainSettings:
     (the horizon at the start; :mod:`train.jumpstart`); 0: off."""
     jump_start_steps: int | None = None
     """Agent timesteps over which the horizon falls to zero (None: half of ``timesteps``)."""
+    jump_start_phase: str | None = None
+    """The reference's phase the jump-start counts from (``land``: it flies each episode
+    until it commands the landing, then up to the horizon more); None: from the reset."""
     curriculum: bool = False
     curriculum_threshold: float = 0.8
     eval_freq: int = 50_000
@@ -102,6 +106,9 @@ class TrainSettings:
                 isinstance(self.jump_start_steps, int) and self.jump_start_steps >= 1):
             raise ValueError(f"--jump-start-steps must be an integer >= 1, got "
                              f"{self.jump_start_steps!r}")
-        if self.jump_start and self.residual:
+        if self.jump_start_phase is not None and self.jump_start_phase not in PHASES[1:]:
+            raise ValueError(f"--jump-start-phase must be one of {', '.join(PHASES[1:])}, "
+                             f"got {self.jump_start_phase!r}")
+        if (self.jump_start or self.jump_start_phase) and self.residual:
             raise ValueError("--jump-start: a residual agent already flies with the reference")
         make_scenario(self.scenario, **self.overrides)

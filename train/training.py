@@ -188,7 +188,8 @@ class _Trainer:
         self._t0 = time.perf_counter()
         self._wall0 = float(self.record["wall_time_s"])
         self.successes: list[bool] = []
-        self._horizon = 0.0
+        self._horizon: float | None = None
+        """The jump-start horizon last sent to the environments (None: none sent yet)."""
 
     # ---------------------------------------------------------------------------------
     def meta(self) -> dict[str, Any]:
@@ -268,8 +269,10 @@ class _Trainer:
         s = self.s
         steps = s.jump_start_steps or max(1, s.timesteps // 2)
         h = horizon_at(s.jump_start, steps, int(self.model.num_timesteps))
-        if h != self._horizon and (abs(h - self._horizon) >= 0.1 or h == 0.0):
-            self.venv.env_method("set_jump_start", h)
+        first = s.jump_start_phase is not None and self._horizon is None
+        last = 0.0 if self._horizon is None else self._horizon
+        if first or (h != last and (abs(h - last) >= 0.1 or h == 0.0)):
+            self.venv.env_method("set_jump_start", h, s.jump_start_phase)
             self._horizon = h
             self.record["jump_start_horizon_s"] = h
 

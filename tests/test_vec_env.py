@@ -40,8 +40,8 @@ def _assert_same_episodes(ours, theirs, n: int, steps: int = 70) -> None:
 def test_grouped_vec_env_gives_the_in_process_episodes():
     """Five environments split over two worker processes (2 + 3) give what one in-process
     vector environment of five gives on the same seed, step for step through auto-resets;
-    attribute and method calls reach the right environment, through its wrappers; a failing worker's error
-    reaches the caller with its message."""
+    attribute and method calls reach the right environment, through its wrappers; a
+    failing worker's error reaches the caller with its message."""
     import functools
 
     from agents.vec_env import GroupedVecEnv

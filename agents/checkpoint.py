@@ -97,6 +97,14 @@ class SB3Policy:
         if self.adapter is not None:
             self.adapter.reset()
 
+    def watch(self, observation: Any) -> None:
+        """Another policy flies this step (a handover's reference, :mod:`train.handover`):
+        the adapter observes it, so its filter and history follow the flight, and the next
+        :meth:`predict` decides afresh."""
+        if self.adapter is not None:
+            self.adapter.observe(observation)
+        self._k = 0
+
     def normalise(self, obs: Any) -> Any:
         """The observation as the model saw it in training (the saved VecNormalize
         statistics applied; unchanged without them)."""

@@ -45,6 +45,7 @@ from .backend import BACKENDS, Backend
 from .cli_info import add_info_parsers
 from .cli_train import add_sweep_parser, add_train_parser
 from .cliutil import CLIError, parse_overrides
+from .handover import HANDOVER_PHASES
 
 __all__ = ["CLIError", "build_parser", "main", "parse_overrides"]
 
@@ -68,7 +69,7 @@ def _check(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     try:
         make_scenario(args.scenario, **overrides)
         spec = PolicySpec.parse(args.policy, args.controller,
-                                parse_overrides(args.reference_set))
+                                parse_overrides(args.reference_set), args.handover_phase)
     except ValueError as e:
         raise CLIError(str(e)) from None
     if spec.kind == "sb3":
@@ -162,6 +163,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     args.set, args.jobs, args.plot, args.video, args.plot_episode = [], 1, True, False, None
     args.backend, args.address = "local", None
     args.ideal, args.reference_set, args.diagnose = False, [], False
+    args.handover_phase = None
     return cmd_evaluate(args)
 
 
@@ -243,6 +245,9 @@ def _scoring_options(p: argparse.ArgumentParser, scenario: str, episodes: int) -
                    help="switch every imperfection of a real loop off (IDEAL_LOOP)")
     p.add_argument("--reference-set", action="append", default=[], metavar="KEY=VALUE",
                    help="a setting of the reference pipeline (baselines.settings.PolicyConfig)")
+    p.add_argument("--handover-phase", default=None, choices=HANDOVER_PHASES, metavar="PHASE",
+                   help="the reference flies each episode until it enters this phase, then "
+                        f"the policy ({', '.join(HANDOVER_PHASES)}; land: touchdowns only)")
     p.add_argument("--jobs", type=int, default=1, help="local worker processes")
     p.add_argument("--backend", default="local", choices=BACKENDS,
                    help="local: this machine; ray: Ray tasks (pip install '.[ray]')")

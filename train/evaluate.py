@@ -5,21 +5,21 @@ with the same seed meet the same episodes (the same mother motion, sensor noise 
 Episodes are independent, so ``jobs > 1`` runs them in worker processes, and a Ray backend
 (:mod:`train.backend`) as tasks on a cluster, with identical per-episode results.
 
-Metrics of an episode: ``outcome``, ``success``, ``first_attempt`` (the reference policy
-counts its landing attempts; for a policy without that notion a success counts as a first
-attempt), ``time_to_land_s``, ``landing_error_m``, ``touchdown_speed_mps``,
-``max_rotor_speed`` (after the first ``SATURATION_GRACE_S`` seconds) and
-``saturated_fraction`` (share of steps after the grace period with a rotor at its limit).
-"""
+Metrics of an episode: ``outcome``, ``success``, ``first_attempt`` (the reference counts its
+landing attempts; elsewhere a success is a first attempt), ``time_to_land_s``,
+``landing_error_m``, ``touchdown_speed_mps``, ``max_rotor_speed`` (after the first
+``SATURATION_GRACE_S`` s) and ``saturated_fraction`` (of those steps, with a rotor at its
+limit)."""
 
 from __future__ import annotations
 
 import csv
 import json
 import math
+from collections import Counter
 from collections.abc import Callable
 from contextlib import nullcontext
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +34,7 @@ from baselines.reference import PRESETS, ReferencePolicy
 from baselines.settings import NESTED, PolicyConfig, setting_names
 
 from .backend import Backend
+from .handover import HandoverPolicy, check_handover_phase
 from .report import breakdown, episode_cause
 
 SATURATION_GRACE_S = 5.0
@@ -56,10 +57,15 @@ class PolicySpec:
     scenario calls for."""
     name: str | None = None
     """A shipped agent's name (its label)."""
+    handover: str | None = None
+    """The reference flies until it enters this phase, then the policy (train.handover)."""
 
     @staticmethod
-    def parse(text: str, controller: str = "se3_drag",
-              settings: dict[str, Any] | None = None) -> PolicySpec:
+    def parse(text: str, controller: str = "se3_drag", settings: dict[str, Any] | None = None,
+              handover: str | None = None) -> PolicySpec:
+        if handover is not None:  # the policy's own spec, flown after the reference's phase
+            check_handover_phase(handover)
+            return replace(PolicySpec.parse(text, controller, settings), handover=handover)
         settings = settings or {}
         if settings and text != "reference":
             raise ValueError("reference settings apply to --policy reference only")
@@ -102,6 +108,8 @@ class PolicySpec:
 
     @property
     def label(self) -> str:
+        if self.handover is not None:
+            return f"{replace(self, handover=None).label} from {self.handover}"
         if self.kind == "reference":
             extra = "".join(f", {k}={v}" for k, v in self.settings)
             return f"reference[{self.controller}{extra}]"
@@ -154,6 +162,9 @@ class Trace:
 
 def make_policy(spec: PolicySpec, env: gym.Env) -> Policy:
     """An object with SB3's ``predict`` for ``spec`` on ``env``."""
+    if spec.handover is not None:
+        return HandoverPolicy(make_policy(replace(spec, handover=None), env), env,
+                              spec.handover)
     if spec.kind == "reference":
         settings = dict(spec.settings)
         return ReferencePolicy.from_env(env, controller=spec.controller,
@@ -171,9 +182,6 @@ class _RandomPolicy:
     def __init__(self, env: gym.Env) -> None:
         self.space = env.action_space
         self.rng = np.random.default_rng(0)
-
-    def reset(self) -> None:
-        pass
 
     def predict(self, obs: Any, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, None]:
@@ -361,9 +369,7 @@ def summarise(results: list[EpisodeResult], spec: PolicySpec, scenario: str,
               overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     n = len(results)
     ok = [r for r in results if r.success]
-    outcomes: dict[str, int] = {}
-    for r in results:
-        outcomes[r.outcome] = outcomes.get(r.outcome, 0) + 1
+    outcomes = dict(Counter(r.outcome for r in results))  # in order of first appearance
     lo, hi = wilson_interval(len(ok), n)
     return {
         "policy": spec.label, "scenario": scenario, "observation": observation,

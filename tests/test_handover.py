@@ -132,6 +132,8 @@ def test_handover_scores_a_policy_from_the_reference_s_landing_command(tmp_path)
     assert spec.label == "dagger-hover from land"
     with pytest.raises(ValueError, match="--handover-phase must be one of approach, track"):
         PolicySpec.parse("dagger-hover", handover="hover")
+    with pytest.raises(ValueError, match="flies the whole episode"):
+        PolicySpec.parse("reference", handover="land")
     kw = {"camera": False}
     env, twin_env = make_env("hover-terminal", "state", kw), make_env("hover-terminal", "state", kw)
     pol = make_policy(spec, env)

@@ -34,7 +34,7 @@ from baselines.reference import PRESETS, ReferencePolicy
 from baselines.settings import NESTED, PolicyConfig, setting_names
 
 from .backend import Backend
-from .handover import HandoverPolicy, check_handover_phase
+from .handover import HandoverPolicy, check_handover
 from .report import breakdown, episode_cause
 
 SATURATION_GRACE_S = 5.0
@@ -64,7 +64,7 @@ class PolicySpec:
     def parse(text: str, controller: str = "se3_drag", settings: dict[str, Any] | None = None,
               handover: str | None = None) -> PolicySpec:
         if handover is not None:  # the policy's own spec, flown after the reference's phase
-            check_handover_phase(handover)
+            check_handover(handover, text)
             return replace(PolicySpec.parse(text, controller, settings), handover=handover)
         settings = settings or {}
         if settings and text != "reference":

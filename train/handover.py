@@ -25,10 +25,16 @@ HANDOVER_PHASES = PHASES[1:]
 """The phases a handover may follow (not ``takeoff``, where every episode starts)."""
 
 
-def check_handover_phase(phase: str | None) -> None:
-    if phase is not None and phase not in HANDOVER_PHASES:
+def check_handover(phase: str | None, policy: str | None = None) -> None:
+    """A clear error for a phase no handover may follow, or for ``--policy reference``."""
+    if phase is None:
+        return
+    if phase not in HANDOVER_PHASES:
         raise ValueError(f"--handover-phase must be one of {', '.join(HANDOVER_PHASES)}, got "
                          f"{phase!r}")
+    if policy == "reference":
+        raise ValueError("--handover-phase hands the reference's flight to another policy; "
+                         "--policy reference flies the whole episode")
 
 
 class HandoverPolicy:
@@ -39,7 +45,7 @@ class HandoverPolicy:
     where the episode has not reached it)."""
 
     def __init__(self, policy: Policy, env: gym.Env, phase: str) -> None:
-        check_handover_phase(phase)
+        check_handover(phase)
         self.policy, self.phase = policy, phase
         self.expert = ReferencePolicy.from_env(env)
         self._env = env.unwrapped

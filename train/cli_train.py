@@ -9,9 +9,9 @@ from pathlib import Path
 from typing import Any
 
 from agents.factory import ALGORITHMS
-from baselines.mission import PHASES
 
 from .cliutil import CLIError, parse_overrides
+from .handover import HANDOVER_PHASES
 
 
 def _cmd_imitate(args: argparse.Namespace) -> int:
@@ -114,9 +114,9 @@ def add_train_parser(sub: Any) -> None:
     tr.add_argument("--jump-start-steps", type=int, default=None,
                     help="timesteps over which the jump-start falls to 0 (default: half of "
                          "--timesteps)")
-    tr.add_argument("--jump-start-phase", default=None, choices=PHASES[1:], metavar="PHASE",
+    tr.add_argument("--jump-start-phase", default=None, choices=HANDOVER_PHASES, metavar="PHASE",
                     help="the jump-start counts from the reference's first entry into this "
-                         f"phase ({', '.join(PHASES[1:])}; land: train on touchdowns)")
+                         f"phase ({', '.join(HANDOVER_PHASES)}; land: train on touchdowns)")
     tr.add_argument("--curriculum", action="store_true")
     tr.add_argument("--curriculum-threshold", type=float, default=0.8)
     tr.add_argument("--eval-freq", type=int, default=50_000)

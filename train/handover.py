@@ -22,7 +22,8 @@ from baselines.mission import PHASES
 from baselines.reference import ReferencePolicy
 
 HANDOVER_PHASES = PHASES[1:]
-"""The phases a handover may follow (not ``takeoff``, where every episode starts)."""
+"""The phases a handover may follow, in scoring and in a training jump-start (not
+``takeoff``, where every episode starts)."""
 
 
 def check_handover(phase: str | None, policy: str | None = None) -> None:

@@ -7,10 +7,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from aerial_recovery_env import SCENARIOS, make_scenario
-from baselines.mission import PHASES
 
 from .curriculum import curriculum_stages
 from .finetune import check_fine_tuning
+from .handover import HANDOVER_PHASES
 
 VECTOR_MODES = ("subproc", "batched")
 
@@ -106,8 +106,8 @@ class TrainSettings:
                 isinstance(self.jump_start_steps, int) and self.jump_start_steps >= 1):
             raise ValueError(f"--jump-start-steps must be an integer >= 1, got "
                              f"{self.jump_start_steps!r}")
-        if self.jump_start_phase is not None and self.jump_start_phase not in PHASES[1:]:
-            raise ValueError(f"--jump-start-phase must be one of {', '.join(PHASES[1:])}, "
+        if self.jump_start_phase is not None and self.jump_start_phase not in HANDOVER_PHASES:
+            raise ValueError(f"--jump-start-phase must be one of {', '.join(HANDOVER_PHASES)}, "
                              f"got {self.jump_start_phase!r}")
         if (self.jump_start or self.jump_start_phase) and self.residual:
             raise ValueError("--jump-start: a residual agent already flies with the reference")

@@ -88,7 +88,14 @@ class Demonstrations:
 
     def successful(self) -> Demonstrations:
         """The rows of the episodes that ended in success (episodes renumbered)."""
-        keep = [i for i, e in enumerate(self.episodes) if e.get("success")]
+        return self.subset([i for i, e in enumerate(self.episodes) if e.get("success")])
+
+    def demonstrations_only(self) -> Demonstrations:
+        """The rows of the expert's own episodes (round 0), without DAgger's rounds."""
+        return self.subset([i for i, e in enumerate(self.episodes) if not e.get("round")])
+
+    def subset(self, keep: list[int]) -> Demonstrations:
+        """The rows of episodes ``keep`` (indices into ``episodes``, renumbered)."""
         index = np.full(len(self.episodes), -1, np.int64)
         index[keep] = np.arange(len(keep))
         rows = np.isin(self.episode, keep)

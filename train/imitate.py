@@ -47,6 +47,9 @@ from .training import EVAL_SEED
 
 DEMO_SEED = 500_000
 IMITATION_ALGOS = ("bc", "dagger")
+RECORDING = ("labeller", "demo_noise", "label_landed")
+"""The ``imitation`` settings that shape the demonstrations' rows (``--demos-from`` checks
+them; the others, e.g. the epochs, apply to the learning)."""
 
 
 @dataclass
@@ -59,6 +62,9 @@ class ImitationSettings:
     out: str = "runs/imitate"
     config: str | None = None
     demos: int | None = None
+    demos_from: str | None = None
+    """A saved ``demonstrations.npz`` whose demonstrations (round 0's rows) replace the
+    recording: its scenario, observation, overrides and adapter must be this run's."""
     rounds: int | None = None
     """None: the configuration's (``bc``: always 0)."""
     jobs: int = 1
@@ -88,6 +94,9 @@ class ImitationSettings:
             v = getattr(self, name)
             if v is not None and (not isinstance(v, int) or v < lo):
                 raise ValueError(f"--{name} must be an integer >= {lo}, got {v!r}")
+        if self.demos_from is not None and self.demos is not None:
+            raise ValueError("--demos and --demos-from: give one (the saved set fixes how "
+                             "many demonstrations there are)")
         for name in ("jobs", "eval_episodes"):
             v = getattr(self, name)
             if not isinstance(v, int) or v < 1:
@@ -166,6 +175,25 @@ class _Run:
                      for sd in ss]
         return jobs
 
+    def saved_demonstrations(self, path: str) -> Any:
+        """The demonstrations of a saved set (:meth:`agents.imitation.Demonstrations.load`),
+        checked to be this run's: the rows' features are the adapter's, so a set recorded
+        for another adapter, scenario, observation or overrides is refused."""
+        from agents.imitation import Demonstrations
+
+        data = Demonstrations.load(path)
+        recorded = data.meta.get("imitation", {})
+        mine = {"scenarios": (self.s.scenarios, data.meta.get("scenarios")),
+                "observation": (self.s.observation, data.meta.get("observation")),
+                "overrides": (self.overrides, data.meta.get("overrides")),
+                "adapter": (self.adapter.to_dict(), data.meta.get("adapter")),
+                **{f"imitation.{k}": (self.im[k], recorded.get(k)) for k in RECORDING}}
+        for key, (want, got) in mine.items():
+            if json.loads(json.dumps(got)) != json.loads(json.dumps(want)):
+                raise ValueError(f"--demos-from {path}: its {key} ({got!r}) is not this "
+                                 f"run's ({want!r})")
+        return data.demonstrations_only()
+
     def save(self, path: Path) -> None:
         self.model.save(str(path))
         self.venv.save(str(path.with_name(f"{path.stem}.vecnormalize.pkl")))
@@ -221,7 +249,12 @@ def imitate(s: ImitationSettings, log: Any = None) -> dict[str, Any]:
     run = _Run(s)
     im = run.im
     (run.out / "evaluations.csv").unlink(missing_ok=True)
-    data = collect(run.jobs_for(im["demos"], 1.0, None, 0), s.jobs)
+    if s.demos_from is None:
+        data = collect(run.jobs_for(im["demos"], 1.0, None, 0), s.jobs)
+    else:
+        data = run.saved_demonstrations(s.demos_from)
+        im["demos"] = run.record["imitation"]["demos"] = len(data.episodes)
+        run.next_seed += len(data.episodes)  # the rounds' seeds continue as if recorded
     success = np.mean([e["success"] for e in data.episodes])
     if im["demo_success_only"]:
         data = data.successful()

@@ -107,6 +107,16 @@ def check_config(cfg: Any, where: str = "agent config") -> dict[str, Any]:
     act = cfg.get("policy", {}).get("activation", "tanh")
     if act not in ACTIVATIONS:
         raise ValueError(f"{where}: policy.activation must be one of {', '.join(ACTIVATIONS)}")
+    if "ensemble" in cfg.get("policy", {}):
+        from .ensemble import check_members
+
+        try:
+            check_members(cfg["policy"]["ensemble"])
+        except ValueError as e:
+            raise ValueError(f"{where}: policy.ensemble: {e}") from None
+        if cfg["algo"] != "ppo" or cfg["observation"] != "state":
+            raise ValueError(f"{where}: policy.ensemble (students side by side, "
+                             "agents.ensemble) is for ppo on state observations")
     return cfg
 
 
@@ -259,6 +269,13 @@ def make_model(cfg: dict[str, Any], venv: Any, seed: int, device: str = "auto",
         from .asymmetric import AsymmetricActorCriticPolicy
 
         policy, kw["actor_features"] = AsymmetricActorCriticPolicy, adapter.actor_size
+    members = cfg.get("policy", {}).get("ensemble")
+    if members is not None:
+        if adapter.privileged_critic:
+            raise ValueError("policy.ensemble and adapter privileged_critic do not combine")
+        from .ensemble import EnsemblePolicy
+
+        policy, kw["members"] = EnsemblePolicy, members
     try:
         return algo(policy, venv, seed=seed, device=pick_device(cfg, device),
                     tensorboard_log=tensorboard_log, policy_kwargs=kw, verbose=0, **hp)

@@ -244,7 +244,7 @@ def test_tiny_bc_and_dagger_train_save_load_evaluate(tmp_path, capsys):
     assert rc == 0 and (tmp_path / "bc" / "final_model.zip").is_file()
     assert "bc: " in capsys.readouterr().out
     for argv, msg in ((["--algo", "bc", "--residual"], "--residual does not apply"),
-                      (["--algo", "ppo", "--demos", "3"], "--demos-from and --rounds apply"),
+                      (["--algo", "ppo", "--demos", "3"], "--ensemble and --rounds apply"),
                       (["--algo", "dagger", "--rounds", "-1"], "--rounds must be")):
         assert main(["train", *argv, "--out", str(tmp_path / "x")]) == 2
         assert msg in capsys.readouterr().err

@@ -24,8 +24,9 @@ def _cmd_imitate(args: argparse.Namespace) -> int:
     settings = ImitationSettings(
         algo=args.algo, scenario=args.scenario, observation=args.observation, seed=args.seed,
         out=args.out, config=args.config, demos=args.demos, rounds=args.rounds,
-        demos_from=args.demos_from, jobs=args.jobs, eval_episodes=args.eval_episodes,
-        progress=not args.quiet, overrides=parse_overrides(args.set))
+        demos_from=args.demos_from, ensemble=args.ensemble, jobs=args.jobs,
+        eval_episodes=args.eval_episodes, progress=not args.quiet,
+        overrides=parse_overrides(args.set))
     return _run_training(imitate, settings, args.out, lambda r, ev: (
         f"{args.algo}: {r['rows']} labelled decisions in {r['wall_time_s']:.0f} s; final "
         f"evaluation (round {ev['stage']}): success {ev['success_rate']:.0%} "
@@ -51,8 +52,10 @@ def cmd_train(args: argparse.Namespace) -> int:
         raise CLIError("training needs the rl extra: pip install '.[rl]'") from None
     if args.algo in ("bc", "dagger"):
         return _cmd_imitate(args)
-    if args.demos is not None or args.rounds is not None or args.demos_from is not None:
-        raise CLIError("--demos, --demos-from and --rounds apply to --algo bc or dagger")
+    if args.demos is not None or args.rounds is not None or args.demos_from is not None \
+            or args.ensemble != 1:
+        raise CLIError("--demos, --demos-from, --ensemble and --rounds apply to --algo bc "
+                       "or dagger")
     from .training import TrainSettings, train
 
     settings = TrainSettings(
@@ -130,6 +133,9 @@ def add_train_parser(sub: Any) -> None:
     tr.add_argument("--demos-from", default=None, metavar="DEMOS.npz",
                     help="bc/dagger: learn from a saved run's demonstrations instead of "
                          "recording them (the same scenario, overrides and adapter)")
+    tr.add_argument("--ensemble", type=int, default=1, metavar="K",
+                    help="bc: K students fitted on the demonstrations, flown as their mean "
+                         "command (agents.ensemble)")
     tr.add_argument("--rounds", type=int, default=None,
                     help="dagger: rounds of student flights (default: the config's)")
     tr.add_argument("--jobs", type=int, default=1,

@@ -67,6 +67,9 @@ class ImitationSettings:
     recording: its scenario, observation, overrides and adapter must be this run's."""
     rounds: int | None = None
     """None: the configuration's (``bc``: always 0)."""
+    ensemble: int = 1
+    """``bc``: students fitted on the demonstrations (seeds ``seed``, ``seed + 1``, ...),
+    merged into one policy that flies their mean command (:mod:`agents.ensemble`)."""
     jobs: int = 1
     eval_episodes: int = 10
     """Per scenario, after the demonstrations and after every round."""
@@ -94,6 +97,11 @@ class ImitationSettings:
             v = getattr(self, name)
             if v is not None and (not isinstance(v, int) or v < lo):
                 raise ValueError(f"--{name} must be an integer >= {lo}, got {v!r}")
+        if isinstance(self.ensemble, bool) or not isinstance(self.ensemble, int) \
+                or not 1 <= self.ensemble <= 16:
+            raise ValueError(f"--ensemble must be an integer in [1, 16], got {self.ensemble!r}")
+        if self.ensemble > 1 and (self.algo != "bc" or self.observation != "state"):
+            raise ValueError("--ensemble applies to --algo bc with state observations")
         if self.demos_from is not None and self.demos is not None:
             raise ValueError("--demos and --demos-from: give one (the saved set fixes how "
                              "many demonstrations there are)")
@@ -152,6 +160,7 @@ class _Run:
                                        "imitation": dict(self.im)}
         self.t0 = time.perf_counter()
         self.best: tuple[float, int] = (-1.0, -1)
+        self.members: list[Any] = []
 
     def jobs_for(self, episodes: int, beta: float, student: str | None, rnd: int) -> list:
         from agents.imitation import CollectJob
@@ -174,6 +183,34 @@ class _Run:
                                 label_landed=self.im["label_landed"])
                      for sd in ss]
         return jobs
+
+    def fit(self, member: int, mean: Any, std: Any, data: Any, rnd: int) -> list[float]:
+        """Fit the student (``member`` k > 0 of an ensemble: a new one, seeded as a run
+        with ``--seed`` + k would be, saved as ``checkpoints/member_<k>.zip``)."""
+        from agents.imitation import fit
+
+        im, seed = self.im, self.s.seed + member
+        model = self.model if member == 0 else make_model(self.cfg, self.venv, seed, "cpu")
+        losses = fit(model.policy, mean, std, data,
+                     im["epochs"] if rnd == 0 else im["round_epochs"], im["batch_size"],
+                     im["learning_rate"], seed=1000 * seed + rnd,
+                     clip=float(self.venv.clip_obs), phase_weights=im["phase_weights"])
+        if self.s.ensemble > 1:
+            path = self.out / "checkpoints" / f"member_{member}.zip"
+            model.save(str(path))
+            self.venv.save(str(path.with_name(f"{path.stem}.vecnormalize.pkl")))
+            self.members.append(model.policy.state_dict())
+        return losses
+
+    def merge(self) -> None:
+        """The fitted members as one policy (:mod:`agents.ensemble`), the run's model."""
+        from agents.ensemble import merge_weights
+
+        self.cfg = {**self.cfg, "policy": {**self.cfg.get("policy", {}),
+                                           "ensemble": self.s.ensemble}}
+        self.model = make_model(self.cfg, self.venv, self.s.seed, "cpu")
+        self.model.policy.load_state_dict(merge_weights(self.members,
+                                                        self.model.policy.state_dict()))
 
     def saved_demonstrations(self, path: str) -> Any:
         """The demonstrations of a saved set (:meth:`agents.imitation.Demonstrations.load`),
@@ -242,7 +279,7 @@ class _Run:
 
 def imitate(s: ImitationSettings, log: Any = None) -> dict[str, Any]:
     """Run behaviour cloning (and DAgger rounds); returns the training record."""
-    from agents.imitation import collect, fit
+    from agents.imitation import collect
 
     s.check()
     say = log or (lambda msg: print(msg, file=sys.stderr) if s.progress else None)
@@ -279,10 +316,11 @@ def imitate(s: ImitationSettings, log: Any = None) -> dict[str, Any]:
             for e in new.episodes:
                 e["round"] = rnd
             data.extend(new)
-        losses = fit(run.model.policy, mean, std, data,
-                     im["epochs"] if rnd == 0 else im["round_epochs"], im["batch_size"],
-                     im["learning_rate"], seed=1000 * s.seed + rnd,
-                     clip=float(run.venv.clip_obs), phase_weights=im["phase_weights"])
+        losses = [float(np.mean([run.fit(k, mean, std, data, rnd)[-1]
+                                 for k in range(s.ensemble)]))] if s.ensemble > 1 else \
+            run.fit(0, mean, std, data, rnd)
+        if s.ensemble > 1:
+            run.merge()
         path = run.out / "checkpoints" / f"round_{rnd}.zip"
         run.save(path)
         row = run.evaluate(path, rnd, len(data), beta, losses[-1] if losses else math.nan,

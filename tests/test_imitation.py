@@ -327,6 +327,7 @@ def test_heading_frame_features_do_not_depend_on_the_heading():
     ("dagger-circling-near", "circling", "state"),
     ("dagger-circling-gusty", "circling-gusty", "state"),
     ("bc-circling-gusty", "circling-gusty", "state"),
+    ("bc-circling-gusty-ensemble", "circling-gusty", "state"),
     ("dagger-vision-hover-terminal", "hover-terminal", "vision")])
 def test_shipped_students_load_and_fly(name, scenario, observation):
     from pathlib import Path

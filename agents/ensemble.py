@@ -4,17 +4,18 @@ Behaviour cloning on the same demonstrations gives a different student for each 
 network's initial weights and the order of the minibatches), and on the windy missions the
 closed-loop success of those students spreads far wider than their training losses do
 (README, "Students cloned from the reference"). The mean of their commands averages that
-spread out: :func:`merge` builds one SB3 policy whose action mean is exactly the mean of the
-students' (to float rounding), so an ensemble is an ordinary PPO checkpoint that
+spread out: :func:`merge_weights` makes one SB3 policy whose action mean is exactly the
+mean of the students' (to float rounding), so an ensemble is an ordinary PPO checkpoint that
 ``evaluate`` scores, the shipped-agent registry lists and ``--init-from`` fine-tunes.
 
 :class:`EnsemblePolicy` is SB3's ``MlpPolicy`` with ``members`` actor networks side by side
 (:class:`EnsembleMlp`): each reads the whole observation, their last layers are concatenated,
-and the action head maps the concatenation to the action. :func:`merge` copies student ``k``'s
-network into member ``k`` and sets the head to ``[W_1 ... W_K] / K`` with the mean of their
-biases, so the head's output is ``mean_k (W_k h_k + b_k)``; the critic and the action noise
-are the first student's. The students must share their observation normalisation (they were
-fitted on the same demonstrations), adapter, network shape and spaces.
+and the action head maps the concatenation to the action. :func:`merge_weights` copies
+student ``k``'s network into member ``k`` and sets the head to ``[W_1 ... W_K] / K`` with the
+mean of their biases, so the head's output is ``mean_k (W_k h_k + b_k)``; the critic and the
+action noise are the first student's. The students must share their observation
+normalisation (they were fitted on the same demonstrations), adapter, network shape and
+spaces.
 """
 
 from __future__ import annotations

@@ -64,7 +64,8 @@ class ImitationSettings:
     demos: int | None = None
     demos_from: str | None = None
     """A saved ``demonstrations.npz`` whose demonstrations (round 0's rows) replace the
-    recording: its scenario, observation, overrides and adapter must be this run's."""
+    recording: its scenario, observation, overrides, adapter and recording settings
+    (:data:`RECORDING`) must be this run's."""
     rounds: int | None = None
     """None: the configuration's (``bc``: always 0)."""
     ensemble: int = 1

@@ -89,6 +89,18 @@ def test_tiny_bc_ensemble_trains_saves_loads_and_evaluates(tmp_path, capsys):
     res = evaluate(PolicySpec.parse(str(out / "best_model.zip")), "hover-terminal", "state",
                    1, 2000, {"camera": False, "time_limit": 2.0})
     assert len(res) == 1 and res[0].outcome
+    # PPO starts from it; through the critic's warm-up the actor is the ensemble's, bit for bit
+    ft = tmp_path / "ft"
+    assert main(["train", "--algo", "ppo", "--scenario", "hover-terminal", "--init-from",
+                 str(out / "final_model.zip"), "--critic-warmup", "100000", "--timesteps", "64",
+                 "--envs", "1", "--eval-freq", "100000", "--eval-episodes", "1", "--out",
+                 str(ft), "--quiet", "--set", "time_limit=2.0"]) == 0
+    tuned = PPO.load(str(ft / "final_model.zip"), device="cpu").policy
+    assert isinstance(tuned, EnsemblePolicy) and tuned.members == 2
+    before = model.policy.state_dict()
+    for key, value in tuned.state_dict().items():
+        if key.startswith(("mlp_extractor.members.", "action_net.")):
+            np.testing.assert_array_equal(value.numpy(), before[key].numpy(), err_msg=key)
     for argv, msg in ((["--algo", "dagger", "--ensemble", "2"], "--ensemble applies to"),
                       (["--algo", "bc", "--ensemble", "0"], "--ensemble must be"),
                       (["--algo", "ppo", "--ensemble", "2"], "--ensemble and --rounds")):

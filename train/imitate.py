@@ -98,9 +98,12 @@ class ImitationSettings:
             v = getattr(self, name)
             if v is not None and (not isinstance(v, int) or v < lo):
                 raise ValueError(f"--{name} must be an integer >= {lo}, got {v!r}")
+        from agents.ensemble import MAX_MEMBERS
+
         if isinstance(self.ensemble, bool) or not isinstance(self.ensemble, int) \
-                or not 1 <= self.ensemble <= 16:
-            raise ValueError(f"--ensemble must be an integer in [1, 16], got {self.ensemble!r}")
+                or not 1 <= self.ensemble <= MAX_MEMBERS:
+            raise ValueError(f"--ensemble must be an integer in [1, {MAX_MEMBERS}], got "
+                             f"{self.ensemble!r}")
         if self.ensemble > 1 and (self.algo != "bc" or self.observation != "state"):
             raise ValueError("--ensemble applies to --algo bc with state observations")
         if self.demos_from is not None and self.demos is not None:
@@ -161,7 +164,6 @@ class _Run:
                                        "imitation": dict(self.im)}
         self.t0 = time.perf_counter()
         self.best: tuple[float, int] = (-1.0, -1)
-        self.members: list[Any] = []
 
     def jobs_for(self, episodes: int, beta: float, student: str | None, rnd: int) -> list:
         from agents.imitation import CollectJob
@@ -185,33 +187,36 @@ class _Run:
                      for sd in ss]
         return jobs
 
-    def fit(self, member: int, mean: Any, std: Any, data: Any, rnd: int) -> list[float]:
-        """Fit the student (``member`` k > 0 of an ensemble: a new one, seeded as a run
-        with ``--seed`` + k would be, saved as ``checkpoints/member_<k>.zip``)."""
+    def fit_students(self, mean: Any, std: Any, data: Any, rnd: int) -> list[float]:
+        """Fit the student; with ``ensemble`` K > 1, K students (member k a new one, seeded
+        as a run with ``--seed`` + k would be, saved as ``checkpoints/member_<k>.zip``)
+        merged into the run's model (:mod:`agents.ensemble`). Returns the epochs' losses
+        (an ensemble: the mean of the members' last)."""
         from agents.imitation import fit
 
-        im, seed = self.im, self.s.seed + member
-        model = self.model if member == 0 else make_model(self.cfg, self.venv, seed, "cpu")
-        losses = fit(model.policy, mean, std, data,
-                     im["epochs"] if rnd == 0 else im["round_epochs"], im["batch_size"],
-                     im["learning_rate"], seed=1000 * seed + rnd,
-                     clip=float(self.venv.clip_obs), phase_weights=im["phase_weights"])
-        if self.s.ensemble > 1:
+        im, k_all = self.im, self.s.ensemble
+        finals, members = [], []
+        for member in range(k_all):
+            seed = self.s.seed + member
+            model = self.model if member == 0 else make_model(self.cfg, self.venv, seed, "cpu")
+            losses = fit(model.policy, mean, std, data,
+                         im["epochs"] if rnd == 0 else im["round_epochs"], im["batch_size"],
+                         im["learning_rate"], seed=1000 * seed + rnd,
+                         clip=float(self.venv.clip_obs), phase_weights=im["phase_weights"])
+            if k_all == 1:
+                return losses
             path = self.out / "checkpoints" / f"member_{member}.zip"
             model.save(str(path))
             self.venv.save(str(path.with_name(f"{path.stem}.vecnormalize.pkl")))
-            self.members.append(model.policy.state_dict())
-        return losses
-
-    def merge(self) -> None:
-        """The fitted members as one policy (:mod:`agents.ensemble`), the run's model."""
+            members.append(model.policy.state_dict())
+            finals.append(losses[-1])
         from agents.ensemble import merge_weights
 
-        self.cfg = {**self.cfg, "policy": {**self.cfg.get("policy", {}),
-                                           "ensemble": self.s.ensemble}}
+        self.cfg = {**self.cfg, "policy": {**self.cfg.get("policy", {}), "ensemble": k_all}}
         self.model = make_model(self.cfg, self.venv, self.s.seed, "cpu")
-        self.model.policy.load_state_dict(merge_weights(self.members,
+        self.model.policy.load_state_dict(merge_weights(members,
                                                         self.model.policy.state_dict()))
+        return [float(np.mean(finals))]
 
     def saved_demonstrations(self, path: str) -> Any:
         """The demonstrations of a saved set (:meth:`agents.imitation.Demonstrations.load`),
@@ -317,11 +322,7 @@ def imitate(s: ImitationSettings, log: Any = None) -> dict[str, Any]:
             for e in new.episodes:
                 e["round"] = rnd
             data.extend(new)
-        losses = [float(np.mean([run.fit(k, mean, std, data, rnd)[-1]
-                                 for k in range(s.ensemble)]))] if s.ensemble > 1 else \
-            run.fit(0, mean, std, data, rnd)
-        if s.ensemble > 1:
-            run.merge()
+        losses = run.fit_students(mean, std, data, rnd)
         path = run.out / "checkpoints" / f"round_{rnd}.zip"
         run.save(path)
         row = run.evaluate(path, rnd, len(data), beta, losses[-1] if losses else math.nan,

@@ -3,7 +3,7 @@
 Behaviour cloning on the same demonstrations gives a different student for each seed (the
 network's initial weights and the order of the minibatches), and on the windy missions the
 closed-loop success of those students spreads far wider than their training losses do
-(README, "Students cloned from the reference"). The mean of their commands averages that
+(docs/results.md, "Students cloned from the reference"). The mean of their commands averages that
 spread out: :func:`merge_weights` makes one SB3 policy whose action mean is exactly the
 mean of the students' (to float rounding), so an ensemble is an ordinary PPO checkpoint that
 ``evaluate`` scores, the shipped-agent registry lists and ``--init-from`` fine-tunes.

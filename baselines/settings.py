@@ -28,7 +28,7 @@ controller cancels what the model misses (a 20 % rotor-drag error is about 1 m/s
 11.5 m/s, which the SE(3) position loop alone leaves as a 0.5 m standing error, holding the
 descent forever), and below the blind height it flies the platform estimate itself. Tuned on
 ``circling`` seeds 3000-3011 under the realistic defaults: 12 of 12 landed, median landing
-error 0.07 m, against 11 of 12 and 0.24 m with the paper's settings (README, issue 13)."""
+error 0.07 m, against 11 of 12 and 0.24 m with the paper's settings (docs/results.md, issue 13)."""
 
 GUST_SETTINGS: dict[str, Any] = {
     **REAL_LOOP_SETTINGS,
@@ -42,7 +42,7 @@ one), on top of the real loop's (the previous release's windy default; the base 
 ``tracking-gust``): the operator's choice from the forecast, not from the
 gusts themselves. Tuned on ``circling-gusty`` seeds 3000-3059 (52 of 60 landings); scored on
 seeds 2000-2049: 44 of 50 with these, 1 of 20 (2000-2019) with the paper's (on the ideal
-loop of commit d5f1cc6; see the README's scenario suite)."""
+loop of commit d5f1cc6; see docs/results.md, "The scenario suite")."""
 
 TRACKING_SETTINGS: dict[str, Any] = {
     "track_q": (6000.0, 600.0, 60.0),
@@ -56,7 +56,7 @@ TRACKING_SETTINGS: dict[str, Any] = {
     "min_lift": 2.0,
 }
 """What the default reference adds to the real loop's (or the gust) settings (issue 15,
-tuned on seeds 3000-3011 of the suite; README, "The scenario suite"):
+tuned on seeds 3000-3011 of the suite; docs/results.md, "The scenario suite"):
 
 * the generator weighs velocity and acceleration errors a fifth and a thirtieth as heavily
   as Table 2 once the tag is acquired (:attr:`PolicyConfig.track_q`). With Table 2's weights
@@ -93,7 +93,7 @@ tuned on seeds 3000-3011 of the suite; README, "The scenario suite"):
   5.5, 4.5, 3.5: median 0.215, 0.192, 0.173, 0.154 m/s). (3.5, 2.0) lands 34 of 50
   ``circling-gusty`` episodes, (4.5, 2.5) 39 and Table 2's 36; on the same seeds (4.5, 2.5)
   lands ``circling-fast`` 49 (49), ``hover-gusty`` 50 and ``randomized`` 48 (the default
-  before it in brackets: see the README's scenario suite for all of them);
+  before it in brackets: see docs/results.md, "The scenario suite", for all of them);
 * once landed, the zero collective is commanded with the measured body rate, not zero rates
   (:attr:`PolicyConfig.idle_follows_rate`): with zero rates the rate loop fought the pivot
   onto the platform with two rotors at 400-500 rad/s and pushed the child along it. Only the

@@ -72,3 +72,32 @@ def test_bc_from_saved_demonstrations_is_the_recording_runs_student(tmp_path, ca
     assert main(["train", "--algo", "ppo", "--demos-from", str(saved), "--out",
                  str(tmp_path / "z")]) == 2
     assert "--demos-from" in capsys.readouterr().err
+
+
+def test_demonstration_sets_pool_in_order_and_an_episode_twice_is_refused(tmp_path, capsys):
+    sets = []
+    for seed in (0, 1):
+        imitate(ImitationSettings(algo="bc", scenario="hover-terminal", demos=1, seed=seed,
+                                  eval_episodes=1, out=str(tmp_path / f"rec{seed}"),
+                                  progress=False, overrides=TINY))
+        sets.append(Demonstrations.load(tmp_path / f"rec{seed}" / "demonstrations.npz"))
+    paths = [str(tmp_path / f"rec{s}" / "demonstrations.npz") for s in (1, 0)]
+    argv = ["train", "--algo", "bc", "--scenario", "hover-terminal", "--quiet", "--set",
+            "time_limit=4.0", "--eval-episodes", "1"]
+    assert main([*argv, "--out", str(tmp_path / "pooled"), "--demos-from", *paths]) == 0
+    pooled = Demonstrations.load(tmp_path / "pooled" / "demonstrations.npz")
+    # the second set's rows after the first's, each episode's rows still its own
+    assert [e["seed"] for e in pooled.episodes] == [sets[1].episodes[0]["seed"],
+                                                    sets[0].episodes[0]["seed"]]
+    np.testing.assert_array_equal(pooled.obs, np.concatenate([sets[1].obs, sets[0].obs]))
+    np.testing.assert_array_equal(pooled.labels,
+                                  np.concatenate([sets[1].labels, sets[0].labels]))
+    np.testing.assert_array_equal(pooled.episode, np.repeat([0, 1], [len(sets[1]),
+                                                                      len(sets[0])]))
+    meta = json.loads((tmp_path / "pooled" / "agent.json").read_text())
+    assert meta["settings"]["demos_from"] == paths
+    assert meta["record"]["imitation"]["demos"] == 2
+    assert main([*argv, "--out", str(tmp_path / "twice"), "--demos-from", paths[0],
+                 paths[1], paths[0]]) == 2
+    assert "also in" in capsys.readouterr().err
+    assert not (tmp_path / "twice" / "final_model.zip").exists()

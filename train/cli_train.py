@@ -130,9 +130,10 @@ def add_train_parser(sub: Any) -> None:
     tr.add_argument("--quiet", action="store_true", help="no progress bar")
     tr.add_argument("--demos", type=int, default=None,
                     help="bc/dagger: reference episodes recorded (default: the config's)")
-    tr.add_argument("--demos-from", default=None, metavar="DEMOS.npz",
-                    help="bc/dagger: learn from a saved run's demonstrations instead of "
-                         "recording them (the same scenario, overrides and adapter)")
+    tr.add_argument("--demos-from", default=None, nargs="+", metavar="DEMOS.npz",
+                    help="bc/dagger: learn from saved runs' demonstrations (one or more "
+                         "sets, pooled) instead of recording them (the same scenario, "
+                         "overrides and adapter)")
     tr.add_argument("--ensemble", type=int, default=1, metavar="K",
                     help="bc: K students fitted on the demonstrations, flown as their mean "
                          "command (agents.ensemble)")

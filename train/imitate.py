@@ -62,10 +62,11 @@ class ImitationSettings:
     out: str = "runs/imitate"
     config: str | None = None
     demos: int | None = None
-    demos_from: str | None = None
-    """A saved ``demonstrations.npz`` whose demonstrations (round 0's rows) replace the
-    recording: its scenario, observation, overrides, adapter and recording settings
-    (:data:`RECORDING`) must be this run's."""
+    demos_from: str | list[str] | None = None
+    """Saved ``demonstrations.npz`` sets (one path, or a list pooled in order) whose
+    demonstrations (round 0's rows) replace the recording: each set's scenario,
+    observation, overrides, adapter and recording settings (:data:`RECORDING`) must be this
+    run's, and no episode (scenario and seed) may be in two of them."""
     rounds: int | None = None
     """None: the configuration's (``bc``: always 0)."""
     ensemble: int = 1
@@ -218,7 +219,29 @@ class _Run:
                                                         self.model.policy.state_dict()))
         return [float(np.mean(finals))]
 
-    def saved_demonstrations(self, path: str) -> Any:
+    def saved_demonstrations(self, paths: str | list[str]) -> Any:
+        """The demonstrations of saved sets, pooled in the order given, each checked by
+        :meth:`saved_set`; an episode (scenario and seed) in two sets is refused, since it
+        would be learnt twice."""
+        pooled, seen = None, {}
+        for path in [paths] if isinstance(paths, str) else list(paths):
+            part = self.saved_set(path)
+            for e in part.episodes:
+                key = (e.get("scenario"), e.get("seed"))
+                if key in seen:
+                    raise ValueError(f"--demos-from {path}: its {key[0]} episode on seed "
+                                     f"{key[1]} is also in {seen[key]}: pool sets recorded "
+                                     f"with different --seed")
+                seen[key] = path
+            if pooled is None:
+                pooled = part
+            else:
+                pooled.extend(part)
+        if pooled is None:
+            raise ValueError("--demos-from: give at least one demonstration set")
+        return pooled
+
+    def saved_set(self, path: str) -> Any:
         """The demonstrations of a saved set (:meth:`agents.imitation.Demonstrations.load`),
         checked to be this run's: the rows' features are the adapter's, so a set recorded
         for another adapter, scenario, observation or overrides is refused."""

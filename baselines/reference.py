@@ -43,7 +43,8 @@ from .gust import StepContext, features_for
 from .kalman import predict_window, window_powers
 from .mission import PHASES, JoltMeter, Mission, TrackGuard, blind_sink_rate, hold_speed
 from .mpc import MPCGenerator, norm2, norm3
-from .settings import GUST_SETTINGS, PRESETS, PolicyConfig, windy
+from .presets import GUST_SETTINGS, PRESETS, windy
+from .settings import PolicyConfig
 from .tracker import PlatformTracker
 
 FloatArray = NDArray[np.float64]

@@ -2,14 +2,12 @@
 Lee et al.), the same without drag terms, and a PX4-style cascaded PID.
 
 The SE(3) law and its flat attitude are one compiled kernel (Numba, ``docs/design.md``,
-"Speed"): as NumPy on 3-vectors it cost ~32 us a call, a sixth of the reference's whole
-step; compiled ~1 us. Its sums run in the order NumPy's BLAS (OpenBLAS's generic kernels,
-which the golden episodes pin) sums them: dot products and 3 x 3 products left to right,
-norms as ``(x0^2 + x2^2) + x1^2``, so the episodes are the same bit for bit.
+"Speed"): ~32 us a call as NumPy on 3-vectors, ~1 us compiled. Its sums run in the order
+NumPy's BLAS (OpenBLAS's generic kernels, which the golden episodes pin) sums them: dot and
+3 x 3 products left to right, norms as ``(x0^2 + x2^2) + x1^2``: the same bit for bit.
 
-Each takes the child's navigation state and a reference ``(p, v, a, j, psi, psi_dot)`` in W
-and returns the collective thrust (N) and body rates (rad/s) of the environment's ``ctbr``
-interface.
+Each maps the child's navigation state and a reference ``(p, v, a, j, psi, psi_dot)`` in W
+to the ``ctbr`` command: collective thrust (N) and body rates (rad/s).
 
 **SE(3) with drag** (design document, "Tracking controller")::
 
@@ -22,15 +20,13 @@ interface.
 ``R_ref`` and ``omega_ref`` come from the differential flatness of the quadrotor with rotor
 drag (Faessler et al.): with ``alpha = a + g z_W + d_x v`` and ``beta = a + g z_W + d_y v``,
 ``x_B = normalise(y_C x alpha)``, ``y_B = normalise(beta x x_B)``, ``z_B = x_B x y_B``.
-``omega_ref`` is the derivative of that map along the reference (``v' = a``, ``a' = j``,
-``psi' = psi_dot``), taken by a central difference of the exact map over +-1 ms: the same body
-rates as Faessler's closed-form expressions, without their special cases.
+``omega_ref``, the map's derivative along the reference (``v' = a, a' = j, psi' = psi_dot``),
+is a central difference of the exact map over +-1 ms: Faessler's body rates, no special cases.
 
-Gains: Table 2 gives ``K_R = 1.0``. With the attitude loop that slow the position loop
-(``K_pos = 6.78``) is not stable in our simulation: the 1 rad/s attitude bandwidth sits below
-the 2.6 rad/s position bandwidth. The paper's Gazebo controller ran the attitude loop inside
-PX4 with its own gains; we keep Table 2's position and velocity gains and use
-``K_R = (8, 8, 3)`` rad/s per rad (see ``tests/test_controllers.py`` for the measurement).
+Gains: with Table 2's ``K_R = 1.0`` the position loop (``K_pos = 6.78``) is not stable here:
+the 1 rad/s attitude bandwidth sits below the 2.6 rad/s position bandwidth (the paper's
+Gazebo controller ran the attitude loop inside PX4 with its own gains). We keep Table 2's
+position and velocity gains and use ``K_R = (8, 8, 3)`` rad/s per rad (tests/test_controllers.py).
 """
 
 from __future__ import annotations
@@ -76,13 +72,19 @@ class Reference:
     yaw: float = 0.0
     yaw_rate: float = 0.0
 
+    def ahead(self, tau: float) -> Reference:
+        """The point ``tau`` (s) further along, its jerk (and yaw rate) held."""
+        p, v, a, j, h = self.position, self.velocity, self.acceleration, self.jerk, 0.5 * tau
+        return Reference(p + tau * (v + h * (a + tau / 3.0 * j)), v + tau * (a + h * j),
+                         a + tau * j, j, self.yaw + tau * self.yaw_rate, self.yaw_rate)
+
 
 @dataclass(frozen=True)
 class Command:
+    """Collective thrust (N) and body rates (rad/s, FLU)."""
+
     thrust: float
-    """Collective thrust (N)."""
     body_rate: FloatArray
-    """Body rates (rad/s, FLU)."""
 
 
 def flat_attitude(acc: FloatArray, vel: FloatArray, yaw: float,
@@ -210,9 +212,8 @@ def _se3_kernel(p: FloatArray, v: FloatArray, r: FloatArray, ref_p: FloatArray,
 
 def model_acceleration(r: FloatArray, v: FloatArray, thrust: float, mass: float,
                        drag: tuple[float, float, float]) -> FloatArray:
-    """The nominal model's acceleration (m/s^2, W) under ``thrust`` (N) at attitude ``r``
-    and velocity ``v``: thrust, gravity and rotor drag ``-R D R^T v`` in still air (the
-    reference's model, its disturbance observer's; ~7 us a call as NumPy, two a step)."""
+    """The nominal model's acceleration (m/s^2, W) under ``thrust`` (N) at attitude ``r``,
+    velocity ``v``: thrust, gravity, rotor drag ``-R D R^T v`` in still air (compiled)."""
     out = np.empty(3)
     _model_acceleration_kernel(np.asarray(r, dtype=float), np.asarray(v, dtype=float),
                                float(thrust) / float(mass), np.asarray(drag, dtype=float), out)

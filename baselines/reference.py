@@ -208,7 +208,8 @@ class ReferencePipeline:
             self._close_weights = close
             self.mpc.set_weights(*((cfg.track_q, cfg.track_q) if close
                                    else (cfg.mpc.q, cfg.mpc.q_final)))
-        out = self.mpc.step(ref_p, ref_v, ref_a, p, v, self._measured_acceleration(r, v))
+        am = self._measured_acceleration(r, v)
+        out = self.mpc.step(ref_p, ref_v, ref_a, p, v, am)
         if speed > cfg.lead_speed:
             self._yaw = math.atan2(est_v[1], est_v[0])
             yaw_rate = float((est_v[0] * a[1] - est_v[1] * a[0]) / max(speed**2, 1e-6))
@@ -218,6 +219,9 @@ class ReferencePipeline:
         for f in self.features:
             ref_pos, ref_vel, ref_acc = f.shape(ctx, ref_pos, ref_vel, ref_acc)
         ref = Reference(ref_pos, ref_vel, ref_acc, out.jerk, self._yaw, yaw_rate)
+        if cfg.lead_latency and cfg.link_latency > 0.0:  # the state when the command acts
+            tau = cfg.link_latency
+            ref, p, v = ref.ahead(tau), p + tau * v + 0.5 * tau * tau * am, v + tau * am
         for f in self.features:
             ref = f.correct(ctx, ref)
         cmd = self.controller(p, v, r, ref, dt)

@@ -10,6 +10,7 @@ wind or turbulence or randomises (:func:`~baselines.presets.windy`), else ``"tra
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
@@ -33,6 +34,13 @@ class PolicyConfig:
     max_body_rate: tuple[float, float, float] = (6.0, 6.0, 3.0)
     drag: tuple[float, float, float] = (0.45, 0.35, 0.0)
     camera: bool = True
+    link_latency: float = 0.0
+    """The command link's nominal latency (s), from an action to the autopilot acting on it:
+    ``from_env`` reads the scenario's ``command_latency`` plus its jitter's mean."""
+    lead_latency: bool = False
+    """Aim each command at the state the child will be in when it acts (``link_latency``
+    ahead): the controller's own position and velocity carried that far on the last thrust's
+    acceleration, against the reference that far along (off: the paper's)."""
     # --- state machine ---
     takeoff_height: float = 1.5
     acquire_distance: float = 3.0
@@ -192,7 +200,7 @@ class PolicyConfig:
     horizontal_gains: tuple[float, float] | None = None
     """The SE(3) controllers' horizontal position and velocity gains (1/s^2, 1/s); None =
     Table 2's (6.78, 3.0), as the ``paper`` preset flies; the default presets set (4.5, 2.5)
-    (:data:`TRACKING_SETTINGS`). The vertical ones and the attitude gain stay."""
+    (:data:`~baselines.presets.TRACKING_SETTINGS`). The vertical ones and the attitude gain stay."""
     min_lift: float | None = None
     """The least vertical component (m/s^2) of the SE(3) law's commanded acceleration
     (gravity's included); None = unbounded (Table 2's law, the ``paper`` preset). Where the
@@ -203,7 +211,7 @@ class PolicyConfig:
 
     def __post_init__(self) -> None:
         """Switches are bools and numbers numbers (or None where allowed; the controller
-        checks its own settings' ranges); the patience in range."""
+        checks its own settings' ranges); the patience and the link latency in range."""
         for f in fields(self):
             v, kind = getattr(self, f.name), str(f.type)
             if kind == "bool" and not isinstance(v, bool):
@@ -215,6 +223,8 @@ class PolicyConfig:
         if not (self.steady_patience >= 0.0 and self.steady_speed_late > 0.0):
             raise ValueError(f"steady_patience must be >= 0 s (0 = never) and steady_speed_late "
                              f"> 0 m/s, got {self.steady_patience} and {self.steady_speed_late}")
+        if not 0.0 <= self.link_latency <= 1.0:
+            raise ValueError(f"link_latency must be in [0, 1] s, got {self.link_latency}")
 
     @classmethod
     def from_env(cls, env: Any, preset: str | None = None, **overrides: Any) -> PolicyConfig:
@@ -225,7 +235,8 @@ class PolicyConfig:
         kw = dict(control_hz=float(sc.control_hz), safe_height=sc.safe_height,
                   platform_height=sc.platform_height, rest_height=cp.half_extents[2],
                   mass=cp.mass, max_thrust=cp.max_thrust, max_body_rate=cp.max_body_rate,
-                  drag=cp.rotor_drag, camera=sc.camera)
+                  drag=cp.rotor_drag, camera=sc.camera,
+                  link_latency=sc.command_latency + sc.command_jitter * math.sqrt(2.0 / math.pi))
         if preset is None:
             preset = "tracking-gust" if windy(sc) else "tracking"
         if preset not in PRESETS:

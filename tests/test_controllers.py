@@ -184,3 +184,95 @@ def test_min_lift_bounds_the_vertical_command_only_where_it_binds():
             ReferencePipeline(PolicyConfig(min_lift=bad))
     with pytest.raises(ValueError, match="min_lift applies to the SE\\(3\\) controllers"):
         ReferencePipeline(PolicyConfig(min_lift=2.0), controller="pid")
+
+
+def test_reference_ahead_is_the_constant_jerk_extrapolation():
+    p, v = np.array([1.0, 2.0, 3.0]), np.array([0.5, -1.0, 2.0])
+    a, j = np.array([3.0, 1.0, -2.0]), np.array([10.0, -5.0, 4.0])
+    t = 0.3
+    r = Reference(p, v, a, j, 0.1, 2.0).ahead(t)
+    np.testing.assert_allclose(r.position, p + v * t + a * t**2 / 2 + j * t**3 / 6, atol=1e-12)
+    np.testing.assert_allclose(r.velocity, v + a * t + j * t**2 / 2, atol=1e-12)
+    np.testing.assert_allclose(r.acceleration, a + j * t, atol=1e-12)
+    assert np.array_equal(r.jerk, j) and r.yaw == pytest.approx(0.7) and r.yaw_rate == 2.0
+
+
+
+class _Spy(SE3Controller):
+    calls: list = []   # a class attribute: the pipeline's copy of the spy still writes here
+
+    def __call__(self, p, v, r, ref, dt=0.01):
+        cmd = super().__call__(p, v, r, ref, dt)
+        type(self).calls.append((p.copy(), v.copy(), ref, cmd.thrust))
+        return cmd
+
+
+def _fly_spied(env, cfg, steps):
+    """The pipeline flying ``env`` for ``steps`` with a spy controller: each step's decoded
+    observation (with the phase it was flown in) and the controller's calls, as (step, p, v,
+    ref, thrust)."""
+    from aerial_recovery_env.sensors import STATE_LAYOUT
+    from baselines.reference import ReferencePipeline
+
+    pipe = ReferencePipeline(cfg, _Spy(cfg.mass, cfg.drag))
+    obs, _ = env.reset(seed=3)
+    seen, calls = [], []
+    for k in range(steps):
+        seen.append(STATE_LAYOUT.decode(np.asarray(obs, dtype=np.float64)))
+        _Spy.calls = []
+        obs, *_ = env.step(pipe.step(seen[-1]))
+        seen[-1]["phase"] = pipe.phase
+        calls += [(k, *c) for c in _Spy.calls]
+    return seen, calls
+
+
+def test_the_latency_lead_aims_the_command_at_the_state_when_it_acts():
+    """PolicyConfig.lead_latency: the controller is handed the child's position and velocity
+    carried link_latency ahead on the last thrust's model acceleration, and the reference that
+    far along; off, it gets the navigation state as it is. from_env reads the link's nominal
+    latency (its latency plus the jitter's mean); a latency out of range is named."""
+    import dataclasses
+
+    import gymnasium as gym
+
+    from baselines.control import model_acceleration
+    from baselines.settings import PolicyConfig
+
+    env = gym.make("AerialRecovery-v0", scenario="circling", camera=False,
+                   command_latency=0.03, command_jitter=0.01)
+    try:
+        off = PolicyConfig.from_env(env, preset="paper")
+        tau = off.link_latency
+        assert tau == pytest.approx(0.03 + 0.01 * math.sqrt(2.0 / math.pi))
+        on = dataclasses.replace(off, lead_latency=True)
+        seen_off, calls_off = _fly_spied(env, off, 400)
+        seen_on, calls_on = _fly_spied(env, on, 400)
+    finally:
+        env.close()
+    assert len(calls_on) == len(calls_off) > 200
+    for k, p, v, _, _ in calls_off:   # off: the navigation state itself
+        assert np.array_equal(p, seen_off[k]["position"])
+        assert np.array_equal(v, seen_off[k]["velocity"])
+    # up to the first command both flew the same: there the lead is the only difference
+    k0, p0, v0, ref0, _ = calls_off[0]
+    assert calls_on[0][0] == k0
+    ahead = ref0.ahead(tau)
+    for got, want in zip(calls_on[0][3].__dict__.values(), ahead.__dict__.values()):
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    # on: v + tau am and p + tau v + tau^2/2 am, am the model's under the last thrust
+    checked = 0
+    for (k, p, v, _, _), (j, _, _, _, last) in zip(calls_on[1:], calls_on):
+        o = seen_on[k]
+        if j != k - 1:
+            continue
+        am = (np.zeros(3) if o["phase"] == "takeoff" else   # no model acceleration there
+              model_acceleration(o["rotation"].reshape(3, 3), o["velocity"], last, on.mass,
+                                 on.drag))
+        np.testing.assert_allclose(v, o["velocity"] + tau * am, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(p, o["position"] + tau * o["velocity"] + tau**2 / 2 * am,
+                                   rtol=0, atol=1e-9)
+        checked += o["phase"] != "takeoff"
+    assert checked > 100
+    for bad in (-0.01, 2.0, math.nan):
+        with pytest.raises(ValueError, match="link_latency must be in"):
+            PolicyConfig(link_latency=bad)

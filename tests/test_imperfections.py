@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -172,10 +173,14 @@ def test_the_realistic_loop_is_the_default_and_ideal_loop_switches_each_effect_o
         assert all(getattr(ideal, k) == v for k, v in off.items()), effect
     assert real.capture_rule == "strict" and ideal.capture_rule == "lenient"
     # the default reference flies the same settings on either loop (it picks its preset by
-    # the wind the scenario declares, not by the imperfections, which it cannot know)
+    # the wind the scenario declares, not by the imperfections, which it cannot know), but
+    # for the command link's nominal latency, a figure of the link it reads as it reads mass
     on = PolicyConfig.from_env(make_env(realistic=True, scenario="circling", camera=False))
     off = PolicyConfig.from_env(make_env(scenario="circling", camera=False, **IDEAL_LOOP))
-    assert on == off and on.disturbance_bandwidth > 0.0 and on.direct_touchdown
+    assert on.link_latency == pytest.approx(real.command_latency + real.command_jitter
+                                            * math.sqrt(2.0 / math.pi)) and off.link_latency == 0.0
+    assert replace(on, link_latency=0.0) == off
+    assert on.disturbance_bandwidth > 0.0 and on.direct_touchdown
 
 
 def test_a_delayed_fix_is_placed_from_where_the_child_was_at_its_exposure():

@@ -53,7 +53,7 @@ class PolicySpec:
     path: str | None = None
     settings: tuple[tuple[str, Any], ...] = ()
     """The reference's :class:`~baselines.settings.PolicyConfig` overrides (name, value), and
-    ``preset``: a name in :data:`~baselines.settings.PRESETS` instead of the one the
+    ``preset``: a name in :data:`~baselines.presets.PRESETS` instead of the one the
     scenario calls for."""
     name: str | None = None
     """A shipped agent's name (its label)."""

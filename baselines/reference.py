@@ -2,10 +2,9 @@
 
 :class:`ReferencePolicy` has Stable-Baselines3's ``predict`` signature, so the same
 ``evaluate_policy`` (and this project's evaluation harness) scores it and a learned agent alike.
-It is built from the environment's documented static configuration
-(:meth:`~baselines.settings.PolicyConfig.from_env`) and reads nothing but the observation,
-decoded through the environment's published layout: no ground truth, no reach into the
-simulator.
+Built from the environment's documented static configuration
+(:meth:`~baselines.settings.PolicyConfig.from_env`), it reads nothing but the observation,
+decoded through the environment's published layout: no ground truth, no simulator.
 
 Every 100 Hz step (the paper's rates), :class:`ReferencePipeline` composes:
 
@@ -18,10 +17,10 @@ Every 100 Hz step (the paper's rates), :class:`ReferencePipeline` composes:
    state machine's height offset (:class:`~baselines.mission.Mission`);
 3. the MPC generator step (:class:`~baselines.mpc.MPCGenerator`; its own model state is the
    reference);
-4. the tracking controller (:data:`~baselines.control.CONTROLLERS`) -> ``ctbr`` action.
+4. the tracking controller (:data:`~baselines.control.CONTROLLERS`) -> ``ctbr`` action, on a
+   slow link handed the state its command will meet (:mod:`baselines.lead`).
 
-The gust settings' features (:mod:`baselines.gust`) act at named points of that step; the
-paper's settings have none.
+The gust settings' features (:mod:`baselines.gust`) act at named points of that step.
 """
 
 from __future__ import annotations
@@ -41,6 +40,7 @@ from aerial_recovery_env.sensors import STATE_LAYOUT
 from .control import Reference, SE3Controller, make_controller, model_acceleration, tune_se3
 from .gust import StepContext, features_for
 from .kalman import predict_window, window_powers
+from .lead import commands_in_flight
 from .mission import PHASES, JoltMeter, Mission, TrackGuard, blind_sink_rate, hold_speed
 from .mpc import MPCGenerator, norm2, norm3
 from .presets import GUST_SETTINGS, PRESETS, windy
@@ -84,6 +84,8 @@ class ReferencePipeline:
         self.mission = Mission(cfg)
         self.features = features_for(cfg)
         self.scaling = CtbrScaling(cfg.max_thrust, cfg.max_body_rate)
+        self.flight = commands_in_flight(cfg, self.dt)
+        """The commands in flight (:mod:`baselines.lead`); None where there is no lead."""
         self._windows: dict[float, tuple[FloatArray, tuple[FloatArray, FloatArray],
                                          FloatArray]] = {}
         self.reset()
@@ -93,6 +95,8 @@ class ReferencePipeline:
         self.mpc.reset()
         self.controller.reset()
         self.mission.reset()
+        if self.flight is not None:
+            self.flight.reset()
         for f in self.features:
             f.reset()
         self.t = 0.0
@@ -208,8 +212,7 @@ class ReferencePipeline:
             self._close_weights = close
             self.mpc.set_weights(*((cfg.track_q, cfg.track_q) if close
                                    else (cfg.mpc.q, cfg.mpc.q_final)))
-        am = self._measured_acceleration(r, v)
-        out = self.mpc.step(ref_p, ref_v, ref_a, p, v, am)
+        out = self.mpc.step(ref_p, ref_v, ref_a, p, v, self._measured_acceleration(r, v))
         if speed > cfg.lead_speed:
             self._yaw = math.atan2(est_v[1], est_v[0])
             yaw_rate = float((est_v[0] * a[1] - est_v[1] * a[0]) / max(speed**2, 1e-6))
@@ -219,12 +222,14 @@ class ReferencePipeline:
         for f in self.features:
             ref_pos, ref_vel, ref_acc = f.shape(ctx, ref_pos, ref_vel, ref_acc)
         ref = Reference(ref_pos, ref_vel, ref_acc, out.jerk, self._yaw, yaw_rate)
-        if cfg.lead_latency and cfg.link_latency > 0.0:  # the state when the command acts
-            tau = cfg.link_latency
-            ref, p, v = ref.ahead(tau), p + tau * v + 0.5 * tau * tau * am, v + tau * am
+        if self.flight is not None and mission.phase != "takeoff":  # when the command acts
+            ref = ref.ahead(cfg.link_latency)
+            p, v, r = self.flight.ahead(p, v, r)
         for f in self.features:
             ref = f.correct(ctx, ref)
         cmd = self.controller(p, v, r, ref, dt)
+        if self.flight is not None:
+            self.flight.record(cmd.thrust, cmd.body_rate)
         self._last_thrust = cmd.thrust
         for f in self.features:
             f.after(ctx, cmd)
@@ -352,12 +357,9 @@ re-anchors the model on the child (:attr:`~baselines.mpc.MPCConfig.anchor_distan
 LABEL_ANCHOR_WINDY = 1.0
 """The same gap on a scenario with wind or turbulence: gusts push the child off the model
 by more than 0.2 m all the time, and re-anchoring that often made the labelling reference
-crash (on ``circling-gusty`` seeds 500000-500005, flying alone: 6 of 6 on the ground or out
-of bounds at 0.2 m and 0.5 m, at 1 m the default reference's outcomes; with the lift floor,
-commit 9ec0758, camera off: 4 out of bounds after 42-50 s and 2 timeouts at 0.2 m, 4
-captured and 2 hard landings at 1 m; with the take-off flown over the ground, camera off,
-60 s: 3 out of bounds after 43-48 s, 1 on the ground, 1 hard landing and 1 timeout at
-0.2 m, 3 captured and 3 hard landings at 1 m)."""
+crash (``circling-gusty`` seeds 500000-500005, flying alone, measured three times up to
+commit 9ec0758: at 0.2 m 4 to 6 of 6 out of bounds or on the ground, at 1 m none; at 0.5 m
+6 of 6 at first)."""
 
 
 LABEL_REAPPROACH = 6.0

@@ -37,10 +37,11 @@ class PolicyConfig:
     link_latency: float = 0.0
     """The command link's nominal latency (s), from an action to the autopilot acting on it:
     ``from_env`` reads the scenario's ``command_latency`` plus its jitter's mean."""
-    lead_latency: bool = False
-    """Aim each command at the state the child will be in when it acts (``link_latency``
-    ahead): the controller's own position and velocity carried that far on the last thrust's
-    acceleration, against the reference that far along (off: the paper's)."""
+    lead_min_latency: float | None = None
+    """The link latency (s) from which each command is aimed at the state the child will be
+    in when it acts, ``link_latency`` ahead (:mod:`baselines.lead`): the controller is handed
+    the state the commands in flight lead to and the reference that far along; None = never
+    (the paper's), 0 = on any link with a latency."""
     # --- state machine ---
     takeoff_height: float = 1.5
     acquire_distance: float = 3.0
@@ -225,6 +226,9 @@ class PolicyConfig:
                              f"> 0 m/s, got {self.steady_patience} and {self.steady_speed_late}")
         if not 0.0 <= self.link_latency <= 1.0:
             raise ValueError(f"link_latency must be in [0, 1] s, got {self.link_latency}")
+        if self.lead_min_latency is not None and not 0.0 <= self.lead_min_latency <= 1.0:
+            raise ValueError(f"lead_min_latency must be in [0, 1] s or None (never), got "
+                             f"{self.lead_min_latency}")
 
     @classmethod
     def from_env(cls, env: Any, preset: str | None = None, **overrides: Any) -> PolicyConfig:

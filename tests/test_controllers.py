@@ -198,81 +198,114 @@ def test_reference_ahead_is_the_constant_jerk_extrapolation():
 
 
 
+
+def test_the_commands_in_flight_carry_the_state_over_the_latency():
+    """CommandsInFlight flies the nominal model through the commands it holds: the oldest
+    for what is left of the window, the rest for a control step each."""
+    from baselines.lead import CommandsInFlight
+
+    m, dt, tau = 1.5, 0.01, 0.025
+    flight = CommandsInFlight(tau, dt, m, (0.0, 0.0, 0.0))
+    p, v, r = np.array([1.0, 2.0, 3.0]), np.array([0.5, 0.0, -0.2]), np.eye(3)
+    assert flight.ahead(p, v, r)[0] is p   # nothing sent: the state as it is
+    w = np.array([0.0, 0.0, 0.4])
+    for _ in range(5):   # the window holds the last three
+        flight.record(m * (GRAVITY + 2.0), w)
+    q, u, rr = flight.ahead(p, v, r)
+    # level, yawing only: 2 m/s^2 up over the whole 25 ms, the yaw turned by 0.4 rad/s x 25 ms
+    np.testing.assert_allclose(u, v + [0.0, 0.0, 2.0 * tau], atol=1e-12)
+    np.testing.assert_allclose(q, p + v * tau + [0.0, 0.0, tau**2], atol=1e-12)
+    assert math.atan2(rr[1, 0], rr[0, 0]) == pytest.approx(0.4 * tau, abs=1e-12)
+    flight.reset()
+    flight.record(m * (GRAVITY + 2.0), np.zeros(3))   # one command: one step of it
+    np.testing.assert_allclose(flight.ahead(p, v, r)[1], v + [0.0, 0.0, 2.0 * dt], atol=1e-12)
+
+
 class _Spy(SE3Controller):
     calls: list = []   # a class attribute: the pipeline's copy of the spy still writes here
 
     def __call__(self, p, v, r, ref, dt=0.01):
         cmd = super().__call__(p, v, r, ref, dt)
-        type(self).calls.append((p.copy(), v.copy(), ref, cmd.thrust))
+        type(self).calls.append((p.copy(), v.copy(), r.copy(), ref, cmd.thrust))
         return cmd
 
 
 def _fly_spied(env, cfg, steps):
     """The pipeline flying ``env`` for ``steps`` with a spy controller: each step's decoded
-    observation (with the phase it was flown in) and the controller's calls, as (step, p, v,
-    ref, thrust)."""
+    observation (with the phase it was flown in), the controller's calls, as (step, p, v, r,
+    ref, thrust), and each step's truth."""
     from aerial_recovery_env.sensors import STATE_LAYOUT
     from baselines.reference import ReferencePipeline
 
     pipe = ReferencePipeline(cfg, _Spy(cfg.mass, cfg.drag))
     obs, _ = env.reset(seed=3)
-    seen, calls = [], []
+    seen, calls, truth = [], [], []
     for k in range(steps):
+        truth.append(env.unwrapped.truth())
         seen.append(STATE_LAYOUT.decode(np.asarray(obs, dtype=np.float64)))
         _Spy.calls = []
         obs, *_ = env.step(pipe.step(seen[-1]))
         seen[-1]["phase"] = pipe.phase
         calls += [(k, *c) for c in _Spy.calls]
-    return seen, calls
+    return seen, calls, truth
 
 
-def test_the_latency_lead_aims_the_command_at_the_state_when_it_acts():
-    """PolicyConfig.lead_latency: the controller is handed the child's position and velocity
-    carried link_latency ahead on the last thrust's model acceleration, and the reference that
-    far along; off, it gets the navigation state as it is. from_env reads the link's nominal
-    latency (its latency plus the jitter's mean); a latency out of range is named."""
+def test_the_latency_lead_hands_the_controller_the_state_when_its_command_acts():
+    """PolicyConfig.lead_min_latency: on a 30 ms link (no jitter, three control steps), the
+    position, velocity and attitude the controller is handed are the child's true ones three
+    steps later, much nearer than the navigation state it was handed without the lead; the
+    reference is taken that far along. from_env reads the link's nominal latency (its
+    latency plus the jitter's mean); a latency out of range is named."""
     import dataclasses
 
     import gymnasium as gym
 
-    from baselines.control import model_acceleration
+    from baselines.reference import ReferencePipeline
     from baselines.settings import PolicyConfig
 
+    exact = dict(nav_position_noise=0.0, nav_position_bias=0.0, nav_velocity_noise=0.0,
+                 nav_attitude_noise=0.0, nav_rate_noise=0.0)
     env = gym.make("AerialRecovery-v0", scenario="circling", camera=False,
-                   command_latency=0.03, command_jitter=0.01)
+                   command_latency=0.03, command_jitter=0.0, **exact)
     try:
+        jittery = gym.make("AerialRecovery-v0", scenario="circling", camera=False,
+                           command_latency=0.03, command_jitter=0.01)
+        assert PolicyConfig.from_env(jittery).link_latency == pytest.approx(
+            0.03 + 0.01 * math.sqrt(2.0 / math.pi))
+        jittery.close()
         off = PolicyConfig.from_env(env, preset="paper")
-        tau = off.link_latency
-        assert tau == pytest.approx(0.03 + 0.01 * math.sqrt(2.0 / math.pi))
-        on = dataclasses.replace(off, lead_latency=True)
-        seen_off, calls_off = _fly_spied(env, off, 400)
-        seen_on, calls_on = _fly_spied(env, on, 400)
+        assert off.link_latency == pytest.approx(0.03) and off.lead_min_latency is None
+        on = dataclasses.replace(off, lead_min_latency=0.03)
+        seen_off, calls_off, truth_off = _fly_spied(env, off, 900)
+        seen_on, calls_on, truth_on = _fly_spied(env, on, 900)
     finally:
         env.close()
-    assert len(calls_on) == len(calls_off) > 200
-    for k, p, v, _, _ in calls_off:   # off: the navigation state itself
-        assert np.array_equal(p, seen_off[k]["position"])
-        assert np.array_equal(v, seen_off[k]["velocity"])
-    # up to the first command both flew the same: there the lead is the only difference
-    k0, p0, v0, ref0, _ = calls_off[0]
-    assert calls_on[0][0] == k0
-    ahead = ref0.ahead(tau)
-    for got, want in zip(calls_on[0][3].__dict__.values(), ahead.__dict__.values()):
+    # no lead on the ground (the takeoff): both fly the same up to its end, and at the first
+    # command after it the reference is taken 30 ms along
+    first = next(i for i, c in enumerate(calls_off) if seen_off[c[0]]["phase"] != "takeoff")
+    assert first > 0 and calls_on[first][0] == calls_off[first][0]
+    for a, b in zip(calls_on[:first], calls_off[:first]):
+        assert a[0] == b[0] and a[-1] == b[-1] and np.array_equal(a[1], b[1])
+    for got, want in zip(calls_on[first][4].__dict__.values(),
+                         calls_off[first][4].ahead(0.03).__dict__.values()):
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
-    # on: v + tau am and p + tau v + tau^2/2 am, am the model's under the last thrust
-    checked = 0
-    for (k, p, v, _, _), (j, _, _, _, last) in zip(calls_on[1:], calls_on):
-        o = seen_on[k]
-        if j != k - 1:
-            continue
-        am = (np.zeros(3) if o["phase"] == "takeoff" else   # no model acceleration there
-              model_acceleration(o["rotation"].reshape(3, 3), o["velocity"], last, on.mass,
-                                 on.drag))
-        np.testing.assert_allclose(v, o["velocity"] + tau * am, rtol=0, atol=1e-9)
-        np.testing.assert_allclose(p, o["position"] + tau * o["velocity"] + tau**2 / 2 * am,
-                                   rtol=0, atol=1e-9)
-        checked += o["phase"] != "takeoff"
-    assert checked > 100
+
+    def errors(calls, truth, seen):
+        out = []
+        for k, p, v, r, _, _ in calls:
+            if seen[k]["phase"] != "takeoff" and k + 3 < len(truth):
+                t = truth[k + 3]
+                out.append((np.linalg.norm(p - t.position), np.linalg.norm(v - t.velocity),
+                            np.linalg.norm(r - t.rotation)))
+        return np.median(np.array(out), axis=0)
+
+    lead, plain = errors(calls_on, truth_on, seen_on), errors(calls_off, truth_off, seen_off)
+    assert np.all(lead < plain / 3.0), (lead, plain)
     for bad in (-0.01, 2.0, math.nan):
         with pytest.raises(ValueError, match="link_latency must be in"):
             PolicyConfig(link_latency=bad)
+        with pytest.raises(ValueError, match="lead_min_latency must be in"):
+            PolicyConfig(lead_min_latency=bad)
+    # under the threshold the pipeline flies without the lead
+    assert ReferencePipeline(dataclasses.replace(on, lead_min_latency=0.031)).flight is None
+    assert ReferencePipeline(on).flight is not None and ReferencePipeline(off).flight is None

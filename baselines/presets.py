@@ -46,6 +46,7 @@ TRACKING_SETTINGS: dict[str, Any] = {
     "horizontal_gains": (4.5, 2.5),
     "idle_follows_rate": True,
     "min_lift": 2.0,
+    "lead_min_latency": 0.04,
 }
 """What the default reference adds to the real loop's (or the gust) settings (issue 15,
 tuned on seeds 3000-3011 of the suite; docs/results.md, "The scenario suite"):
@@ -102,7 +103,14 @@ tuned on seeds 3000-3011 of the suite; docs/results.md, "The scenario suite"):
   binds in still air (the least vertical command over whole ``circling-fast``, ``cruise``
   and ``hover`` episodes is 4-7 m/s^2). On tuning seeds 3150-3249 ``randomized`` landed 91
   of 100 against 89 (4.9 m/s^2, which binds in normal cruise: 89, four won and four
-  touchdowns lost; 3.0: 91)."""
+  touchdowns lost; 3.0: 91);
+* on a command link of 40 ms or more (:attr:`PolicyConfig.lead_min_latency`), each command
+  is aimed at the state it will meet: the commands in flight flown through the nominal
+  model from the measured state (:mod:`baselines.lead`). On tuning seeds 3000-3049 with a
+  50 ms link ``circling`` landed 50 of 50 against 48 and ``circling-gusty`` 43 against 27;
+  with 80 ms 50 against 2 and 36 against 0; with 120 ms ``circling`` 14 against 0. Not on
+  the default 20 ms link (24 ms with its jitter's mean): there ``circling-gusty`` 3000-3149
+  landed 136 of 150 with it against 140, ``circling`` 50 of 50 either way."""
 
 CALM_SETTINGS: dict[str, Any] = {"flare_height": 0.4}
 """And, on a mission without wind or turbulence, the blind descent's sink eased from 0.2 m/s

@@ -41,7 +41,8 @@ class PolicyConfig:
     """The link latency (s) from which each command is aimed at the state the child will be
     in when it acts, ``link_latency`` ahead (:mod:`baselines.lead`): the controller is handed
     the state the commands in flight lead to and the reference that far along; None = never
-    (the paper's), 0 = on any link with a latency."""
+    (the paper's), 0 = on any link with a latency. The default presets: 0.04, so the default
+    20 ms link flies without it (:data:`~baselines.presets.TRACKING_SETTINGS`)."""
     # --- state machine ---
     takeoff_height: float = 1.5
     acquire_distance: float = 3.0

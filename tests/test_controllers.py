@@ -306,6 +306,11 @@ def test_the_latency_lead_hands_the_controller_the_state_when_its_command_acts()
             PolicyConfig(link_latency=bad)
         with pytest.raises(ValueError, match="lead_min_latency must be in"):
             PolicyConfig(lead_min_latency=bad)
+    # the default presets lead from a 40 ms link on, not on the default 20 ms one
+    for preset in ("tracking", "tracking-gust"):
+        cfg = PolicyConfig.from_env(env, preset=preset)
+        assert cfg.lead_min_latency == 0.04 and ReferencePipeline(cfg).flight is None
+        assert ReferencePipeline(dataclasses.replace(cfg, link_latency=0.05)).flight is not None
     # under the threshold the pipeline flies without the lead
     assert ReferencePipeline(dataclasses.replace(on, lead_min_latency=0.031)).flight is None
     assert ReferencePipeline(on).flight is not None and ReferencePipeline(off).flight is None

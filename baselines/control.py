@@ -43,6 +43,8 @@ from numpy.typing import NDArray
 
 from aerial_recovery_env.config import GRAVITY
 
+from .kalman import predict_trajectory
+
 FloatArray = NDArray[np.float64]
 Z_W = np.array([0.0, 0.0, 1.0])
 
@@ -73,10 +75,10 @@ class Reference:
     yaw_rate: float = 0.0
 
     def ahead(self, tau: float) -> Reference:
-        """The point ``tau`` (s) further along, its jerk (and yaw rate) held."""
-        p, v, a, j, h = self.position, self.velocity, self.acceleration, self.jerk, 0.5 * tau
-        return Reference(p + tau * (v + h * (a + tau / 3.0 * j)), v + tau * (a + h * j),
-                         a + tau * j, j, self.yaw + tau * self.yaw_rate, self.yaw_rate)
+        """The point ``tau`` (s) further along, its jerk (and yaw rate) held (eqs 24-26)."""
+        (p,), (v,), (a,) = predict_trajectory(self.position, self.velocity, self.acceleration,
+                                              self.jerk, tau, 1)
+        return Reference(p, v, a, self.jerk, self.yaw + tau * self.yaw_rate, self.yaw_rate)
 
 
 @dataclass(frozen=True)
@@ -99,8 +101,7 @@ def flat_attitude(acc: FloatArray, vel: FloatArray, yaw: float,
 
 def flat_body_rates(ref: Reference, drag: tuple[float, float, float],
                     h: float = 1e-3, r0: FloatArray | None = None) -> FloatArray:
-    """Body rates (rad/s) of the flat trajectory through ``ref`` (snap taken as zero);
-    ``r0``: its attitude at ``ref`` if already known."""
+    """Body rates (rad/s) of the flat trajectory through ``ref`` (zero snap; ``r0``: its R)."""
     if r0 is None:
         r0, _ = flat_attitude(ref.acceleration, ref.velocity, ref.yaw, drag)
     out = np.empty(3)
@@ -267,8 +268,7 @@ class SE3Controller:
         self._kr = np.asarray(self.gains.k_r, dtype=float)
         self._drag = np.asarray(self.drag, dtype=float)
         self.min_lift = -math.inf
-        """Least vertical component (m/s^2) of the commanded acceleration ``a_des`` (with
-        gravity's): -inf, no bound (Table 2's law); :attr:`PolicyConfig.min_lift`."""
+        """Least vertical ``a_des`` (m/s^2, gravity's in): -inf, Table 2's law (min_lift)."""
 
     def reset(self) -> None:
         pass

@@ -48,22 +48,20 @@ class CommandsInFlight:
         n = len(self.sent)
         if n == 0:
             return p, v, r
-        left = self.latency - (n - 1) * self.dt   # the oldest command's share
+        h = min(self.latency - (n - 1) * self.dt, self.dt)   # the oldest command's share
         for thrust, rate in self.sent:
-            h = min(max(left, 0.0), self.dt)
-            left = self.dt
-            if h <= 0.0:
-                continue
             a = model_acceleration(r, v, thrust, self.mass, self.drag)
             p = p + h * v + 0.5 * h * h * a
             v = v + h * a
             r = r @ axis_angle_to_rot(rate * h)
+            h = self.dt
         return p, v, r
 
 
 def commands_in_flight(cfg: Any, dt: float) -> CommandsInFlight | None:
     """The predictor a :class:`~baselines.settings.PolicyConfig` asks for: None where its
     link has no latency or one under ``lead_min_latency`` (or that is None)."""
-    if cfg.lead_min_latency is None or not cfg.link_latency >= max(cfg.lead_min_latency, 1e-9):
+    if cfg.lead_min_latency is None or cfg.link_latency <= 0.0 \
+            or cfg.link_latency < cfg.lead_min_latency:
         return None
     return CommandsInFlight(cfg.link_latency, dt, cfg.mass, cfg.drag)

@@ -2,10 +2,10 @@
 
 With the states eliminated through the model, axis ``i``'s states at steps 1..T are
 ``X_s = Phi_s x0 + Gamma_s u`` for each component ``s`` (position, velocity, acceleration),
-so its cost ``sum_s (X_s - r_s)' W_s (X_s - r_s) + p_i u'u`` is ``1/2 u' H u + g' u`` (up
-to a constant) with::
+so its cost ``sum_s (X_s - r_s)' W_s (X_s - r_s) + p_i (u - j_i)'(u - j_i)`` (``j_i``: the
+reference's jerk, zero in the paper's cost) is ``1/2 u' H u + g' u`` (up to a constant) with::
 
-    H = 2 (sum_s Gamma_s' W_s Gamma_s + p_i I),   g = sum_s M_s (Phi_s x0 - r_s),
+    H = 2 (sum_s Gamma_s' W_s Gamma_s + p_i I),   g = sum_s M_s (Phi_s x0 - r_s) - 2 p_i j_i,
     M_s = 2 Gamma_s' W_s
 
 and its bounds are ``C u >= b``: the jerk bound, the jerk-rate bound from the input applied
@@ -65,6 +65,7 @@ class CondensedQP:
         self.band = np.array([[np.argmax(r), len(r) - np.argmax(r[::-1])] for r in nonzero],
                              dtype=np.int64)
         self.p = np.asarray(p, dtype=float)
+        self._no_jerk = np.zeros(3)
         self.u_max = np.asarray(u_max, dtype=float)
         self.s = np.asarray(s, dtype=float)
         self.v_max, self.a_max = float(v_max), float(a_max)
@@ -105,22 +106,24 @@ class CondensedQP:
             [inverse_factor(h_core + 2.0 * self.p[i] * np.eye(t)) for i in range(3)]))
 
     def solve(self, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndarray,
-              origin: np.ndarray | None = None) -> tuple[int, np.ndarray]:
-        """Start ``x0`` (3 axes, [p, v, a]), reference ``ref`` (T, 3 axes, 3 components),
-        last input ``u_prev`` (3,); ``origin`` is unused. Each axis first tries the last
-        solve's active set (with its factorisation kept), then works on from there if that is
-        not optimal: in a receding horizon the active bounds keep their place in the horizon
-        (a jerk ramp at its rate bound from step 1 to 38, solve after solve), and a guess
-        that holds costs a few matrix-vector products. Returns ``(status, plan (T, 3))``;
-        ``status`` is :data:`.qp.SOLVED`, :data:`.qp.RELAXED` (an axis solved without its
-        speed and acceleration bounds, which could not all hold) or the first failing
-        axis's code."""
+              origin: np.ndarray | None = None,
+              jerk: np.ndarray | None = None) -> tuple[int, np.ndarray]:
+        """Start ``x0`` (3 axes, [p, v, a]), reference ``ref`` (T, 3 axes, 3 components), last input
+        ``u_prev`` (3,); ``origin`` is unused; ``jerk`` (3,): the reference's jerk that the input
+        cost weighs the plan's against (None: zero, the paper's cost). Each axis first tries the
+        last solve's active set (with its factorisation kept), then works on from there if that is
+        not optimal: in a receding horizon the active bounds keep their place in the horizon (a jerk
+        ramp at its rate bound from step 1 to 38, solve after solve), and a guess that holds costs a
+        few matrix-vector products. Returns ``(status, plan (T, 3))``; ``status`` is
+        :data:`.qp.SOLVED`, :data:`.qp.RELAXED` (an axis solved without its speed and acceleration
+        bounds, which could not all hold) or the first failing axis's code."""
         plan = np.zeros((self.t, 3))
         out = solve_axes(self.j, self.mt, self.k, self.phi, self.c_mat, self.band, self.c_cols,
                           np.ascontiguousarray(x0),
                           np.ascontiguousarray(ref), np.ascontiguousarray(u_prev), self.u_max,
                           self.s, self.v_max, self.a_max, self.tol, self.max_iter, plan,
-                          self.guess, self.n_guess, self.jt_work, self.r_work)
+                          self.guess, self.n_guess, self.jt_work, self.r_work,
+                          self._no_jerk if jerk is None else 2.0 * self.p * jerk)
         status, self.iterations, self.active = out
         self.status = STATUS[status]
         return status, plan

@@ -94,6 +94,12 @@ class MPCConfig:
     guard (:attr:`~baselines.settings.PolicyConfig.track_guard`; ``docs/design.md``,
     "Speed"), and without it the exact solutions could drive the generator's model into a
     growing oscillation that OSQP's lagging solutions damped."""
+    jerk_reference: bool = False
+    """Whether the input cost weighs each planned jerk against the reference's jerk
+    (``p (u - j_ref)^2``, ``j_ref`` handed to :meth:`MPCGenerator.step`) rather than against
+    zero, the paper's ``p u^2``. On a turn the platform's jerk is not zero (``w^2 v`` on a
+    circle of rate ``w``: 1.35 m/s^3 on a 15 m/s circle of 50 m), and the paper's cost
+    holds the plan's jerk short of it, so the generator runs ahead of the target."""
     active_set_tol: float = 1e-9
     """Absolute violation (in the constraint's units) at which the active-set method counts
     a bound as met."""
@@ -192,10 +198,13 @@ class MPCGenerator:
         self.state[:, 1] = np.clip(velocity, -self.cfg.v_max, self.cfg.v_max)
 
     def solve(self, ref_p: FloatArray, ref_v: FloatArray, ref_a: FloatArray,
-              x0: FloatArray | None = None) -> tuple[bool, FloatArray]:
+              x0: FloatArray | None = None,
+              ref_j: FloatArray | None = None) -> tuple[bool, FloatArray]:
         """Solve from ``x0`` (3 axes x [p, v, a]; default: the model state) towards the
         reference over the horizon (each (T, 3): steps 1..T). Returns ``(solved, plan)``
-        with the input plan (T, 3); ``plan`` is the solver's output only when solved."""
+        with the input plan (T, 3); ``plan`` is the solver's output only when solved.
+        ``ref_j`` (3,): the reference's jerk, which the input cost weighs the plan's against
+        where :attr:`MPCConfig.jerk_reference` is set (ignored otherwise)."""
         # solve in positions relative to the start: the model is translation invariant and
         # OSQP's tolerances are relative to the size of the data, so 80 m of absolute
         # position would cost decimetres of accuracy
@@ -204,7 +213,9 @@ class MPCGenerator:
         _relative_kernel(self.state if x0 is None else np.asarray(x0, dtype=float),
                          np.asarray(ref_p, dtype=float), np.asarray(ref_v, dtype=float),
                          np.asarray(ref_a, dtype=float), start, origin, ref)
-        status, plan = self._qp.solve(start, ref, self.u_prev, origin)
+        jerk = (np.asarray(ref_j, dtype=float) if self.cfg.jerk_reference and ref_j is not None
+                else None)
+        status, plan = self._qp.solve(start, ref, self.u_prev, origin, jerk)
         self.solves += 1
         self.last_status, self.last_iterations = self._qp.status, self._qp.iterations
         if status == RELAXED:
@@ -216,16 +227,16 @@ class MPCGenerator:
 
     def step(self, ref_p: FloatArray, ref_v: FloatArray, ref_a: FloatArray,
              measured_p: FloatArray, measured_v: FloatArray,
-             measured_a: FloatArray) -> MPCOutput:
+             measured_a: FloatArray, ref_j: FloatArray | None = None) -> MPCOutput:
         """One 100 Hz step: solve, advance the model by the first input, return the
-        model's next state as the tracking reference."""
+        model's next state as the tracking reference (``ref_j``: as :meth:`solve`)."""
         c = self.cfg
         gap = norm3(self.state[:, 0] - measured_p)
         if not self.started or gap > c.resync_distance:
             self.sync(measured_p, measured_v, measured_a)
         elif c.anchor_distance is not None and gap > c.anchor_distance:
             self.anchor(measured_p, measured_v)
-        ok, plan = self.solve(ref_p, ref_v, ref_a)
+        ok, plan = self.solve(ref_p, ref_v, ref_a, ref_j=ref_j)
         if ok:
             self._plan = plan
             u = plan[0]  # the solver meets the bounds to its tolerance; the applied input

@@ -47,6 +47,8 @@ TRACKING_SETTINGS: dict[str, Any] = {
     "idle_follows_rate": True,
     "min_lift": 2.0,
     "lead_min_latency": 0.04,
+    "banked_platform": True,
+    "mpc": MPCConfig(jerk_reference=True),
 }
 """What the default reference adds to the real loop's (or the gust) settings (issue 15,
 tuned on seeds 3000-3011 of the suite; docs/results.md, "The scenario suite"):
@@ -110,7 +112,19 @@ tuned on seeds 3000-3011 of the suite; docs/results.md, "The scenario suite"):
   50 ms link ``circling`` landed 50 of 50 against 48 and ``circling-gusty`` 43 against 27;
   with 80 ms 50 against 2 and 36 against 0; with 120 ms ``circling`` 14 against 0. Not on
   the default 20 ms link (24 ms with its jitter's mean): there ``circling-gusty`` 3000-3149
-  landed 136 of 150 with it against 140, ``circling`` 50 of 50 either way."""
+  landed 136 of 150 with it against 140, ``circling`` 50 of 50 either way;
+* a turning mother is flown as one (:attr:`PolicyConfig.banked_platform`,
+  :attr:`MPCConfig.jerk_reference`): a radio message is carried to the platform of a
+  mother banked to her turn, and the generator's input cost weighs its jerk against the
+  turn's, ``-w^2 v``, not against zero. On a circle tighter and faster than the paper's the
+  filter's velocity ran 0.045 m/s ahead of the platform's (the CoG's, sent by radio, is
+  faster than her top's) and the paper's cost held the plan's jerk short of the turn's;
+  the generator sat 0.2-0.3 m ahead of its target and the landing was seldom commanded: on
+  a 15 m/s circle of 50 m (seeds 5000-5019) 8 of 20 landed, 20 of 20 with both, 18 with
+  the bank alone; on 13 m/s and 40 m 9 of 20 against 19. The filter's jerk in the cost did
+  as well in still air and cost landings in gusts (``circling-gusty`` 3000-3049: 44 of 50
+  against 47); the turn's keeps them (47; ``randomized`` 50 against 49, ``hover-gusty``
+  49 against 49; docs/design.md, "The reference pipeline")."""
 
 CALM_SETTINGS: dict[str, Any] = {"flare_height": 0.4}
 """And, on a mission without wind or turbulence, the blind descent's sink eased from 0.2 m/s

@@ -314,7 +314,7 @@ def solve_qp(jt_init: np.ndarray, g: np.ndarray, c_mat: np.ndarray, band: np.nda
 
 @njit(cache=True)
 def solve_axes(j_all, mt, k_mat, phi, c_mat, band, c_cols, x0, ref, u_prev, u_max, s, v_max,
-               a_max, tol, max_iter, plan, guess, n_guess, jt_work, r_work):
+               a_max, tol, max_iter, plan, guess, n_guess, jt_work, r_work, jerk_term):
     """The MPC generator's three condensed axis problems (:class:`.condensed.CondensedQP`
     holds the arrays and documents them): form each axis's ``g`` and ``b``, solve from its
     last active set, write the plan. An axis whose bounds cannot all hold (the model's own
@@ -323,7 +323,10 @@ def solve_axes(j_all, mt, k_mat, phi, c_mat, band, c_cols, x0, ref, u_prev, u_ma
     jerk and jerk-rate bounds only, which always admit a plan, and the status says
     :data:`RELAXED`; the generator's model clips its speed and acceleration to the bounds
     anyway. In this module with :func:`solve_qp` because Numba's cache of a kernel is not
-    invalidated when a kernel it calls from another file changes."""
+    invalidated when a kernel it calls from another file changes. ``jerk_term`` (3,): each
+    axis's ``2 p_i j_i`` for an input cost on the jerk's departure from ``j_i``
+    (:attr:`.mpc.MPCConfig.jerk_reference`), taken from every entry of ``g``; zeros leave
+    ``g`` as it was, bit for bit."""
     t = plan.shape[0]
     rows = c_mat.shape[0]
     g = np.zeros(t)
@@ -348,6 +351,9 @@ def solve_axes(j_all, mt, k_mat, phi, c_mat, band, c_cols, x0, ref, u_prev, u_ma
                 mcol = mt[comp, jj]
                 for kk in range(t):
                     g[kk] -= mcol[kk] * rj
+        if jerk_term[axis] != 0.0:
+            for kk in range(t):
+                g[kk] -= jerk_term[axis]
         for kk in range(t):
             # the bounds' right-hand sides; the speed and acceleration ones less the
             # start state's free response

@@ -27,6 +27,13 @@ class PolicyConfig:
     safe_height: float = 2.5
     platform_height: float = 0.30
     """Landing surface above the mother's CoG (m)."""
+    banked_platform: bool = False
+    """Whether a radio message's mother position and velocity are carried to the platform of
+    a mother banked to her turn (her lift axis along the specific force ``a + g`` of the
+    filter's estimate; :meth:`~baselines.tracker.PlatformTracker.platform_offset`) rather than
+    straight above her CoG (False, the paper's). On a 15 m/s circle of 50 m she banks 25
+    deg, her platform sits 0.13 m inside her CoG's circle and runs 0.04 m/s slower than the
+    velocity she sends."""
     rest_height: float = 0.05
     """Child CoG above the surface when landed (m)."""
     mass: float = 1.0

@@ -128,12 +128,13 @@ class SparseQP:
         self._last_origin = np.zeros(3)
 
     def solve(self, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndarray,
-              origin: np.ndarray) -> tuple[int, np.ndarray]:
+              origin: np.ndarray, jerk: np.ndarray | None = None) -> tuple[int, np.ndarray]:
         """As :meth:`.condensed.CondensedQP.solve`; ``origin`` (the start position the
         problem is relative to) shifts the warm start."""
         t = self.t
         q = self._q
         q[self._ref_idx] = self._ref_w * ref
+        q[self.nx:] = 0.0 if jerk is None else np.tile(-2.0 * np.asarray(self.p) * jerk, t)
         self._l[:9] = x0.reshape(-1)
         self._u[:9] = x0.reshape(-1)
         self._l[self.rate0] = u_prev - self.s

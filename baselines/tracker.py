@@ -19,6 +19,8 @@ from collections import deque
 import numpy as np
 from numpy.typing import NDArray
 
+from aerial_recovery_env.config import GRAVITY
+
 from .kalman import PlatformKalmanFilter
 from .settings import PolicyConfig
 
@@ -27,6 +29,10 @@ RADIO_FRESH = 0.25
 """Age (s) up to which a radio message's velocity stands for the platform's on its own
 (:meth:`PlatformTracker.radio_platform_velocity`): at 20 Hz with 50 ms of latency a message
 is 0.05-0.1 s old; a few lost in a row make it older."""
+
+TURN_MIN_SPEED = 3.0
+"""Estimated platform speed (m/s) under which :meth:`PlatformTracker.platform_offset` takes
+the mother's path as not turning (a hovering mother's velocity is her wander)."""
 
 POSE_HISTORY = 101
 """Control steps of own position and attitude kept for delayed fixes (1 s at 100 Hz)."""
@@ -66,8 +72,13 @@ class PlatformTracker:
         kf.predict(dt)
         age = float(o["radio_age"][0])
         if age < self.radio_age + 0.5 * dt and age < 9.0:
-            kf.update_radio(p + o["mother_relative_position"] + self._up, o["mother_velocity"],
-                            age)
+            if self.cfg.banked_platform and kf.initialised:
+                up, up_rate = self.platform_offset()
+                kf.update_radio(p + o["mother_relative_position"] + up,
+                                o["mother_velocity"] + up_rate, age)
+            else:
+                kf.update_radio(p + o["mother_relative_position"] + self._up,
+                                o["mother_velocity"], age)
             self.radio_velocity = o["mother_velocity"].copy()
         self.radio_age = age
         tag_age = float(o["tag_age"][0])
@@ -83,6 +94,42 @@ class PlatformTracker:
         self._last_tag_age = tag_age
         return fresh_fix
 
+    def platform_offset(self) -> tuple[FloatArray, FloatArray]:
+        """The platform's offset from the mother's CoG (m, W) and its rate (m/s) for a
+        mother banked to her turn (:attr:`~baselines.settings.PolicyConfig.banked_platform`):
+        ``platform_height`` along the unit specific force ``n = (a + g z) / |a + g z|`` of
+        the filter's acceleration ``a`` (a fixed-wing mother in a coordinated turn carries
+        her lift, so her top, along it), turning with her path at ``w z x (h n)``, ``w`` the
+        path's turn rate ``(v x a)_z / |v|^2`` from the filter's horizontal velocity (none
+        under :data:`TURN_MIN_SPEED`). The turn rate, not the filter's jerk, moves it: in
+        gusts her estimated jerk is noise the platform does not follow."""
+        x = self.kf.x
+        ax, ay, az = float(x[2, 0]), float(x[2, 1]), float(x[2, 2]) + GRAVITY
+        size = math.sqrt(ax * ax + ay * ay + az * az)
+        h = self.cfg.platform_height / size
+        up = np.array([h * ax, h * ay, h * az])
+        w = self.turn_rate()
+        return up, np.array([-w * up[1], w * up[0], 0.0])
+
+    def turn_rate(self) -> float:
+        """The platform's path turn rate (rad/s, about z) from the filter's horizontal
+        velocity and acceleration, ``(v x a)_z / |v|^2``; 0 under :data:`TURN_MIN_SPEED`."""
+        x = self.kf.x
+        vx, vy = float(x[1, 0]), float(x[1, 1])
+        speed2 = vx * vx + vy * vy
+        if speed2 <= TURN_MIN_SPEED**2:
+            return 0.0
+        return (vx * float(x[2, 1]) - vy * float(x[2, 0])) / speed2
+
+    def turn_jerk(self) -> FloatArray:
+        """The platform's jerk on her turn, ``-w^2 v`` horizontally (``w``: :meth:`turn_rate`,
+        ``v`` the estimated velocity), none vertically: the reference's jerk the generator's
+        input cost weighs against (:attr:`~baselines.mpc.MPCConfig.jerk_reference`). The
+        filter's own jerk does as well in still air and is noise in gusts."""
+        w2 = self.turn_rate() ** 2
+        v = self.kf.x[1]
+        return np.array([-w2 * v[0], -w2 * v[1], 0.0])
+
     def radio_platform_velocity(self, max_age: float = RADIO_FRESH) -> FloatArray | None:
         """The platform's velocity now from the newest radio message alone: its horizontal
         part carried over the message's age by the filter's acceleration, its vertical part
@@ -93,6 +140,8 @@ class PlatformTracker:
             return None
         v = self.radio_velocity.copy()
         v[:2] += self.kf.x[2, :2] * self.radio_age
+        if self.cfg.banked_platform:
+            v += self.platform_offset()[1]
         return v
 
     def pose_at(self, t: float) -> tuple[FloatArray, FloatArray]:

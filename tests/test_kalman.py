@@ -187,3 +187,33 @@ def test_compiled_update_is_the_numpy_expression_bit_for_bit():
             kf.update_radio(z, zv, age)
         np.testing.assert_array_equal(kf.x, want[0])
         np.testing.assert_array_equal(kf.p, want[1])
+
+
+def test_a_banked_mothers_platform_is_found_from_the_filters_estimate():
+    """On a 15 m/s circle of 50 m the mother banks 25 deg: her platform is 0.13 m inside
+    her CoG's circle and 0.04 m/s slower than the velocity her radio sends. From the
+    filter's velocity and acceleration (set to the truth here) the tracker puts it there
+    (``banked_platform``); straight above her CoG (the paper's) misses it by that much."""
+    import gymnasium as gym
+
+    import aerial_recovery_env  # noqa: F401
+    from baselines.settings import PolicyConfig
+    from baselines.tracker import PlatformTracker
+
+    env = gym.make("AerialRecovery-v0", scenario="circling", mother_speed=15.0,
+                   mother_radius=50.0)
+    env.reset(seed=3)
+    tracker = PlatformTracker(PolicyConfig.from_env(env, banked_platform=True))
+    for _ in range(3):
+        env.step(np.zeros(4, dtype=np.float32))
+    ms = env.unwrapped.truth().mother
+    env.close()
+    tracker.kf.x[3] = 5.0  # a jerk (gust noise, say) does not move it
+    tracker.kf.x[1] = ms.platform_velocity
+    tracker.kf.x[2] = ms.acceleration
+    up, up_rate = tracker.platform_offset()
+    offset, rate = ms.platform_position - ms.position, ms.platform_velocity - ms.velocity
+    np.testing.assert_allclose(up, offset, atol=0.005)       # the mother's wander: mm
+    np.testing.assert_allclose(up_rate, rate, atol=0.003)
+    assert np.linalg.norm(offset - [0.0, 0.0, 0.30]) > 0.1
+    assert np.linalg.norm(rate) > 0.03

@@ -278,3 +278,34 @@ def test_landed_idle_commands_the_measured_rate(make_env, follow):
         if term or trunc:
             break
     assert landed > 0
+
+
+@pytest.mark.parametrize("scenario", ["circling", "circling-gusty"])
+def test_the_default_reference_flies_the_turn_and_the_papers_does_not(make_env, scenario):
+    """The default presets carry each radio message to the banked mother's platform and hand
+    the generator the turn's jerk, ``-w^2 v`` (``baselines.tracker``); the paper's do
+    neither. On the 11.5 m/s circle of 78 m that jerk is 0.25 m/s^3 against the velocity."""
+    env = make_env(scenario=scenario)
+    default = ReferencePolicy.from_env(env)
+    paper = ReferencePolicy.from_env(env, preset="paper")
+    assert default.config.banked_platform and default.config.mpc.jerk_reference
+    assert not (paper.config.banked_platform or paper.config.mpc.jerk_reference)
+    obs, _ = env.reset(seed=3)
+    default.predict(obs)
+    pipe = default.pipeline(0)
+    handed = []
+    solve = pipe.mpc.solve
+
+    def spy(*args, ref_j=None, **kwargs):
+        handed.append(ref_j)
+        return solve(*args, ref_j=ref_j, **kwargs)
+
+    pipe.mpc.solve = spy
+    for _ in range(600):
+        obs, *_ = env.step(default.predict(obs)[0])
+    v = pipe.kf.velocity
+    w = 11.5 / 78.0
+    j = handed[-1]
+    assert j[2] == 0.0
+    np.testing.assert_allclose(np.hypot(j[0], j[1]), w * w * 11.5, rtol=0.3)
+    assert j[:2] @ v[:2] < -0.9 * np.hypot(*j[:2]) * np.hypot(*v[:2])

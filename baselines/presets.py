@@ -122,10 +122,10 @@ tuned on seeds 3000-3011 of the suite; docs/results.md, "The scenario suite"):
   the generator ran 0.17 m ahead of its target, the child 0.3 m ahead of the platform, and
   the landing was seldom commanded: on a 15 m/s circle of 50 m (seeds 5000-5019) 8 of 20
   landed, 20 of 20 with both, 18 with the bank alone; on 13 m/s and 40 m 9 of 20 against
-  19. The filter's jerk in the cost did
-  as well in still air and cost landings in gusts (``circling-gusty`` 3000-3049: 44 of 50
-  against 47); the turn's keeps them (47; ``randomized`` 50 against 49, ``hover-gusty``
-  49 against 49; docs/design.md, "The reference pipeline")."""
+  19. The filter's jerk in the cost did as well in still air and cost landings in gusts
+  (``circling-gusty`` 3000-3049: 44 of 50 against 47); the turn's keeps them (47;
+  ``randomized`` 50 against 49, ``hover-gusty`` 49 against 49; docs/design.md, "The
+  reference pipeline")."""
 
 CALM_SETTINGS: dict[str, Any] = {"flare_height": 0.4}
 """And, on a mission without wind or turbulence, the blind descent's sink eased from 0.2 m/s

@@ -181,7 +181,9 @@ class PolicyConfig:
     direct_blend: float = 0.3
     """Seconds over which the horizontal reference moves from the generator to the estimate."""
     lead_speed: float = 3.0
-    """Platform speed (m/s) above which the circling lead is used."""
+    """Estimated platform speed (m/s) above which the mother is taken as flying a path: the
+    circling lead, the heading along her velocity and her turn rate
+    (:meth:`~baselines.tracker.PlatformTracker.turn_rate`)."""
     track_q: tuple[float, float, float] | None = None
     """The generator's position, velocity and acceleration weights from the tag's acquisition
     on (``track``, ``land``, ``climb``); None = Table 2's (``mpc.q``) throughout, the paper."""

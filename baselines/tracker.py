@@ -30,10 +30,6 @@ RADIO_FRESH = 0.25
 (:meth:`PlatformTracker.radio_platform_velocity`): at 20 Hz with 50 ms of latency a message
 is 0.05-0.1 s old; a few lost in a row make it older."""
 
-TURN_MIN_SPEED = 3.0
-"""Estimated platform speed (m/s) under which :meth:`PlatformTracker.platform_offset` takes
-the mother's path as not turning (a hovering mother's velocity is her wander)."""
-
 POSE_HISTORY = 101
 """Control steps of own position and attitude kept for delayed fixes (1 s at 100 Hz)."""
 
@@ -100,8 +96,7 @@ class PlatformTracker:
         ``platform_height`` along the unit specific force ``n = (a + g z) / |a + g z|`` of
         the filter's acceleration ``a`` (a fixed-wing mother in a coordinated turn carries
         her lift, so her top, along it), turning with her path at ``w z x (h n)``, ``w`` the
-        path's turn rate ``(v x a)_z / |v|^2`` from the filter's horizontal velocity (none
-        under :data:`TURN_MIN_SPEED`). The turn rate, not the filter's jerk, moves it: in
+        path's turn rate (:meth:`turn_rate`). The turn rate, not the filter's jerk, moves it: in
         gusts her estimated jerk is noise the platform does not follow."""
         x = self.kf.x
         ax, ay, az = float(x[2, 0]), float(x[2, 1]), float(x[2, 2]) + GRAVITY
@@ -113,11 +108,13 @@ class PlatformTracker:
 
     def turn_rate(self) -> float:
         """The platform's path turn rate (rad/s, about z) from the filter's horizontal
-        velocity and acceleration, ``(v x a)_z / |v|^2``; 0 under :data:`TURN_MIN_SPEED`."""
+        velocity and acceleration, ``(v x a)_z / |v|^2``; 0 up to
+        :attr:`~baselines.settings.PolicyConfig.lead_speed`, where the pipeline takes the
+        mother as hovering (her velocity is her wander)."""
         x = self.kf.x
         vx, vy = float(x[1, 0]), float(x[1, 1])
         speed2 = vx * vx + vy * vy
-        if speed2 <= TURN_MIN_SPEED**2:
+        if speed2 <= self.cfg.lead_speed**2:
             return 0.0
         return (vx * float(x[2, 1]) - vy * float(x[2, 0])) / speed2
 

@@ -171,6 +171,8 @@ class MPCGenerator:
         """Solves whose speed and acceleration bounds could not all hold, planned without
         them (the active-set solver; OSQP's fail instead)."""
         self.solves = 0
+        self.restarts = 0
+        """Horizontal restarts on the reference (:meth:`restart_if_off`)."""
         self.last_status = "unsolved"
         self.state = np.zeros((3, 3))   # model state per axis [p, v, a]
         self.u_prev = np.zeros(3)
@@ -189,6 +191,32 @@ class MPCGenerator:
                                                           np.asarray(c.u_max))
         self._plan = None
         self.started = True
+
+    def restart_if_off(self, position: FloatArray, velocity: FloatArray,
+                       acceleration: FloatArray, limit: float | None, dt: float,
+                       jerk: FloatArray | None = None) -> float:
+        """The horizontal gap (m) between the model's next position and ``position`` (the
+        reference's first point); past ``limit`` (None: never) the model's horizontal axes
+        restart on that point (``position - dt velocity``, ``velocity``, ``acceleration``,
+        flying with ``jerk``, zero if None; bounds respected), its vertical axis and the
+        warm start kept, and the gap is then 0. Under the jerk-rate bound a model off its
+        reference by a velocity can swing without end (``docs/design.md``, "The reference
+        pipeline")."""
+        x = self.state
+        gap = math.hypot(x[0, 0] + dt * x[0, 1] - position[0],
+                         x[1, 0] + dt * x[1, 1] - position[1])
+        if limit is None or gap <= limit:
+            return gap
+        c = self.cfg
+        for i in (0, 1):
+            x[i, 0] = position[i] - dt * velocity[i]
+            x[i, 1] = min(max(float(velocity[i]), -c.v_max), c.v_max)
+            x[i, 2] = min(max(float(acceleration[i]), -c.a_max), c.a_max)
+            j = 0.0 if jerk is None else float(jerk[i])
+            self.u_prev[i] = min(max(j, -c.u_max[i]), c.u_max[i])
+        self._plan = None
+        self.restarts += 1
+        return 0.0
 
     def anchor(self, position: FloatArray, velocity: FloatArray) -> None:
         """Move the model's position and velocity onto the vehicle's, keeping its

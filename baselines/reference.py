@@ -205,7 +205,10 @@ class ReferencePipeline:
             ref_p[:, 2] = self.mpc.state[2, 0] + np.cumsum(ref_v[:, 2]) * dt
         close = cfg.track_q is not None and mission.phase in ("track", "land", "climb")
         if close and cfg.track_guard is not None:
-            close = self._guarded(ref_p[0], dt)
+            limit = cfg.track_resync if self._guard.armed else None
+            close = self._guard.allows(self.mpc.restart_if_off(
+                ref_p[0], ref_v[0], ref_a[0], limit, dt,
+                None if limit is None else self.tracker.turn_jerk()))
         else:
             self._guard.reset()
         if close != self._close_weights:
@@ -250,13 +253,6 @@ class ReferencePipeline:
                 arr.setflags(write=False)
             self._windows[lead] = made
         return self._windows[lead]
-
-    def _guarded(self, target: FloatArray, dt: float) -> bool:
-        """Whether the tracking weights may stay (:class:`TrackGuard`): the model's next
-        position against the reference's first point, horizontally."""
-        model = self.mpc.state
-        return self._guard.allows(math.hypot(model[0, 0] + dt * model[0, 1] - target[0],
-                                             model[1, 0] + dt * model[1, 1] - target[1]))
 
     def _measured_acceleration(self, r: FloatArray, v: FloatArray) -> FloatArray:
         """The vehicle's acceleration from its attitude and last thrust command (what the

@@ -197,6 +197,14 @@ class PolicyConfig:
     converge from 10 m), and a noisy reference can start that swing (seen with the exact
     solver on a windy mission). On tuning seeds 3000-3020 of ``randomized`` the model stays
     within 0.76 m of its reference from 2 s after the acquisition on."""
+    track_resync: float | None = None
+    """Horizontal gap (m) between the generator's model and its reference beyond which,
+    while the tracking weights fly and the guard is armed, the model's horizontal axes
+    restart on the reference (:meth:`~baselines.mpc.MPCGenerator.restart_if_off`) and the
+    SE(3) law pulls the child onto it; None = never (the guard's weights alone, the paper's
+    and the previous releases' presets). 0.6 m in the default presets: in still air the
+    model stays within it after the acquisition but while working off a terminal start's
+    offset, and a swing caught there has not yet outgrown the guard (docs/design.md)."""
     reapproach_distance: float | None = None
     """Estimated horizontal distance (m) beyond which a tracking, landing or climbing machine
     goes back to ``approach`` (and the generator to Table 2's weights); None: never (the

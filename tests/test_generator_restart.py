@@ -78,3 +78,13 @@ def test_the_restart_keeps_the_vertical_axis_and_the_bounds():
     np.testing.assert_allclose(gen.u_prev[:2], [c.u_max[0], -3.0])
     np.testing.assert_array_equal(gen.state[2], z_before)
     assert gen.u_prev[2] == uz_before
+
+
+def test_no_preset_restarts_the_generator():
+    # an option, not the default: at 0.6 m it flew a scoring randomized child out of the
+    # arena (docs/design.md, "The reference pipeline")
+    from baselines.presets import PRESETS
+    from baselines.settings import PolicyConfig
+
+    assert PolicyConfig().track_resync is None
+    assert all("track_resync" not in settings for settings in PRESETS.values())

@@ -194,20 +194,34 @@ class MPCGenerator:
 
     def restart_if_off(self, position: FloatArray, velocity: FloatArray,
                        acceleration: FloatArray, limit: float | None, dt: float,
-                       jerk: FloatArray | None = None) -> float:
+                       jerk: FloatArray | None = None,
+                       vehicle: FloatArray | None = None) -> float:
         """The horizontal gap (m) between the model's next position and ``position`` (the
         reference's first point); past ``limit`` (None: never) the model's horizontal axes
         restart on that point (``position - dt velocity``, ``velocity``, ``acceleration``,
         flying with ``jerk``, zero if None; bounds respected), its vertical axis and the
-        warm start kept, and the gap is then 0. Under the jerk-rate bound a model off its
-        reference by a velocity can swing without end (``docs/design.md``, "The reference
+        warm start kept, and the gap is then 0. The restart also looks ahead: it fires
+        where the gap carried over the horizon at the model's velocity relative to the
+        reference's passes ``limit`` (a swing crosses its reference fast). No restart where
+        the ``vehicle``'s position is over half :attr:`MPCConfig.resync_distance` from the
+        point (the model would be synchronised back onto the vehicle within a few steps,
+        and the two would take turns). Under the jerk-rate bound a model off its reference
+        by a velocity can swing without end (``docs/design.md``, "The reference
         pipeline")."""
         x = self.state
-        gap = math.hypot(x[0, 0] + dt * x[0, 1] - position[0],
-                         x[1, 0] + dt * x[1, 1] - position[1])
-        if limit is None or gap <= limit:
+        ex = x[0, 0] + dt * x[0, 1] - position[0]
+        ey = x[1, 0] + dt * x[1, 1] - position[1]
+        gap = math.hypot(ex, ey)
+        if limit is None:
             return gap
         c = self.cfg
+        ahead = c.horizon * c.dt
+        if math.hypot(ex + ahead * (x[0, 1] - velocity[0]),
+                      ey + ahead * (x[1, 1] - velocity[1])) <= limit and gap <= limit:
+            return gap
+        if vehicle is not None and math.hypot(vehicle[0] - position[0], vehicle[1]
+                                              - position[1]) > 0.5 * c.resync_distance:
+            return gap
         for i in (0, 1):
             x[i, 0] = position[i] - dt * velocity[i]
             x[i, 1] = min(max(float(velocity[i]), -c.v_max), c.v_max)

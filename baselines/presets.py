@@ -49,6 +49,7 @@ TRACKING_SETTINGS: dict[str, Any] = {
     "lead_min_latency": 0.04,
     "banked_platform": True,
     "mpc": MPCConfig(jerk_reference=True),
+    "track_resync": 0.6,
 }
 """What the default reference adds to the real loop's (or the gust) settings (issue 15,
 tuned on seeds 3000-3011 of the suite; docs/results.md, "The scenario suite"):
@@ -125,7 +126,14 @@ tuned on seeds 3000-3011 of the suite; docs/results.md, "The scenario suite"):
   19. The filter's jerk in the cost did as well in still air and cost landings in gusts
   (``circling-gusty`` 3000-3049: 44 of 50 against 47); the turn's keeps them (47;
   ``randomized`` 50 against 49, ``hover-gusty`` 49 against 49; docs/design.md, "The
-  reference pipeline")."""
+  reference pipeline");
+* once the guard is armed, a generator model more than 0.6 m off its reference (or
+  heading there within the horizon) restarts on it (:attr:`PolicyConfig.track_resync`):
+  under the jerk-rate bound a model behind its reference and falling back at 3.5-4 m/s
+  swings out by 30-50 m, and in moderate turbulence the guard's Table 2 weights did not
+  stop such swings (``randomized`` seed 6031: the child flew 20 m from the mother while
+  tracking). On fresh seeds ``circling-gusty`` 6000-6099 landed 90 of 100 against 84,
+  ``randomized`` 6000-6099 93 against 95 and 7000-7099 93 against 91 (docs/design.md)."""
 
 CALM_SETTINGS: dict[str, Any] = {"flare_height": 0.4}
 """And, on a mission without wind or turbulence, the blind descent's sink eased from 0.2 m/s

@@ -208,7 +208,7 @@ class ReferencePipeline:
             limit = cfg.track_resync if self._guard.armed else None
             close = self._guard.allows(self.mpc.restart_if_off(
                 ref_p[0], ref_v[0], ref_a[0], limit, dt,
-                None if limit is None else self.tracker.turn_jerk()))
+                None if limit is None else self.tracker.turn_jerk(), p))
         else:
             self._guard.reset()
         if close != self._close_weights:

@@ -201,12 +201,13 @@ class PolicyConfig:
     """Horizontal gap (m) between the generator's model and its reference beyond which,
     while the tracking weights fly and the guard is armed, the model's horizontal axes
     restart on the reference (:meth:`~baselines.mpc.MPCGenerator.restart_if_off`) and the
-    SE(3) law pulls the child onto it; None = never (the guard's weights alone; every
-    preset). Not in the default presets: at 0.6 m it landed 3 more of 100 fresh
-    ``circling-gusty`` episodes and 1 fewer ``randomized`` one, and on a scoring episode the
-    restart and the generator's own resynchronisation on the child
-    (:attr:`~baselines.mpc.MPCConfig.resync_distance`) took turns until the child climbed
-    out of the arena (docs/design.md, "The reference pipeline")."""
+    SE(3) law pulls the child onto it; the gap is also carried over the horizon at the
+    model's velocity relative to the reference, and a child more than half
+    ``mpc.resync_distance`` from the reference is left to the generator's own
+    resynchronisation. None = never (the guard's weights alone: the paper's and the previous
+    releases' presets); 0.6 m in the default presets (docs/design.md, "The reference
+    pipeline": on fresh seeds it landed 15 windy episodes the default did not and lost 9 of
+    300)."""
     reapproach_distance: float | None = None
     """Estimated horizontal distance (m) beyond which a tracking, landing or climbing machine
     goes back to ``approach`` (and the generator to Table 2's weights); None: never (the

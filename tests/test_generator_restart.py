@@ -80,11 +80,30 @@ def test_the_restart_keeps_the_vertical_axis_and_the_bounds():
     assert gen.u_prev[2] == uz_before
 
 
-def test_no_preset_restarts_the_generator():
-    # an option, not the default: at 0.6 m it flew a scoring randomized child out of the
-    # arena (docs/design.md, "The reference pipeline")
+
+def test_the_restart_looks_ahead_and_leaves_a_far_vehicle_to_the_resynchronisation():
+    gen = MPCGenerator(MPCConfig())
+    ahead = gen.cfg.horizon * gen.cfg.dt
+    on = np.array([0.0, 0.0, 5.0])
+    # on its reference's point but 2 m/s faster: the gap is nil, carried over the horizon
+    # it is 0.8 m
+    gen.sync(on - 0.01 * np.array([12.0, 0.0, 0.0]), np.array([12.0, 0.0, 0.0]), np.zeros(3))
+    ref_v = np.array([10.0, 0.0, 0.0])
+    assert gen.restart_if_off(on, ref_v, np.zeros(3), 2.0 * ahead + 0.01, 0.01) < 1e-12
+    assert gen.restarts == 0
+    # the vehicle more than half the resynchronisation distance away: no restart
+    far = on + np.array([0.0, 0.5 * gen.cfg.resync_distance + 0.01, 0.0])
+    gen.restart_if_off(on, ref_v, np.zeros(3), 2.0 * ahead - 0.01, 0.01, vehicle=far)
+    assert gen.restarts == 0 and gen.state[0, 1] == 12.0
+    near = on + np.array([0.0, 0.5 * gen.cfg.resync_distance - 0.01, 0.0])
+    assert gen.restart_if_off(on, ref_v, np.zeros(3), 2.0 * ahead - 0.01, 0.01,
+                              vehicle=near) == 0.0
+    assert gen.restarts == 1 and gen.state[0, 1] == 10.0
+
+def test_the_default_presets_restart_the_generator_and_the_paper_does_not():
     from baselines.presets import PRESETS
     from baselines.settings import PolicyConfig
 
     assert PolicyConfig().track_resync is None
-    assert all("track_resync" not in settings for settings in PRESETS.values())
+    for name, settings in PRESETS.items():
+        assert settings.get("track_resync") == (0.6 if name.startswith("tracking") else None)

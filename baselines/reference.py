@@ -204,11 +204,13 @@ class ReferencePipeline:
             ref_a[:, 2] = 0.0
             ref_p[:, 2] = self.mpc.state[2, 0] + np.cumsum(ref_v[:, 2]) * dt
         close = cfg.track_q is not None and mission.phase in ("track", "land", "climb")
+        # the turn's jerk, once a step, for the generator's cost and its restart
+        turn_j = (self.tracker.turn_jerk()
+                  if cfg.mpc.jerk_reference or cfg.track_resync is not None else None)
         if close and cfg.track_guard is not None:
-            limit = cfg.track_resync if self._guard.armed else None
             close = self._guard.allows(self.mpc.restart_if_off(
-                ref_p[0], ref_v[0], ref_a[0], limit, dt,
-                None if limit is None else self.tracker.turn_jerk(), p))
+                ref_p[0], ref_v[0], ref_a[0], cfg.track_resync if self._guard.armed else None,
+                dt, turn_j, p))
         else:
             self._guard.reset()
         if close != self._close_weights:
@@ -216,7 +218,7 @@ class ReferencePipeline:
             self.mpc.set_weights(*((cfg.track_q, cfg.track_q) if close
                                    else (cfg.mpc.q, cfg.mpc.q_final)))
         out = self.mpc.step(ref_p, ref_v, ref_a, p, v, self._measured_acceleration(r, v),
-                            self.tracker.turn_jerk() if cfg.mpc.jerk_reference else None)
+                            turn_j)
         if speed > cfg.lead_speed:
             self._yaw = math.atan2(est_v[1], est_v[0])
             yaw_rate = float((est_v[0] * a[1] - est_v[1] * a[0]) / max(speed**2, 1e-6))

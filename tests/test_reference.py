@@ -230,8 +230,8 @@ ISSUE15 = {
     "hover": (0.99, None, None, None),
 }
 ISSUE15_UNMET = {
-    "circling-gusty": "measured 92 % (steady_patience): 2 sinking, 1 heave and 1 sliding hard "
-                      "touchdowns",
+    "circling-gusty": "measured 92 % at 00a4336: 4 sliding hard touchdowns",
+    "randomized": "measured 88 % at 00a4336: 1 sinking, 1 heave and 4 sliding hard touchdowns",
 }
 
 

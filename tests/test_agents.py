@@ -266,6 +266,12 @@ def test_compare_prints_one_table(tmp_path, capsys):
     assert "reference[se3_drag]" in text and "| hover |" in text
     data = json.loads((out / "comparison.json").read_text())
     assert [d["policy"] for d in data] == ["reference[se3_drag]", "hover"]
+    # the second paired against the first, episode by episode
+    assert "paired" not in data[0] and data[1]["paired"]["against"] == "reference[se3_drag]"
+    pair = data[1]["paired"]
+    assert pair["episodes"] == 2 and pair["successes"] == round(2 * data[1]["success_rate"])
+    assert pair["successes_before"] == round(2 * data[0]["success_rate"])
+    assert "McNemar exact p" in text
 
 
 @pytest.mark.parametrize("name,scenario", [("ppo-hover-terminal", "hover-terminal"),

@@ -116,6 +116,17 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from .report import format_breakdown, format_table
 
     spec, overrides = _check(args)
+    before = None
+    if getattr(args, "against", None) is not None:  # read first: a bad path fails before the episodes fly
+        from .paired import load_run
+
+        try:
+            before = load_run(args.against, args.scenario, args.observation)
+        except ValueError as e:
+            raise CLIError(str(e)) from None
+        if not set(before) & set(range(args.seed, args.seed + args.episodes)):
+            raise CLIError(f"--against: {args.against} shares no seed with seeds "
+                           f"{args.seed}..{args.seed + args.episodes - 1}: nothing to pair")
     out = Path(args.out)
     from tqdm import tqdm
 
@@ -130,10 +141,17 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - t0
     summary = summarise(results, spec, args.scenario, args.observation, args.seed, wall,
                         overrides)
+    if before is not None:
+        from .paired import format_paired, paired
+
+        summary["paired"] = {"against": str(args.against),
+                             **paired({r.seed: r.success for r in results}, before)}
     write_outputs(out, summary, results)
     print(format_table(summary))
     if args.diagnose:
         print(format_breakdown(summary))
+    if before is not None:
+        print("\n" + format_paired(summary["paired"], spec.label, str(args.against)))
     if args.plot or args.video:
         env = make_env(args.scenario, args.observation, overrides, render=args.video)
         fps = 20
@@ -204,6 +222,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     import json
 
     from .evaluate import evaluate, summarise
+    from .paired import format_paired, paired
     from .report import format_comparison
 
     specs = []
@@ -213,7 +232,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
                                    if text == "reference" else []})
         spec, overrides = _check(ns)
         specs.append(spec)
-    summaries = []
+    summaries, successes = [], []
     with _backend(args) as backend:
         for spec in specs:
             t0 = time.perf_counter()
@@ -221,7 +240,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
                            overrides, backend=backend)
             summaries.append(summarise(res, spec, args.scenario, args.observation, args.seed,
                                        time.perf_counter() - t0, overrides))
+            successes.append({r.seed: r.success for r in res})
     table = format_comparison(summaries)
+    for s, won in zip(summaries[1:], successes[1:]):  # each against the first, episode by episode
+        s["paired"] = {"against": summaries[0]["policy"], **paired(won, successes[0])}
+        table += "\n\n" + format_paired(s["paired"], s["policy"], summaries[0]["policy"])
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "comparison.json").write_text(json.dumps(summaries, indent=2, allow_nan=False))
@@ -311,6 +334,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.add_argument("--diagnose", action="store_true",
                     help="print the failures by cause (and by mission drawn, when it varies)")
+    ev.add_argument("--against", default=None, metavar="RUN",
+                    help="a previous run's output folder (same scenario and seeds): the "
+                         "episodes won and lost against it and McNemar's exact p")
     ev.set_defaults(func=cmd_evaluate)
 
     rp = sub.add_parser("reproduce", help="the paper's experiments beside its numbers")

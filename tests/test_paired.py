@@ -52,25 +52,25 @@ def _run(folder, rows, scenario="hover-terminal"):
     return folder
 
 
-def test_load_run_reads_a_folder_or_its_csv_and_rejects_what_is_not_a_run(tmp_path):
+def test_load_run_reads_a_folder_or_its_csv(tmp_path):
     run = _run(tmp_path / "a", [(5, True), (6, False)])
     assert load_run(run) == {5: True, 6: False} == load_run(run / "episodes.csv")
     with pytest.raises(ValueError, match="scenario 'hover-terminal', this one 'hover'"):
         load_run(run, scenario="hover")
     with pytest.raises(ValueError, match="no episodes.csv"):
         load_run(tmp_path / "missing")
+
+
+@pytest.mark.parametrize("text,message", [
+    ("seed,reward\n1,2.0\n", "no success column"),
+    ("seed,success\nx,True\n", "line 2: seed must be an integer"),
+    ("seed,success\n1,yes\n", "success must be True or False"),
+    ("seed,success\n", "no episodes"),
+])
+def test_load_run_rejects_a_malformed_csv(tmp_path, text, message):
     bad = tmp_path / "bad.csv"
-    bad.write_text("seed,reward\n1,2.0\n")
-    with pytest.raises(ValueError, match="no success column"):
-        load_run(bad)
-    bad.write_text("seed,success\nx,True\n")
-    with pytest.raises(ValueError, match="line 2: seed must be an integer"):
-        load_run(bad)
-    bad.write_text("seed,success\n1,yes\n")
-    with pytest.raises(ValueError, match="success must be True or False"):
-        load_run(bad)
-    bad.write_text("seed,success\n")
-    with pytest.raises(ValueError, match="no episodes"):
+    bad.write_text(text)
+    with pytest.raises(ValueError, match=message):
         load_run(bad)
 
 

@@ -117,7 +117,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
     spec, overrides = _check(args)
     before = None
-    if getattr(args, "against", None) is not None:  # read first: a bad path fails before the episodes fly
+    # read first: a bad run fails before any episode flies (demo has no --against)
+    if getattr(args, "against", None) is not None:
         from .paired import load_run
 
         try:

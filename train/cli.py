@@ -243,8 +243,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
                                        time.perf_counter() - t0, overrides))
             successes.append({r.seed: r.success for r in res})
     table = format_comparison(summaries)
-    for s, won in zip(summaries[1:], successes[1:]):  # each against the first, episode by episode
-        s["paired"] = {"against": summaries[0]["policy"], **paired(won, successes[0])}
+    for s, landed in zip(summaries[1:], successes[1:]):  # each against the first, by seed
+        s["paired"] = {"against": summaries[0]["policy"], **paired(landed, successes[0])}
         table += "\n\n" + format_paired(s["paired"], s["policy"], summaries[0]["policy"])
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -336,8 +336,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--diagnose", action="store_true",
                     help="print the failures by cause (and by mission drawn, when it varies)")
     ev.add_argument("--against", default=None, metavar="RUN",
-                    help="a previous run's output folder (same scenario and seeds): the "
-                         "episodes won and lost against it and McNemar's exact p")
+                    help="a previous run's output folder (same scenario, observation and "
+                         "seeds; --set is not checked): the episodes won and lost against it "
+                         "and McNemar's exact p")
     ev.set_defaults(func=cmd_evaluate)
 
     rp = sub.add_parser("reproduce", help="the paper's experiments beside its numbers")

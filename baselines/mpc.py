@@ -183,14 +183,20 @@ class MPCGenerator:
              jerk: FloatArray | None = None) -> None:
         """Restart the model from the vehicle's state (bounds respected); ``jerk`` is the
         input it is taken to be flying with (zero if None)."""
-        c = self.cfg
-        self.state[:, 0] = position
-        self.state[:, 1] = np.clip(velocity, -c.v_max, c.v_max)
-        self.state[:, 2] = np.clip(acceleration, -c.a_max, c.a_max)
-        self.u_prev[:] = 0.0 if jerk is None else np.clip(jerk, -np.asarray(c.u_max),
-                                                          np.asarray(c.u_max))
-        self._plan = None
+        self._restart(slice(None), position, velocity, acceleration, jerk)
         self.started = True
+
+    def _restart(self, axes: slice, position: FloatArray, velocity: FloatArray,
+                 acceleration: FloatArray, jerk: FloatArray | None) -> None:
+        """Set the model's ``axes`` to that state (bounds respected) flying with ``jerk``
+        (zero if None), and forget the warm start."""
+        c = self.cfg
+        u_max = np.asarray(c.u_max)[axes]
+        self.state[axes, 0] = position[axes]
+        self.state[axes, 1] = np.clip(velocity[axes], -c.v_max, c.v_max)
+        self.state[axes, 2] = np.clip(acceleration[axes], -c.a_max, c.a_max)
+        self.u_prev[axes] = 0.0 if jerk is None else np.clip(jerk[axes], -u_max, u_max)
+        self._plan = None
 
     def restart_if_off(self, position: FloatArray, velocity: FloatArray,
                        acceleration: FloatArray, limit: float | None, dt: float,
@@ -222,13 +228,9 @@ class MPCGenerator:
         if vehicle is not None and math.hypot(vehicle[0] - position[0], vehicle[1]
                                               - position[1]) > 0.5 * c.resync_distance:
             return gap
-        for i in (0, 1):
-            x[i, 0] = position[i] - dt * velocity[i]
-            x[i, 1] = min(max(float(velocity[i]), -c.v_max), c.v_max)
-            x[i, 2] = min(max(float(acceleration[i]), -c.a_max), c.a_max)
-            j = 0.0 if jerk is None else float(jerk[i])
-            self.u_prev[i] = min(max(j, -c.u_max[i]), c.u_max[i])
-        self._plan = None
+        position, velocity = np.asarray(position), np.asarray(velocity)
+        self._restart(slice(0, 2), position - dt * velocity, velocity,
+                      np.asarray(acceleration), None if jerk is None else np.asarray(jerk))
         self.restarts += 1
         return 0.0
 

@@ -15,6 +15,8 @@ EXAMPLES = {
     "score_your_policy.py": (["--episodes", "2"], "| weak-thrust | hover-terminal | 2"),
     "train_sb3.py": (["--timesteps", "128", "--envs", "1", "--eval-episodes", "1"],
                      "trained 128 steps"),
+    "touchdown_anatomy.py": (["--scenario", "hover-terminal", "--seed", "0", "--last", "1"],
+                             "  tracking "),
 }
 
 

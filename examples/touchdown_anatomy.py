@@ -38,6 +38,7 @@ def fly(scenario: str, seed: int) -> tuple[list[tuple], dict, float]:
     env = gym.make("AerialRecovery-v0", scenario=scenario)
     u = env.unwrapped
     policy = ReferencePolicy.from_env(env)
+    cfg = policy.config
     obs, _ = env.reset(seed=seed)
     policy.reset()
     rows, info, start = [], {}, True
@@ -47,20 +48,19 @@ def fly(scenario: str, seed: int) -> tuple[list[tuple], dict, float]:
         pipe = policy.pipeline(0)
         ref_v = None if pipe.log is None else pipe.log.reference.velocity[:2].copy()
         obs, _, terminated, truncated, info = env.step(action)
-        truth = u.truth()
-        plat_v = truth.mother.platform_velocity[:2]
-        nav_v = u.sensors["navigation"].solution.velocity[:2]
         if ref_v is not None:
+            truth = u.truth()
+            plat_v = truth.mother.platform_velocity[:2]
+            nav_v = u.sensors["navigation"].solution.velocity[:2]
             true_v = truth.velocity[:2]
-            height = float(truth.position[2] - truth.mother.platform_position[2])
+            # over the platform's resting height, as the pipeline's blind height is
+            height = float(truth.position[2] - truth.mother.platform_position[2]
+                           - cfg.rest_height)
             rows.append((truth.time, pipe.mission.phase, height, true_v - plat_v,
                          true_v - nav_v, nav_v - ref_v, ref_v - plat_v))
         if terminated or truncated:
             break
-    cfg = policy.pipeline(0).cfg
     env.close()
-    # heights over the platform's resting height, as the pipeline's blind height is
-    rows = [(t, phase, h - cfg.rest_height, *v) for t, phase, h, *v in rows]
     return rows, info, cfg.blind_height
 
 

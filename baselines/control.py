@@ -1,5 +1,6 @@
 """Tracking controllers: SE(3) with rotor-drag compensation (Faessler et al., RA-L 2018;
-Lee et al.), the same without drag terms, and a PX4-style cascaded PID.
+Lee et al.) and the same without drag terms; the registry of laws by name, with the
+PX4-style cascaded PID of :mod:`.pid`.
 
 The SE(3) law and its flat attitude are one compiled kernel (Numba, ``docs/design.md``,
 "Speed"): ~32 us a call as NumPy on 3-vectors, ~1 us compiled. Its sums run in the order
@@ -47,20 +48,6 @@ from .kalman import predict_trajectory
 
 FloatArray = NDArray[np.float64]
 Z_W = np.array([0.0, 0.0, 1.0])
-
-
-def _unit(v: FloatArray) -> FloatArray:
-    n = float(np.linalg.norm(v))
-    return v / n if n > 1e-9 else np.array([0.0, 0.0, 1.0])
-
-
-def _vee(m: FloatArray) -> FloatArray:
-    return np.array([m[2, 1], m[0, 2], m[1, 0]])
-
-
-def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
-    # np.cross costs ~15 us on 3-vectors; the controller takes a dozen a step
-    return np.array(_cross3(a, b))
 
 
 @dataclass(frozen=True)
@@ -111,10 +98,6 @@ def flat_body_rates(ref: Reference, drag: tuple[float, float, float],
                        np.asarray(drag, dtype=float), float(h), np.asarray(r0, dtype=float),
                        out)
     return out
-
-
-def _cross3(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float]:
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
 @njit(cache=True)
@@ -174,29 +157,44 @@ def _flat_rates_kernel(vel: FloatArray, acc: FloatArray, jerk: FloatArray, yaw: 
 def _se3_kernel(p: FloatArray, v: FloatArray, r: FloatArray, ref_p: FloatArray,
                 ref_v: FloatArray, ref_a: FloatArray, ref_j: FloatArray, yaw: float,
                 yaw_rate: float, drag: FloatArray, kp: FloatArray, kv: FloatArray,
-                kr: FloatArray, mass: float, min_lift: float, out: FloatArray) -> None:
+                kr: FloatArray, mass: float, min_lift: float, at_command: bool,
+                out: FloatArray) -> None:
     """The SE(3) law with drag (module docstring): thrust (N), body rates into ``out``;
-    ``a_des``'s vertical component held at ``min_lift`` (m/s^2) or more."""
+    ``a_des``'s vertical component held at ``min_lift`` (m/s^2) or more; ``at_command``:
+    the desired attitude from the flat map at ``a_des`` (:attr:`SE3Controller.drag_at_command`)."""
     r_ref = np.empty((3, 3))
     _flat_kernel(ref_a[0], ref_a[1], ref_a[2], ref_v[0], ref_v[1], ref_v[2], yaw,
                  drag[0], drag[1], drag[2], r_ref)
     a_rd = np.empty(3)
     _rotor_drag_kernel(r_ref, ref_v, drag, a_rd)
     a_des = np.empty(3)
-    for i in range(3):
-        a_des[i] = (-kp[i] * (p[i] - ref_p[i]) - kv[i] * (v[i] - ref_v[i]) + ref_a[i]
-                    - a_rd[i] + (GRAVITY if i == 2 else 0.0))
-    if a_des[2] < min_lift:
-        a_des[2] = min_lift
-    zx, zy, zz = _unit_kernel(a_des[0], a_des[1], a_des[2], True)
-    ycx, ycy = -math.sin(yaw), math.cos(yaw)
-    xx, xy, xz = _unit_kernel(ycy * zz - 0.0 * zy, 0.0 * zx - ycx * zz, ycx * zy - ycy * zx,
-                              True)
     r_des = np.empty((3, 3))
-    r_des[0, 0], r_des[0, 1], r_des[0, 2] = xx, zy * xz - zz * xy, zx
-    r_des[1, 0], r_des[1, 1], r_des[1, 2] = xy, zz * xx - zx * xz, zy
-    r_des[2, 0], r_des[2, 1], r_des[2, 2] = xz, zx * xy - zy * xx, zz
-    thrust = mass * (a_des[0] * r[0, 2] + a_des[1] * r[1, 2] + a_des[2] * r[2, 2])
+    if at_command:
+        # the flat map at the commanded acceleration and the reference's velocity: the
+        # attitude whose thrust and drag together give a_des; min_lift bounds the map's
+        # vertical part a_des_z + g
+        for i in range(3):
+            a_des[i] = -kp[i] * (p[i] - ref_p[i]) - kv[i] * (v[i] - ref_v[i]) + ref_a[i]
+        if a_des[2] + GRAVITY < min_lift:
+            a_des[2] = min_lift - GRAVITY
+        lift = _flat_kernel(a_des[0], a_des[1], a_des[2], ref_v[0], ref_v[1], ref_v[2], yaw,
+                            drag[0], drag[1], drag[2], r_des)
+        thrust = mass * lift * (r_des[0, 2] * r[0, 2] + r_des[1, 2] * r[1, 2]
+                                + r_des[2, 2] * r[2, 2])
+    else:
+        for i in range(3):
+            a_des[i] = (-kp[i] * (p[i] - ref_p[i]) - kv[i] * (v[i] - ref_v[i]) + ref_a[i]
+                        - a_rd[i] + (GRAVITY if i == 2 else 0.0))
+        if a_des[2] < min_lift:
+            a_des[2] = min_lift
+        zx, zy, zz = _unit_kernel(a_des[0], a_des[1], a_des[2], True)
+        ycx, ycy = -math.sin(yaw), math.cos(yaw)
+        xx, xy, xz = _unit_kernel(ycy * zz - 0.0 * zy, 0.0 * zx - ycx * zz,
+                                  ycx * zy - ycy * zx, True)
+        r_des[0, 0], r_des[0, 1], r_des[0, 2] = xx, zy * xz - zz * xy, zx
+        r_des[1, 0], r_des[1, 1], r_des[1, 2] = xy, zz * xx - zx * xz, zy
+        r_des[2, 0], r_des[2, 1], r_des[2, 2] = xz, zx * xy - zy * xx, zz
+        thrust = mass * (a_des[0] * r[0, 2] + a_des[1] * r[1, 2] + a_des[2] * r[2, 2])
     w_ref = np.empty(3)
     _flat_rates_kernel(ref_v, ref_a, ref_j, yaw, yaw_rate, drag, 1e-3, r_ref, w_ref)
     rt_rd = np.empty((3, 3))  # R^T R_des (its transpose is R_des^T R)
@@ -269,6 +267,12 @@ class SE3Controller:
         self._drag = np.asarray(self.drag, dtype=float)
         self.min_lift = -math.inf
         """Least vertical ``a_des`` (m/s^2, gravity's in): -inf, Table 2's law (min_lift)."""
+        self.drag_at_command = False
+        """Where the rotor drag is inverted: False, Table 2's law, at the reference's flat
+        attitude (``a_rd`` in ``a_des``, module docstring); True, at the attitude commanded:
+        ``R_des`` and the thrust are the flat map with drag of ``a_des`` (feedback and
+        ``a_ref``, gravity and drag left out) at the reference's velocity, so the drag that
+        the feedback's own tilt changes is inverted with it (:meth:`set_drag_at_command`)."""
 
     def reset(self) -> None:
         pass
@@ -278,6 +282,13 @@ class SE3Controller:
         if not 0.0 <= min_lift < GRAVITY:
             raise ValueError(f"min_lift must be in [0, {GRAVITY}) m/s^2, got {min_lift!r}")
         self.min_lift = float(min_lift)
+
+    def set_drag_at_command(self, on: bool) -> None:
+        """Invert the rotor drag at the commanded attitude (True) or the reference's (False,
+        Table 2's law); see :attr:`drag_at_command`."""
+        if not isinstance(on, bool):
+            raise ValueError(f"drag_at_command must be True or False, got {on!r}")
+        self.drag_at_command = on
 
     def set_horizontal_gains(self, k_pos: float, k_vel: float) -> None:
         """Replace the x and y position and velocity gains (1/s^2, 1/s)."""
@@ -295,57 +306,12 @@ class SE3Controller:
         _se3_kernel(_f64(p), _f64(v), _f64(r), _f64(ref.position), _f64(ref.velocity),
                     _f64(ref.acceleration), _f64(ref.jerk), float(ref.yaw),
                     float(ref.yaw_rate), self._drag, self._kp, self._kv, self._kr,
-                    float(self.mass), self.min_lift, out)
+                    float(self.mass), self.min_lift, self.drag_at_command, out)
         return Command(float(out[0]), out[1:])
 
 
 def _f64(a: Any) -> FloatArray:
     return np.asarray(a, dtype=np.float64)
-
-
-@dataclass(frozen=True)
-class PIDGains:
-    """PX4 multicopter defaults (MPC_XY_P, MPC_Z_P, MPC_*_VEL_*_ACC, MC_*_P)."""
-
-    pos_p: tuple[float, float, float] = (0.95, 0.95, 1.0)
-    vel_p: tuple[float, float, float] = (1.8, 1.8, 4.0)
-    vel_i: tuple[float, float, float] = (0.4, 0.4, 2.0)
-    vel_d: tuple[float, float, float] = (0.2, 0.2, 0.0)
-    att_p: tuple[float, float, float] = (6.5, 6.5, 2.8)
-    vel_i_limit: float = 5.0
-
-
-class CascadedPID:
-    """PX4-style cascade: position P with velocity feedforward -> velocity PID ->
-    thrust vector -> attitude P -> body rates. No acceleration or drag feedforward."""
-
-    def __init__(self, mass: float, gains: PIDGains | None = None) -> None:
-        self.mass = mass
-        self.gains = gains or PIDGains()
-        self.reset()
-
-    def reset(self) -> None:
-        self._i = np.zeros(3)
-        self._prev_err: FloatArray | None = None
-
-    def __call__(self, p: FloatArray, v: FloatArray, r: FloatArray, ref: Reference,
-                 dt: float = 0.01) -> Command:
-        g = self.gains
-        v_sp = np.asarray(g.pos_p) * (ref.position - p) + ref.velocity
-        err = v_sp - v
-        self._i = np.clip(self._i + np.asarray(g.vel_i) * err * dt, -g.vel_i_limit,
-                          g.vel_i_limit)
-        d = np.zeros(3) if self._prev_err is None else (err - self._prev_err) / dt
-        self._prev_err = err
-        a_sp = np.asarray(g.vel_p) * err + self._i + np.asarray(g.vel_d) * d
-        a_des = a_sp + GRAVITY * Z_W
-        z_des = _unit(a_des)
-        y_c = np.array([-math.sin(ref.yaw), math.cos(ref.yaw), 0.0])
-        x_des = _unit(_cross(y_c, z_des))
-        r_des = np.column_stack([x_des, _cross(z_des, x_des), z_des])
-        thrust = self.mass * float(a_des @ r[:, 2])
-        e_r = 0.5 * _vee(r_des.T @ r - r.T @ r_des)
-        return Command(max(thrust, 0.0), -np.asarray(g.att_p) * e_r)
 
 
 Controller = Any
@@ -354,10 +320,16 @@ Controller = Any
 CONTROLLERS: dict[str, Callable[[float, tuple[float, float, float]], Controller]] = {
     "se3_drag": lambda mass, drag: SE3Controller(mass, drag),
     "se3": lambda mass, drag: SE3Controller(mass, (0.0, 0.0, 0.0)),
-    "pid": lambda mass, drag: CascadedPID(mass),
+    "pid": lambda mass, drag: _pid(mass),
 }
 """Controller factories by name: ``factory(mass, drag) -> controller`` for the vehicle's
 nominal mass (kg) and rotor drag (1/s)."""
+
+
+def _pid(mass: float) -> Controller:
+    from .pid import CascadedPID  # it builds on this module's Reference and Command
+
+    return CascadedPID(mass)
 
 
 def register_controller(name: str,
@@ -368,10 +340,12 @@ def register_controller(name: str,
 
 
 def tune_se3(controller: Controller, horizontal_gains: Sequence[float] | None = None,
-             min_lift: float | None = None) -> None:
-    """Set the SE(3) law's horizontal gains ``(k_pos, k_vel)`` and its ``min_lift``
-    (:class:`SE3Controller`); None leaves each as it is. Another law takes neither."""
-    for name, value in (("horizontal_gains", horizontal_gains), ("min_lift", min_lift)):
+             min_lift: float | None = None, drag_at_command: bool | None = None) -> None:
+    """Set the SE(3) law's horizontal gains ``(k_pos, k_vel)``, its ``min_lift`` and where it
+    inverts the rotor drag (:class:`SE3Controller`); None leaves each as it is. Another law
+    takes none of them."""
+    for name, value in (("horizontal_gains", horizontal_gains), ("min_lift", min_lift),
+                        ("drag_at_command", drag_at_command)):
         if value is not None and not isinstance(controller, SE3Controller):
             raise ValueError(f"{name} applies to the SE(3) controllers, not "
                              f"{type(controller).__name__}")
@@ -382,6 +356,8 @@ def tune_se3(controller: Controller, horizontal_gains: Sequence[float] | None = 
         controller.set_horizontal_gains(*gains)
     if min_lift is not None:
         controller.set_min_lift(min_lift)
+    if drag_at_command is not None:
+        controller.set_drag_at_command(drag_at_command)
 
 
 def make_controller(controller: str | Controller, mass: float,

@@ -228,6 +228,13 @@ class PolicyConfig:
     (gravity's included); None = unbounded (Table 2's law, the ``paper`` preset). Where the
     feedback and the disturbance observer together ask for nearly free fall, the thrust
     direction ``a_des / |a_des|`` is set by the small horizontal part and swings far over."""
+    drag_at_command: bool = False
+    """Invert the rotor drag at the attitude the SE(3) law commands: its desired attitude and
+    thrust are the flat map with drag (Faessler et al.) of the commanded acceleration (the
+    reference's and the feedback) at the reference's velocity, so that the drag a feedback
+    tilt changes is inverted with it (:attr:`~baselines.control.SE3Controller.drag_at_command`;
+    ``min_lift`` then bounds ``a_des_z + g``). False = the drag of the reference's own attitude
+    added to the commanded acceleration (Table 2's law, the ``paper`` preset)."""
     mpc: MPCConfig = field(default_factory=MPCConfig)
     kalman: KalmanConfig = field(default_factory=KalmanConfig)
 

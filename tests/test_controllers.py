@@ -9,7 +9,6 @@ import pytest
 
 from aerial_recovery_env.config import GRAVITY
 from baselines.control import (
-    CascadedPID,
     Reference,
     SE3Controller,
     SE3Gains,
@@ -18,6 +17,7 @@ from baselines.control import (
     make_controller,
     tune_se3,
 )
+from baselines.pid import CascadedPID
 from train.reproduce import table4, table5
 
 DRAG = (0.45, 0.35, 0.0)
@@ -184,6 +184,59 @@ def test_min_lift_bounds_the_vertical_command_only_where_it_binds():
             ReferencePipeline(PolicyConfig(min_lift=bad))
     with pytest.raises(ValueError, match="min_lift applies to the SE\\(3\\) controllers"):
         ReferencePipeline(PolicyConfig(min_lift=2.0), controller="pid")
+
+
+def test_drag_at_command_inverts_the_drag_at_the_attitude_it_commands():
+    """PolicyConfig.drag_at_command: on the reference the two laws command the same; off it,
+    at 15 m/s with a position error, the drag-at-command law's attitude and thrust make the
+    nominal model's acceleration (thrust, gravity, the rotor drag at that attitude) equal to
+    the commanded one, a_ref - K_pos e_p - K_vel e_v, while Table 2's law, which adds the
+    reference attitude's drag, misses it by the change of drag its own tilt makes."""
+    from baselines.control import model_acceleration
+    from baselines.reference import ReferencePipeline
+    from baselines.settings import PolicyConfig
+
+    table2, at_cmd = SE3Controller(1.0, DRAG), SE3Controller(1.0, DRAG)
+    tune_se3(at_cmd, drag_at_command=True)
+    v_ref, a_ref = np.array([15.0, 0.0, 0.0]), np.array([0.0, 2.0, 0.0])
+    ref = Reference(np.zeros(3), v_ref, a_ref, np.zeros(3))
+    r_ref, _ = flat_attitude(a_ref, v_ref, 0.0, DRAG)
+    a, b = table2(np.zeros(3), v_ref, r_ref, ref), at_cmd(np.zeros(3), v_ref, r_ref, ref)
+    assert b.thrust == pytest.approx(a.thrust, rel=1e-9)
+    np.testing.assert_allclose(b.body_rate, a.body_rate, atol=1e-9)
+    # 1 m behind and 0.5 m to the right of the reference, flying the reference's velocity
+    p = np.array([-1.0, -0.5, 0.0])
+    gains = at_cmd.gains
+    a_cmd = a_ref - np.asarray(gains.k_pos) * p
+    r_cmd, lift = flat_attitude(a_cmd, v_ref, 0.0, DRAG)
+    # at the commanded attitude the law's attitude error is nil: only the feed-forward rates
+    c = at_cmd(p, v_ref, r_cmd, ref)
+    np.testing.assert_allclose(c.body_rate, flat_body_rates(ref, DRAG), atol=1e-9)
+    assert c.thrust == pytest.approx(lift, rel=1e-12)
+    np.testing.assert_allclose(model_acceleration(r_cmd, v_ref, c.thrust, 1.0, DRAG), a_cmd,
+                               atol=1e-9)
+    # Table 2's law: z_des along a_cmd + g z_W + R_ref D R_ref^T v_ref (module docstring); at
+    # that attitude its rates are the feed-forward alone, and the model misses a_cmd by the
+    # drag its tilt changed
+    drag_ref = -model_acceleration(r_ref, v_ref, 0.0, 1.0, DRAG) - GRAVITY * np.eye(3)[2]
+    a_des = a_cmd + GRAVITY * np.eye(3)[2] + drag_ref
+    z = a_des / np.linalg.norm(a_des)
+    x = np.cross([0.0, 1.0, 0.0], z)
+    x /= np.linalg.norm(x)
+    r_t2 = np.column_stack([x, np.cross(z, x), z])
+    t2 = table2(p, v_ref, r_t2, ref)
+    np.testing.assert_allclose(t2.body_rate, flat_body_rates(ref, DRAG), atol=1e-9)
+    assert t2.thrust == pytest.approx(np.linalg.norm(a_des), rel=1e-12)
+    miss = model_acceleration(r_t2, v_ref, t2.thrust, 1.0, DRAG) - a_cmd
+    drag_t2 = -model_acceleration(r_t2, v_ref, 0.0, 1.0, DRAG) - GRAVITY * np.eye(3)[2]
+    np.testing.assert_allclose(miss, drag_ref - drag_t2, atol=1e-9)
+    assert np.linalg.norm(miss) > 2.0   # 2.6 m/s^2 here, of the 7.6 the feedback asks
+    assert ReferencePipeline(PolicyConfig()).controller.drag_at_command is False
+    assert ReferencePipeline(PolicyConfig(drag_at_command=True)).controller.drag_at_command
+    with pytest.raises(ValueError, match="drag_at_command must be True or False"):
+        ReferencePipeline(PolicyConfig(drag_at_command=1))
+    with pytest.raises(ValueError, match="drag_at_command applies to the SE\\(3\\)"):
+        ReferencePipeline(PolicyConfig(drag_at_command=True), controller="pid")
 
 
 def test_reference_ahead_is_the_constant_jerk_extrapolation():

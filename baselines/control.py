@@ -165,8 +165,6 @@ def _se3_kernel(p: FloatArray, v: FloatArray, r: FloatArray, ref_p: FloatArray,
     r_ref = np.empty((3, 3))
     _flat_kernel(ref_a[0], ref_a[1], ref_a[2], ref_v[0], ref_v[1], ref_v[2], yaw,
                  drag[0], drag[1], drag[2], r_ref)
-    a_rd = np.empty(3)
-    _rotor_drag_kernel(r_ref, ref_v, drag, a_rd)
     a_des = np.empty(3)
     r_des = np.empty((3, 3))
     if at_command:
@@ -182,6 +180,8 @@ def _se3_kernel(p: FloatArray, v: FloatArray, r: FloatArray, ref_p: FloatArray,
         thrust = mass * lift * (r_des[0, 2] * r[0, 2] + r_des[1, 2] * r[1, 2]
                                 + r_des[2, 2] * r[2, 2])
     else:
+        a_rd = np.empty(3)
+        _rotor_drag_kernel(r_ref, ref_v, drag, a_rd)
         for i in range(3):
             a_des[i] = (-kp[i] * (p[i] - ref_p[i]) - kv[i] * (v[i] - ref_v[i]) + ref_a[i]
                         - a_rd[i] + (GRAVITY if i == 2 else 0.0))

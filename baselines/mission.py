@@ -32,12 +32,14 @@ def blind_sink_rate(cfg: PolicyConfig, height: float, sliding: float = 0.0) -> f
     ``height`` (m over the resting height): ``final_descent_rate``, eased in proportion to
     the height below ``flare_height`` down to ``flare_floor`` of it (no flare when 0), and
     held back while the estimated horizontal speed relative to the platform, ``sliding``
-    (m/s), is over half of ``sink_hold_speed`` (stopped at it; no hold when 0)."""
+    (m/s), is over half of ``sink_hold_speed`` (stopped at it, and past it climbing at up to
+    ``sink_hold_climb`` of the rate; no hold when 0)."""
     rate = cfg.final_descent_rate
     if cfg.flare_height > 0.0:
         rate *= min(1.0, max(cfg.flare_floor, height / cfg.flare_height))
     if cfg.sink_hold_speed > 0.0:
-        rate *= min(1.0, max(0.0, 2.0 - 2.0 * sliding / cfg.sink_hold_speed))
+        floor = -cfg.sink_hold_climb if cfg.sink_hold_climb > 0.0 else 0.0
+        rate *= min(1.0, max(floor, 2.0 - 2.0 * sliding / cfg.sink_hold_speed))
     return rate
 
 

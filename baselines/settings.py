@@ -76,6 +76,10 @@ class PolicyConfig:
     sinking; it sinks at the full rate under half of it, in proportion between (0 = never
     held, the paper's). The first contact is judged on the whole relative velocity: a child
     sliding at 0.45 m/s and sinking at 0.2 m/s touches down at 0.49 m/s."""
+    sink_hold_climb: float = 0.0
+    """How far the sink hold carries on past a stop: while the slide is over
+    ``sink_hold_speed`` the blind descent climbs, on the hold's own slope, at up to this
+    fraction of ``final_descent_rate`` (0 = it only stops, the default's)."""
     sink_hold_heave: bool = False
     """The sink hold also counts the platform's estimated vertical speed: it judges the
     horizontal speed relative to her and her vertical speed together (their root sum of
@@ -252,6 +256,9 @@ class PolicyConfig:
         if not (self.steady_patience >= 0.0 and self.steady_speed_late > 0.0):
             raise ValueError(f"steady_patience must be >= 0 s (0 = never) and steady_speed_late "
                              f"> 0 m/s, got {self.steady_patience} and {self.steady_speed_late}")
+        if not 0.0 <= self.sink_hold_climb <= 1.0:
+            raise ValueError(f"sink_hold_climb must be in [0, 1] (a fraction of "
+                             f"final_descent_rate), got {self.sink_hold_climb}")
         if not 0.0 <= self.link_latency <= 1.0:
             raise ValueError(f"link_latency must be in [0, 1] s, got {self.link_latency}")
         if self.lead_min_latency is not None and not 0.0 <= self.lead_min_latency <= 1.0:

@@ -4,6 +4,7 @@ filter's confidence through a short tag gap."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from baselines.mission import Mission
 from baselines.settings import PolicyConfig
@@ -159,6 +160,26 @@ def test_the_blind_descent_holds_its_sink_while_sliding_over_the_platform():
     assert np.isclose(blind_sink_rate(cfg, 0.3, 0.3), 0.5 * full)
     assert blind_sink_rate(cfg, 0.3, 0.5) == 0.0
     assert blind_sink_rate(PolicyConfig(), 0.3, 0.5) == full            # off: the paper's
+
+
+def test_the_climbing_hold_climbs_past_the_hold_speed_on_the_holds_slope():
+    """``sink_hold_climb``: past the hold speed the blind descent climbs, on the hold's own
+    slope (2 full rates per hold speed), down to that fraction of the sink rate; under the
+    hold speed it is the stopping hold's, and out of [0, 1] it is refused by name."""
+    from baselines.mission import blind_sink_rate
+
+    stop, climb = PolicyConfig(sink_hold_speed=0.4), PolicyConfig(sink_hold_speed=0.4,
+                                                                  sink_hold_climb=0.5)
+    full = climb.final_descent_rate
+    for sliding in (0.1, 0.3, 0.4):
+        assert blind_sink_rate(climb, 0.3, sliding) == blind_sink_rate(stop, 0.3, sliding)
+    assert np.isclose(blind_sink_rate(climb, 0.3, 0.45), -0.25 * full)
+    assert np.isclose(blind_sink_rate(climb, 0.3, 0.5), -0.5 * full)
+    assert np.isclose(blind_sink_rate(climb, 0.3, 2.0), -0.5 * full)
+    assert blind_sink_rate(stop, 0.3, 2.0) == 0.0
+    for bad in (-0.1, 1.5):
+        with pytest.raises(ValueError, match="sink_hold_climb must be in \\[0, 1\\]"):
+            PolicyConfig(sink_hold_climb=bad)
 
 
 def test_the_heave_hold_counts_her_vertical_speed_with_the_slide():

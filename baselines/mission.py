@@ -38,7 +38,7 @@ def blind_sink_rate(cfg: PolicyConfig, height: float, sliding: float = 0.0) -> f
     if cfg.flare_height > 0.0:
         rate *= min(1.0, max(cfg.flare_floor, height / cfg.flare_height))
     if cfg.sink_hold_speed > 0.0:
-        floor = -cfg.sink_hold_climb if cfg.sink_hold_climb > 0.0 else 0.0
+        floor = -cfg.sink_hold_climb if cfg.sink_hold_climb > 0.0 else 0.0  # never -0.0
         rate *= min(1.0, max(floor, 2.0 - 2.0 * sliding / cfg.sink_hold_speed))
     return rate
 

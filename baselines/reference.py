@@ -313,10 +313,9 @@ class ReferencePolicy:
             raise ValueError("the reference policy acts through action='ctbr'")
         config = PolicyConfig.from_env(env, preset=preset, **overrides)
         if not isinstance(make_controller(controller, 1.0, (0.0, 0.0, 0.0)), SE3Controller):
-            # the preset's gains, lift bound and drag are the SE(3) law's; another keeps its own
-            config = replace(config, **{k: None if k != "drag_at_command" else False
-                                        for k in ("horizontal_gains", "min_lift",
-                                                  "drag_at_command") if k not in overrides})
+            # the preset's gains and lift bound are the SE(3) law's; another law keeps its own
+            config = replace(config, **{k: None for k in ("horizontal_gains", "min_lift")
+                                        if k not in overrides})
         return cls(config, controller, u.layout)
 
     def reset(self) -> None:

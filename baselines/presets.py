@@ -145,7 +145,7 @@ centimetres meet the mother's downwash and heave longer; the same with a 0.15 m/
 WINDY_TRACKING_SETTINGS: dict[str, Any] = {"sink_hold_speed": 0.4, "lost_timeout": 2.5,
                                            "blind_radio_velocity": True,
                                            "sink_hold_heave": True, "steady_patience": 15.0,
-                                           "steady_speed_late": 0.6}
+                                           "steady_speed_late": 0.6, "drag_at_command": True}
 """And, on a windy mission, the blind descent holds its sink while the child slides over the
 platform (:attr:`PolicyConfig.sink_hold_speed`): full under 0.2 m/s of estimated
 horizontal relative speed, none at 0.4. With the jolt's land detector most failures left in
@@ -160,7 +160,23 @@ confident. Below it the child matches the newest radio message's velocity
 hold counts her vertical speed (:attr:`PolicyConfig.sink_hold_heave`: she is followed
 late). After 15 s of tracking the steady test admits 0.6 m/s, not 0.5
 (:attr:`PolicyConfig.steady_patience`): in moderate turbulence over a circling mother some
-children never hold under 0.5 m/s for 1.5 s. Measured in ``docs/design.md``."""
+children never hold under 0.5 m/s for 1.5 s. Measured in ``docs/design.md``.
+
+And the SE(3) law inverts the rotor drag at the attitude it commands, not the reference's
+(:attr:`PolicyConfig.drag_at_command`). Tilting a fast child changes its rotor drag: the
+drag's share of the gain from tilt to horizontal acceleration, ``2 d_x V cos(t) sin(t)``,
+is about 10 m/s^2 per rad at 19 m/s of airspeed and 45 deg, as much as the thrust's own, and
+Table 2's law leaves it out, so its position loop's gain rises by half or more with the
+airspeed. In fast cruise into a headwind (``randomized`` seed 10019: 14.3 m/s over the
+ground, a 4.9 m/s headwind, a child 11-25 % draggier than its model) the tilt swung between
+15 and 88 deg at about 1.4 Hz through the landing, the body-rate commands at their 6 rad/s
+bound, and the touchdown slid. On ``randomized`` seeds 10000-10099 and 12000-12199 it
+landed 282 of 300 against 276: with the mother at 13 m/s or more 50 of 54 against 44
+(8 won, 2 lost), the others 7 won and 7 lost. ``circling-gusty`` 3000-3099, 10000-10099 and
+11000-11199: 372 of 400 against 370; ``hover-gusty`` 3000-3049 47 against 47. Not in the
+calm preset: in still air ``circling-fast`` 3000-3049 landed 49 against 50 and ``cruise``'s
+median landing error grew from 0.088 to 0.105 m (docs/results.md, "The drag inverted at the
+attitude commanded")."""
 
 OSQP = {"mpc": MPCConfig(solver="osqp")}
 """The generator solved by OSQP, as the paper's pipeline and the previous release's presets

@@ -8,8 +8,7 @@ decoded through the environment's published layout: no ground truth, no simulato
 
 Every 100 Hz step (the paper's rates), :class:`ReferencePipeline` composes:
 
-1. :class:`~baselines.tracker.PlatformTracker`: the Kalman filter fed with each new radio
-   message and tag fix;
+1. :class:`~baselines.tracker.PlatformTracker`: the filter fed each new radio message and tag fix;
 2. the prediction of the platform over the MPC horizon by eqs 24-26
    (:func:`~baselines.kalman.predict_window`), the window shifted into the future by a lead
    chosen from the estimated platform speed (hover or circling; see
@@ -313,9 +312,12 @@ class ReferencePolicy:
             raise ValueError("the reference policy acts through action='ctbr'")
         config = PolicyConfig.from_env(env, preset=preset, **overrides)
         if not isinstance(make_controller(controller, 1.0, (0.0, 0.0, 0.0)), SE3Controller):
-            # the preset's gains and lift bound are the SE(3) law's; another law keeps its own
-            config = replace(config, **{k: None for k in ("horizontal_gains", "min_lift")
-                                        if k not in overrides})
+            # the preset's SE(3) gains, lift bound and drag inversion: another law keeps its own
+            own: dict[str, Any] = {k: None for k in ("horizontal_gains", "min_lift")
+                                   if k not in overrides}
+            if "drag_at_command" not in overrides:
+                own["drag_at_command"] = False
+            config = replace(config, **own)
         return cls(config, controller, u.layout)
 
     def reset(self) -> None:

@@ -238,7 +238,9 @@ class PolicyConfig:
     reference's and the feedback) at the reference's velocity, so that the drag a feedback
     tilt changes is inverted with it (:attr:`~baselines.control.SE3Controller.drag_at_command`;
     ``min_lift`` then bounds ``a_des_z + g``). False = the drag of the reference's own attitude
-    added to the commanded acceleration (Table 2's law, the ``paper`` preset)."""
+    added to the commanded acceleration (Table 2's law, the ``paper`` preset and the calm
+    ``tracking``); ``tracking-gust`` sets True (:data:`~baselines.presets.WINDY_TRACKING_SETTINGS`
+    says why)."""
     mpc: MPCConfig = field(default_factory=MPCConfig)
     kalman: KalmanConfig = field(default_factory=KalmanConfig)
 

@@ -129,12 +129,29 @@ def test_horizontal_gains_retune_only_x_and_y_and_bad_ones_are_named():
 
 def test_default_reference_softens_the_se3_gains_and_pid_keeps_its_own():
     """The default presets fly the SE(3) law at (4.5, 2.5) horizontally, the paper's at
-    Table 2's; the PID comparison law is built from the same presets without the SE(3)
-    gains, but an explicit horizontal_gains with it is still refused."""
+    Table 2's; the windy default inverts the rotor drag at the commanded attitude, the calm
+    one and the paper's at the reference's. The PID comparison law is built from the same
+    presets without the SE(3) settings (on a windy mission too), but an explicit
+    horizontal_gains with it is still refused."""
     import gymnasium as gym
 
+    from baselines.presets import PRESETS
     from baselines.reference import ReferencePolicy
+    from baselines.settings import PolicyConfig
 
+    for preset, on in (("tracking", False), ("tracking-gust", True), ("paper", False)):
+        assert PolicyConfig(**PRESETS[preset]).drag_at_command is on
+    windy = gym.make("AerialRecovery-v0", scenario="circling-gusty")
+    try:
+        assert ReferencePolicy.from_env(windy).config.drag_at_command is True
+        pid = ReferencePolicy.from_env(windy, controller="pid")
+        assert pid.config.drag_at_command is False
+        obs, _ = windy.reset(seed=0)
+        pid.predict(obs)  # builds its pipeline: no error
+        with pytest.raises(ValueError, match="drag_at_command applies to the SE\\(3\\)"):
+            ReferencePolicy.from_env(windy, controller="pid", drag_at_command=True).predict(obs)
+    finally:
+        windy.close()
     env = gym.make("AerialRecovery-v0", scenario="circling")
     try:
         for preset, gains in (("tracking", (4.5, 2.5)), ("tracking-gust", (4.5, 2.5)),

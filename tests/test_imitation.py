@@ -324,17 +324,18 @@ def test_heading_frame_features_do_not_depend_on_the_heading():
 def test_labeller_in_gusts_anchors_loosely():
     """In turbulence the labelling reference re-anchors its generator only 1 m off the child:
     at the still-air 0.2 m gusts trigger it all the time and the reference flying alone
-    loses the platform. Over seeds 500000-500009 (commit 00a4336, the generator restarted on
-    its reference) at 0.2 m none landed (2 out of bounds, 2 on the ground, 6 timeouts), at 1 m
-    all 10 landed; this seed flies out of bounds at 0.2 m and lands at 1 m. (At 21eb15b 4, 3
-    and 3 at 0.2 m and 7 landings at 1 m, seed 500000 the example.)"""
+    loses the platform. Over seeds 500000-500009 (commit ada0bf3, the windy default inverting
+    the rotor drag at the commanded attitude) at 0.2 m none landed (2 out of bounds, 5 on the
+    ground, 3 timeouts), at 1 m 8 of 10 landed (2 hard landings); this seed flies out of
+    bounds at 0.2 m and lands at 1 m. (At 00a4336 2, 2 and 6 at 0.2 m and 10 landings at
+    1 m, seed 500004 the example; at 21eb15b 4, 3 and 3 and 7 landings, seed 500000.)"""
     from baselines.reference import LABEL_ANCHOR
 
     env = gym.make("AerialRecovery-v0", scenario="circling-gusty", observation="state",
                    time_limit=60.0, **FAST)
-    assert run_episode(env, labeller(env, anchor=LABEL_ANCHOR), 500004).outcome == (
+    assert run_episode(env, labeller(env, anchor=LABEL_ANCHOR), 500009).outcome == (
         "out_of_bounds")
-    assert run_episode(env, labeller(env), 500004).outcome == "captured"
+    assert run_episode(env, labeller(env), 500009).outcome == "captured"
     # the anchor as a setting (what ``imitation.labeller`` passes) is the anchor
     named = labeller(env, **{"mpc.anchor_distance": LABEL_ANCHOR})
     assert named.config.mpc.anchor_distance == LABEL_ANCHOR

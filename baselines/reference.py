@@ -48,6 +48,9 @@ from .tracker import PlatformTracker
 
 FloatArray = NDArray[np.float64]
 
+SE3_ONLY = {"horizontal_gains": None, "min_lift": None, "drag_at_command": False}
+"""The SE(3) law's settings and the values that leave another law as it is."""
+
 SLIDING_TIME = 0.1
 """Low-pass time (s) of the relative horizontal speed the blind descent's hold reads
 (:attr:`PolicyConfig.sink_hold_speed`)."""
@@ -313,11 +316,7 @@ class ReferencePolicy:
         config = PolicyConfig.from_env(env, preset=preset, **overrides)
         if not isinstance(make_controller(controller, 1.0, (0.0, 0.0, 0.0)), SE3Controller):
             # the preset's SE(3) gains, lift bound and drag inversion: another law keeps its own
-            own: dict[str, Any] = {k: None for k in ("horizontal_gains", "min_lift")
-                                   if k not in overrides}
-            if "drag_at_command" not in overrides:
-                own["drag_at_command"] = False
-            config = replace(config, **own)
+            config = replace(config, **{k: v for k, v in SE3_ONLY.items() if k not in overrides})
         return cls(config, controller, u.layout)
 
     def reset(self) -> None:

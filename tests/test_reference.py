@@ -229,20 +229,14 @@ ISSUE15 = {
     "cruise": (0.95, None, None, None),
     "hover": (0.99, None, None, None),
 }
-ISSUE15_UNMET = {
-    "circling-gusty": "measured 92 % at 00a4336: 4 sliding hard touchdowns",
-    "randomized": "measured 88 % at 00a4336: 1 sinking, 1 heave and 4 sliding hard touchdowns",
-}
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("scenario", [
-    pytest.param(s, marks=pytest.mark.xfail(reason=ISSUE15_UNMET[s], strict=True))
-    if s in ISSUE15_UNMET else s for s in ISSUE15])
+@pytest.mark.parametrize("scenario", list(ISSUE15))
 def test_acceptance_scenario_suite(scenario):
     """Issue 15's targets for the default reference: vision, seeds 2000-2049 (tuned on
-    3000-3011). The scenarios it does not yet meet are expected to fail, strictly: one that
-    starts to pass must have its mark removed."""
+    3000-3011). Every scenario meets them since commit ada0bf3 (``circling-gusty`` and
+    ``randomized`` had failed at 00a4336 and were marked to fail, strictly, until then)."""
     success, first, median_error, p95_touchdown = ISSUE15[scenario]
     spec = PolicySpec("reference")
     res = evaluate(spec, scenario, "vision", episodes=50, seed=2000, jobs=2)

@@ -275,6 +275,7 @@ def test_compare_prints_one_table(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("name,scenario", [("ppo-hover-terminal", "hover-terminal"),
+                                           ("ppo-hover-terminal-realistic", "hover-terminal"),
                                            ("ppo-residual-circling-terminal",
                                             "circling-terminal")])
 def test_shipped_agents_load_and_fly(name, scenario):

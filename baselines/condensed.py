@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .qp import STATUS, inverse_factor, solve_axes
+from .qp import STATUS, generator_step, inverse_factor, solve_axes
 
 
 def responses(a_mat: np.ndarray, b_vec: np.ndarray, horizon: int) -> tuple[np.ndarray,
@@ -60,7 +60,7 @@ class CondensedQP:
         self.t = horizon
         self.phi, self.gam = responses(a_mat, b_vec, horizon)
         self.c_mat = constraint_matrix(self.gam)
-        self.c_cols = np.ascontiguousarray(self.c_mat.T)
+        self.model = np.ascontiguousarray(np.vstack([a_mat, b_vec]))   # A over B
         nonzero = self.c_mat != 0.0
         self.band = np.array([[np.argmax(r), len(r) - np.argmax(r[::-1])] for r in nonzero],
                              dtype=np.int64)
@@ -118,12 +118,32 @@ class CondensedQP:
         :data:`.qp.SOLVED`, :data:`.qp.RELAXED` (an axis solved without its speed and acceleration
         bounds, which could not all hold) or the first failing axis's code."""
         plan = np.zeros((self.t, 3))
-        out = solve_axes(self.j, self.mt, self.k, self.phi, self.c_mat, self.band, self.c_cols,
+        out = solve_axes(self.j, self.mt, self.k, self.phi, self.c_mat, self.band, self.model,
                           np.ascontiguousarray(x0),
                           np.ascontiguousarray(ref), np.ascontiguousarray(u_prev), self.u_max,
                           self.s, self.v_max, self.a_max, self.tol, self.max_iter, plan,
                           self.guess, self.n_guess, self.jt_work, self.r_work,
                           self._no_jerk if jerk is None else 2.0 * self.p * jerk)
+        status, self.iterations, self.active = out
+        self.status = STATUS[status]
+        return status, plan
+
+    def step(self, state: np.ndarray, ref_p: np.ndarray, ref_v: np.ndarray, ref_a: np.ndarray,
+             u_prev: np.ndarray, jerk: np.ndarray | None, u_max: np.ndarray,
+             x_next: np.ndarray, u_next: np.ndarray) -> tuple[int, np.ndarray]:
+        """The generator's whole step from its model ``state`` (3 axes, [p, v, a]) towards
+        the reference (each (T, 3), absolute positions): :meth:`solve` on the problem
+        relative to the state's position, then, if it solved, the model advanced by the
+        plan's first input into ``x_next`` (3, 3) and ``u_next`` (3,) (the jerk clipped to
+        ``u_max`` and the jerk-rate bound around ``u_prev``), in one compiled call
+        (:func:`.qp.generator_step`). Returns ``(status, plan (T, 3))``."""
+        plan = np.zeros((self.t, 3))
+        out = generator_step(self.j, self.mt, self.k, self.phi, self.c_mat, self.band,
+                             self.model, state, ref_p, ref_v, ref_a, u_prev, u_max,
+                             self.s, self.v_max, self.a_max, self.tol, self.max_iter, plan,
+                             self.guess, self.n_guess, self.jt_work, self.r_work,
+                             self._no_jerk if jerk is None else 2.0 * self.p * jerk,
+                             x_next, u_next)
         status, self.iterations, self.active = out
         self.status = STATUS[status]
         return status, plan

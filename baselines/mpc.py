@@ -35,11 +35,10 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
 from numpy.typing import NDArray
 
 from .condensed import CondensedQP
-from .qp import RELAXED, SOLVED
+from .qp import RELAXED, SOLVED, _advance_kernel, _relative_kernel
 from .sparse import SparseQP
 
 FloatArray = NDArray[np.float64]
@@ -257,15 +256,8 @@ class MPCGenerator:
         _relative_kernel(self.state if x0 is None else np.asarray(x0, dtype=float),
                          np.asarray(ref_p, dtype=float), np.asarray(ref_v, dtype=float),
                          np.asarray(ref_a, dtype=float), start, origin, ref)
-        jerk = (np.asarray(ref_j, dtype=float) if self.cfg.jerk_reference and ref_j is not None
-                else None)
-        status, plan = self._qp.solve(start, ref, self.u_prev, origin, jerk)
-        self.solves += 1
-        self.last_status, self.last_iterations = self._qp.status, self._qp.iterations
-        if status == RELAXED:
-            self.relaxed += 1
-        elif status != SOLVED:
-            self.failures += 1
+        status, plan = self._qp.solve(start, ref, self.u_prev, origin, self._jerk(ref_j))
+        if not self._count(status):
             return False, np.zeros((self.cfg.horizon, 3))
         return True, plan
 
@@ -280,7 +272,20 @@ class MPCGenerator:
             self.sync(measured_p, measured_v, measured_a)
         elif c.anchor_distance is not None and gap > c.anchor_distance:
             self.anchor(measured_p, measured_v)
-        ok, plan = self.solve(ref_p, ref_v, ref_a, ref_j=ref_j)
+        x_next, u_next = np.empty((3, 3)), np.empty(3)
+        if isinstance(self._qp, CondensedQP):
+            # the same solve and advance in one compiled call (the active-set solver)
+            status, plan = self._qp.step(
+                self.state, np.asarray(ref_p, dtype=float), np.asarray(ref_v, dtype=float),
+                np.asarray(ref_a, dtype=float), self.u_prev, self._jerk(ref_j), self._u_max,
+                x_next, u_next)
+            ok = self._count(status)
+            if ok:
+                self._plan = plan
+                return self._advanced(x_next, u_next, ok)
+            plan = np.zeros((c.horizon, 3))
+        else:
+            ok, plan = self.solve(ref_p, ref_v, ref_a, ref_j=ref_j)
         if ok:
             self._plan = plan
             u = plan[0]  # the solver meets the bounds to its tolerance; the applied input
@@ -292,14 +297,33 @@ class MPCGenerator:
                 u = self._plan[0]
             else:
                 u = self.u_prev
-        x_next, u_next = np.empty((3, 3)), np.empty(3)
         _advance_kernel(self.state, self.u_prev, np.asarray(u, dtype=float), self._s,
                         self._u_max, float(c.v_max), float(c.a_max), self.a_mat, self.b_vec,
                         x_next, u_next)
+        return self._advanced(x_next, u_next, ok)
+
+    def _advanced(self, x_next: FloatArray, u_next: FloatArray, ok: bool) -> MPCOutput:
+        """Take the advanced model state and input; their output."""
         self.state = x_next
         self.u_prev = u_next
         return MPCOutput(x_next[:, 0].copy(), x_next[:, 1].copy(), x_next[:, 2].copy(),
                          u_next.copy(), ok)
+
+    def _jerk(self, ref_j: FloatArray | None) -> FloatArray | None:
+        """The reference jerk the input cost reads (None where it reads none)."""
+        return (np.asarray(ref_j, dtype=float) if self.cfg.jerk_reference and ref_j is not None
+                else None)
+
+    def _count(self, status: int) -> bool:
+        """Count a solve that ended ``status``; whether its plan may fly."""
+        self.solves += 1
+        self.last_status, self.last_iterations = self._qp.status, self._qp.iterations
+        if status == RELAXED:
+            self.relaxed += 1
+        elif status != SOLVED:
+            self.failures += 1
+            return False
+        return True
 
     def rollout(self, x0: FloatArray, plan: FloatArray) -> FloatArray:
         """Model states (T+1, 3 axes, 3) under an input plan (T, 3) from ``x0`` (3, 3)."""
@@ -319,38 +343,3 @@ def norm2(d: FloatArray) -> float:
     """``|d[:2]|``, the horizontal length of a vector, as NumPy's norm of the slice is."""
     x, y = float(d[0]), float(d[1])
     return math.sqrt(x * x + y * y)
-
-
-@njit(cache=True)
-def _relative_kernel(x0: FloatArray, ref_p: FloatArray, ref_v: FloatArray, ref_a: FloatArray,
-                     start: FloatArray, origin: FloatArray, ref: FloatArray) -> None:
-    """The problem relative to the start's position: ``start`` (3 axes, [p, v, a]) is
-    ``x0`` with zero positions, ``origin`` its positions, ``ref`` (T, 3 axes, 3) the
-    reference with ``ref_p - origin``."""
-    for i in range(3):
-        origin[i] = x0[i, 0]
-        start[i, 0] = 0.0
-        start[i, 1] = x0[i, 1]
-        start[i, 2] = x0[i, 2]
-    for k in range(ref.shape[0]):
-        for i in range(3):
-            ref[k, i, 0] = ref_p[k, i] - origin[i]
-            ref[k, i, 1] = ref_v[k, i]
-            ref[k, i, 2] = ref_a[k, i]
-
-
-@njit(cache=True)
-def _advance_kernel(x: FloatArray, u_prev: FloatArray, u: FloatArray, s: FloatArray,
-                    u_max: FloatArray, v_max: float, a_max: float, a_mat: FloatArray,
-                    b_vec: FloatArray, x_next: FloatArray, u_next: FloatArray) -> None:
-    """The model's step under input ``u``: ``u`` clipped to the jerk-change bound around
-    ``u_prev`` and to ``u_max`` (into ``u_next``), then ``x A^T + u b^T`` (products summed
-    left to right, as NumPy's does) with the speed and acceleration clipped (``x_next``)."""
-    for i in range(3):
-        ui = min(max(u[i], u_prev[i] - s[i]), u_prev[i] + s[i])
-        u_next[i] = min(max(ui, -u_max[i]), u_max[i])
-        for k in range(3):
-            x_next[i, k] = (x[i, 0] * a_mat[k, 0] + x[i, 1] * a_mat[k, 1]
-                            + x[i, 2] * a_mat[k, 2]) + u_next[i] * b_vec[k]
-        x_next[i, 1] = min(max(x_next[i, 1], -v_max), v_max)
-        x_next[i, 2] = min(max(x_next[i, 2], -a_max), a_max)

@@ -109,27 +109,91 @@ def _drop(jt: np.ndarray, r_mat: np.ndarray, active: np.ndarray, mult: np.ndarra
 
 
 @njit(cache=True)
-def most_violated(c_cols: np.ndarray, b: np.ndarray, x: np.ndarray, tol: float,
-                  slack: np.ndarray) -> tuple[int, float]:
+def _row_slack(c_mat: np.ndarray, band: np.ndarray, b: np.ndarray, x: np.ndarray,
+               con: int) -> float:
+    """``C_con x - b_con``, summed over the row's band in order from ``-b_con``."""
+    acc = -b[con]
+    n_p = c_mat[con]
+    for i in range(band[con, 0], band[con, 1]):
+        acc += n_p[i] * x[i]
+    return acc
+
+
+@njit(cache=True)
+def most_violated(c_mat: np.ndarray, band: np.ndarray, model: np.ndarray, b: np.ndarray,
+                  x: np.ndarray, tol: float) -> tuple[int, float]:
     """The row with the largest violation of ``C x >= b`` beyond ``tol`` and its slack
-    (``-1`` if none); ``c_cols`` is ``C`` by columns (C'), ``slack`` work space (rows,).
-    Each row's ``C_i x - b_i`` is summed over the columns in order, all rows side by side;
-    the zeros outside a row's band add nothing (at most the sign of a zero sum, which is
-    never a violation), so the sums are a banded row-by-row sum's to the bit."""
-    rows = b.shape[0]
-    for con in range(rows):
-        slack[con] = -b[con]
-    for i in range(c_cols.shape[0]):
-        xi = x[i]
-        col = c_cols[i]
-        for con in range(rows):
-            slack[con] += col[con] * xi
+    (``-1`` if none), for :func:`.condensed.constraint_matrix`'s ``C``: ``4T`` rows of
+    ``+-u`` and ``+-(u_k - u_{k-1})``, then (when ``b`` has ``8T`` rows) ``+-v_k`` and
+    ``+-a_k``, the model's forced speed and acceleration at steps 1..T. ``model`` (4, 3):
+    the model's ``A`` over its ``B``.
+
+    Each returned slack is the row's band summed in order (:func:`_row_slack`), the same
+    bits as a dense ``C x - b``. Computing every speed and acceleration row so is ``T^2``
+    products; instead the forced response comes from the model's recursion (``3T`` steps)
+    and only a row whose recursive slack is within a rounding margin of ``-tol`` (the active
+    bounds, whose slack is zero, and the violated ones) is summed exactly. The margin,
+    ``1e-10`` of the terms' size, is four orders over the two sums' rounding (``T`` adds
+    of double precision), so a row it passes over is met exactly too, and the choice and
+    its slack are the dense scan's to the bit (ties go to the lower row, as there)."""
+    t = x.shape[0]
     p = -1
     worst = -tol
-    for con in range(rows):
-        if slack[con] < worst:
-            worst = slack[con]
-            p = con
+    for k in range(t):          # +-u: one term each
+        s = -b[k] + x[k]
+        if s < worst:
+            worst = s
+            p = k
+    for k in range(t):
+        s = -b[t + k] + (-x[k])
+        if s < worst:
+            worst = s
+            p = t + k
+    for k in range(t):          # +-(u_k - u_{k-1}): u_{k-1}'s term first, as in the band
+        s = _row_slack(c_mat, band, b, x, 2 * t + k)
+        if s < worst:
+            worst = s
+            p = 2 * t + k
+    for k in range(t):
+        s = _row_slack(c_mat, band, b, x, 3 * t + k)
+        if s < worst:
+            worst = s
+            p = 3 * t + k
+    if b.shape[0] == 4 * t:
+        return p, worst
+    x_abs = 0.0
+    for i in range(t):
+        x_abs = max(x_abs, abs(x[i]))
+    size_v = 0.0                # the largest row's sum of |coefficients|, times |x|'s max
+    size_a = 0.0
+    for i in range(t):
+        size_v += abs(c_mat[5 * t - 1, i])
+        size_a += abs(c_mat[7 * t - 1, i])
+    size_v *= x_abs
+    size_a *= x_abs
+    forced = np.empty((2, t))   # the forced speed and acceleration at steps 1..T
+    zp = 0.0
+    zv = 0.0
+    za = 0.0
+    for k in range(t):
+        u = x[k]
+        np_ = model[0, 0] * zp + model[0, 1] * zv + model[0, 2] * za + model[3, 0] * u
+        nv = model[1, 0] * zp + model[1, 1] * zv + model[1, 2] * za + model[3, 1] * u
+        na = model[2, 0] * zp + model[2, 1] * zv + model[2, 2] * za + model[3, 2] * u
+        zp, zv, za = np_, nv, na
+        forced[0, k] = zv
+        forced[1, k] = za
+    for block in range(4):      # +-v_k, then +-a_k, in row order
+        comp = block // 2
+        sign = 1.0 if block % 2 == 0 else -1.0
+        size = size_v if comp == 0 else size_a
+        for k in range(t):
+            con = (4 + block) * t + k
+            if sign * forced[comp, k] - b[con] < worst + 1e-10 * (abs(b[con]) + size):
+                s = _row_slack(c_mat, band, b, x, con)
+                if s < worst:
+                    worst = s
+                    p = con
     return p, worst
 
 
@@ -188,12 +252,13 @@ def _on_active_set(jt: np.ndarray, r_mat: np.ndarray, g: np.ndarray, b: np.ndarr
 
 @njit(cache=True)
 def solve_qp(jt_init: np.ndarray, g: np.ndarray, c_mat: np.ndarray, band: np.ndarray,
-             c_cols: np.ndarray, b: np.ndarray, x: np.ndarray, tol: float, max_iter: int,
+             model: np.ndarray, b: np.ndarray, x: np.ndarray, tol: float, max_iter: int,
              active: np.ndarray, n_guess: int, jt: np.ndarray,
              r_mat: np.ndarray) -> tuple[int, int, int]:
     """Minimise ``1/2 x' H x + g' x`` subject to ``C x >= b`` (``c_mat``: one row a
-    constraint, nonzero only in columns ``band[row, 0] <= i < band[row, 1]``; ``c_cols``
-    the same by columns, C') for ``H``'s
+    constraint, nonzero only in columns ``band[row, 0] <= i < band[row, 1]``, the
+    generator's bounds in :func:`most_violated`'s layout; ``model`` its ``A`` over ``B``) for
+    ``H``'s
     transposed inverse factor ``jt_init`` (``L^-1``, :func:`inverse_factor`'s transpose; not
     changed). ``active[:n_guess]``: rows guessed to be the optimal active set, tried first,
     with their factorisation in the work arrays ``jt`` (n, n) and ``r_mat`` (n, n) (as a
@@ -205,7 +270,6 @@ def solve_qp(jt_init: np.ndarray, g: np.ndarray, c_mat: np.ndarray, band: np.nda
     (``tol`` absolute)."""
     n = g.shape[0]
     d = np.zeros(n)
-    slacks = np.empty(b.shape[0])
     mult = np.zeros(n)
     z = np.zeros(n)
     r = np.zeros(n)
@@ -238,7 +302,7 @@ def solve_qp(jt_init: np.ndarray, g: np.ndarray, c_mat: np.ndarray, band: np.nda
     it = 0
     while True:
         # step 1: the most violated constraint
-        p, slack = most_violated(c_cols, b, x, tol, slacks)
+        p, slack = most_violated(c_mat, band, model, b, x, tol)
         if p < 0:
             return SOLVED, it, q
         mult_p = 0.0
@@ -313,7 +377,7 @@ def solve_qp(jt_init: np.ndarray, g: np.ndarray, c_mat: np.ndarray, band: np.nda
 
 
 @njit(cache=True)
-def solve_axes(j_all, mt, k_mat, phi, c_mat, band, c_cols, x0, ref, u_prev, u_max, s, v_max,
+def solve_axes(j_all, mt, k_mat, phi, c_mat, band, model, x0, ref, u_prev, u_max, s, v_max,
                a_max, tol, max_iter, plan, guess, n_guess, jt_work, r_work, jerk_term):
     """The MPC generator's three condensed axis problems (:class:`.condensed.CondensedQP`
     holds the arrays and documents them): form each axis's ``g`` and ``b``, solve from its
@@ -373,12 +437,12 @@ def solve_axes(j_all, mt, k_mat, phi, c_mat, band, c_cols, x0, ref, u_prev, u_ma
         b[2 * t] += u_prev[axis]
         b[3 * t] -= u_prev[axis]
         # first from the last solve's active set, as it was (its factorisation is kept)
-        status, it, q = solve_qp(j_all[axis], g, c_mat, band, c_cols, b, x, tol, max_iter,
+        status, it, q = solve_qp(j_all[axis], g, c_mat, band, model, b, x, tol, max_iter,
                                  guess[axis], n_guess[axis], jt_work[axis], r_work[axis])
         if status == INFEASIBLE:
             inputs = 4 * t                  # the jerk and jerk-rate rows come first
             status, it2, q = solve_qp(j_all[axis], g, c_mat[:inputs], band[:inputs],
-                                      c_cols[:, :inputs], b[:inputs], x, tol, max_iter,
+                                      model, b[:inputs], x, tol, max_iter,
                                       guess[axis], 0,
                                       jt_work[axis], r_work[axis])
             it += it2
@@ -393,3 +457,63 @@ def solve_axes(j_all, mt, k_mat, phi, c_mat, band, c_cols, x0, ref, u_prev, u_ma
         for kk in range(t):
             plan[kk, axis] = x[kk]
     return (RELAXED if relaxed else SOLVED), iterations, active
+
+
+@njit(cache=True)
+def _relative_kernel(x0: np.ndarray, ref_p: np.ndarray, ref_v: np.ndarray, ref_a: np.ndarray,
+                     start: np.ndarray, origin: np.ndarray, ref: np.ndarray) -> None:
+    """The problem relative to the start's position: ``start`` (3 axes, [p, v, a]) is
+    ``x0`` with zero positions, ``origin`` its positions, ``ref`` (T, 3 axes, 3) the
+    reference with ``ref_p - origin``."""
+    for i in range(3):
+        origin[i] = x0[i, 0]
+        start[i, 0] = 0.0
+        start[i, 1] = x0[i, 1]
+        start[i, 2] = x0[i, 2]
+    for k in range(ref.shape[0]):
+        for i in range(3):
+            ref[k, i, 0] = ref_p[k, i] - origin[i]
+            ref[k, i, 1] = ref_v[k, i]
+            ref[k, i, 2] = ref_a[k, i]
+
+
+@njit(cache=True)
+def _advance_kernel(x: np.ndarray, u_prev: np.ndarray, u: np.ndarray, s: np.ndarray,
+                    u_max: np.ndarray, v_max: float, a_max: float, a_mat: np.ndarray,
+                    b_vec: np.ndarray, x_next: np.ndarray, u_next: np.ndarray) -> None:
+    """The model's step under input ``u``: ``u`` clipped to the jerk-change bound around
+    ``u_prev`` and to ``u_max`` (into ``u_next``), then ``x A^T + u b^T`` (products summed
+    left to right, as NumPy's does) with the speed and acceleration clipped (``x_next``)."""
+    for i in range(3):
+        ui = min(max(u[i], u_prev[i] - s[i]), u_prev[i] + s[i])
+        u_next[i] = min(max(ui, -u_max[i]), u_max[i])
+        for k in range(3):
+            x_next[i, k] = (x[i, 0] * a_mat[k, 0] + x[i, 1] * a_mat[k, 1]
+                            + x[i, 2] * a_mat[k, 2]) + u_next[i] * b_vec[k]
+        x_next[i, 1] = min(max(x_next[i, 1], -v_max), v_max)
+        x_next[i, 2] = min(max(x_next[i, 2], -a_max), a_max)
+
+
+@njit(cache=True)
+def generator_step(j_all, mt, k_mat, phi, c_mat, band, model, state, ref_p, ref_v, ref_a,
+                   u_prev, u_max, s, v_max, a_max, tol, max_iter, plan, guess, n_guess,
+                   jt_work, r_work, jerk_term, x_next, u_next):
+    """One step of the generator in a single call, what :meth:`.mpc.MPCGenerator.step` does
+    with the active-set solver: the problem relative to the model ``state``'s position
+    (:func:`_relative_kernel`), the three axes solved (:func:`solve_axes`, the plan into
+    ``plan``) and, when that solved, the model advanced by the plan's first input
+    (:func:`_advance_kernel`, into ``x_next`` and ``u_next``). Returns :func:`solve_axes`'s
+    ``(status, iterations, active count)``; on a failed solve nothing is advanced."""
+    t = plan.shape[0]
+    start = np.empty((3, 3))
+    origin = np.empty(3)
+    ref = np.empty((t, 3, 3))
+    _relative_kernel(state, ref_p, ref_v, ref_a, start, origin, ref)
+    status, iterations, active = solve_axes(j_all, mt, k_mat, phi, c_mat, band, model, start,
+                                            ref, u_prev, u_max, s, v_max, a_max, tol,
+                                            max_iter, plan, guess, n_guess, jt_work, r_work,
+                                            jerk_term)
+    if status == SOLVED or status == RELAXED:
+        _advance_kernel(state, u_prev, plan[0], s, u_max, v_max, a_max, model[:3], model[3],
+                        x_next, u_next)
+    return status, iterations, active

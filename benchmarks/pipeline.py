@@ -1,4 +1,4 @@
-"""Compute time of the reference pipeline per 100 Hz step: filter, MPC solve, controller.
+"""Compute time of the reference pipeline per 100 Hz step: filter, MPC step, controller.
 
     python benchmarks/pipeline.py [--scenario circling] [--seconds 40] [--seed 0]
                                   [--solvers active-set,osqp] [--json]
@@ -45,7 +45,7 @@ def fly(scenario: str, seconds: float, seed: int, solver: str) -> dict[str, np.n
     kf.predict = timed("filter", kf.predict)
     kf.update_radio = timed("filter", kf.update_radio)
     kf.update_vision = timed("filter", kf.update_vision)
-    pipe.mpc.solve = timed("mpc", pipe.mpc.solve)
+    pipe.mpc.step = timed("mpc", pipe.mpc.step)   # the solve and the model's advance
     pipe.controller = timed("controller", pipe.controller)
     whole = []
     outcome = "running"
@@ -59,7 +59,7 @@ def fly(scenario: str, seconds: float, seed: int, solver: str) -> dict[str, np.n
             break
     env.close()
     # (the filter's calls are predict plus any updates in a step; each is timed alone)
-    return {"mpc solve": np.array(timings["mpc"]), "controller": np.array(timings["controller"]),
+    return {"mpc step": np.array(timings["mpc"]), "controller": np.array(timings["controller"]),
             "filter call": np.array(timings["filter"]), "whole step": np.array(whole),
             "outcome": outcome}
 
@@ -102,14 +102,14 @@ def main() -> None:
 
         print(json.dumps({"env_step_ms": 1e3 * float(np.median(own)), **{
             f"{s} {name}_ms": 1e3 * float(np.median(r[name]))
-            for s, r in runs.items() for name in ("mpc solve", "controller", "whole step")}}))
+            for s, r in runs.items() for name in ("mpc step", "controller", "whole step")}}))
         return
     print(f"{args.scenario}, seed {args.seed}: "
           + ", ".join(f"{s} {len(r['whole step'])} steps ({r['outcome']})"
                       for s, r in runs.items()))
     print("milliseconds per 100 Hz step: median / mean / p99")
     print(f"{'part':12s} " + " ".join(f"{s:>24s}" for s in runs))
-    for name in ("mpc solve", "controller", "filter call", "whole step"):
+    for name in ("mpc step", "controller", "filter call", "whole step"):
         cells = [f"{1e3 * np.median(r[name]):6.3f} {1e3 * np.mean(r[name]):6.3f} "
                  f"{1e3 * np.percentile(r[name], 99):6.3f}" for r in runs.values()]
         print(f"{name:12s} " + " ".join(f"{c:>24s}" for c in cells))

@@ -20,6 +20,10 @@ LONG_FILES: dict[str, str] = {
     "aerial_recovery_env/quadrotor.py":
         "the child's whole dynamics in one module (mixer, rate loop, rate gyro, motors and "
         "the force model): the one place the simulation and the tests compute it from",
+    "baselines/qp.py":
+        "the MPC generator's compiled kernels, which call one another: Numba's cache notices "
+        "a change only in a kernel's own file (numba/numba#8396 is unmerged), so a kernel "
+        "split from its callees could run stale compiled code after an upgrade",
     "aerial_recovery_env/sim.py":
         "the one module that calls PyBullet (test_pybullet_is_called_only_in_sim): the "
         "world's bodies, its state, contacts, capture and rendering all go through it",

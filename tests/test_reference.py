@@ -288,13 +288,13 @@ def test_the_default_reference_flies_the_turn_and_the_papers_does_not(make_env, 
     default.predict(obs)
     pipe = default.pipeline(0)
     handed = []
-    solve = pipe.mpc.solve
+    step = pipe.mpc.step
 
-    def spy(*args, ref_j=None, **kwargs):
-        handed.append(ref_j)
-        return solve(*args, ref_j=ref_j, **kwargs)
+    def spy(*args, **kwargs):   # step(ref_p, ref_v, ref_a, p, v, a, ref_j=None)
+        handed.append(args[6] if len(args) > 6 else kwargs.get("ref_j"))
+        return step(*args, **kwargs)
 
-    pipe.mpc.solve = spy
+    pipe.mpc.step = spy
     for _ in range(600):
         obs, *_ = env.step(default.predict(obs)[0])
     v = pipe.kf.velocity

@@ -8,7 +8,9 @@ method, the default, and OSQP, the previous one), timing each part of every step
 ``time.perf_counter`` (the environment's own time is not counted), then times the
 environment's own step with the camera off (a hover-thrust action, as
 ``benchmarks/env_throughput.py`` flies) in the same run. Prints the median, mean and 99th
-percentile in milliseconds and the whole step's ratio to the environment's. Pin to one core
+percentile in milliseconds, the whole step's ratio to the environment's, and the share of
+the recovery's own time (the environment stepped with its camera, as an evaluation steps
+it) that the pipeline takes. Pin to one core
 with ``taskset -c 0`` for a one-core figure.
 """
 
@@ -47,13 +49,15 @@ def fly(scenario: str, seconds: float, seed: int, solver: str) -> dict[str, np.n
     kf.update_vision = timed("filter", kf.update_vision)
     pipe.mpc.step = timed("mpc", pipe.mpc.step)   # the solve and the model's advance
     pipe.controller = timed("controller", pipe.controller)
-    whole = []
+    whole, flown = [], []
     outcome = "running"
     for _ in range(int(seconds * env.scenario.control_hz)):
         t0 = time.perf_counter()
         a, _ = policy.predict(obs)
-        whole.append(time.perf_counter() - t0)
+        t1 = time.perf_counter()
         obs, _, term, trunc, info = env.step(a)
+        whole.append(t1 - t0)
+        flown.append(time.perf_counter() - t1)
         if term or trunc:
             outcome = info["outcome"]
             break
@@ -61,7 +65,7 @@ def fly(scenario: str, seconds: float, seed: int, solver: str) -> dict[str, np.n
     # (the filter's calls are predict plus any updates in a step; each is timed alone)
     return {"mpc step": np.array(timings["mpc"]), "controller": np.array(timings["controller"]),
             "filter call": np.array(timings["filter"]), "whole step": np.array(whole),
-            "outcome": outcome}
+            "recovery env step": np.array(flown), "outcome": outcome}
 
 
 def env_step(scenario: str, steps: int, seed: int) -> np.ndarray:
@@ -119,6 +123,11 @@ def main() -> None:
     for s, r in runs.items():
         print(f"whole pipeline step / environment step ({s}): "
               f"{np.median(r['whole step']) / med:.2f} (medians)")
+    for s, r in runs.items():
+        env_t, pipe_t = r["recovery env step"], r["whole step"]
+        print(f"in the recovery itself ({s}, camera on): environment step "
+              f"{1e3 * np.median(env_t):.3f} ms median, {1e3 * np.mean(env_t):.3f} mean; "
+              f"the pipeline {pipe_t.sum() / (pipe_t.sum() + env_t.sum()):.0%} of the time")
 
 
 if __name__ == "__main__":

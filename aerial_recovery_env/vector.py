@@ -12,16 +12,24 @@ seeds environment i with ``s + i``: the same episodes as N single environments o
 seeds (``tests/test_env.py``). What it is not (yet): the environments' work is not batched
 across them; each still runs its own step, so N of them give N times one environment's
 steps in N times its time (``benchmarks/vector.py`` measures it; design document, "Speed").
+Its own step is Gymnasium's ``SyncVectorEnv.step`` with the infos batched once a step,
+key by key, instead of environment by environment (:func:`batch_infos`): the same results,
+the same info arrays and masks in the same order (``tests/test_vector.py``), and at N = 16
+0.91-0.92x one environment's steps/s where Gymnasium's own step gave 0.86-0.87x
+(``benchmarks/vector.py``, the two alternated twice on one core).
 """
 
 from __future__ import annotations
 
 import functools
 from collections.abc import Callable, Sequence
+from copy import deepcopy
 from typing import Any
 
 import gymnasium as gym
+import numpy as np
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
+from gymnasium.vector.utils import concatenate, iterate
 
 MAX_ENVS = 1024
 
@@ -47,3 +55,91 @@ class AerialRecoveryVectorEnv(SyncVectorEnv):
             raise ValueError(f"pass either env_fns or environment settings, not both "
                              f"(got {sorted(kwargs)})")
         super().__init__(list(env_fns), copy=True, autoreset_mode=autoreset_mode)
+
+    def step(self, actions: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict]:
+        """``SyncVectorEnv.step``, its infos batched once (:func:`batch_infos`)."""
+        mode = self.autoreset_mode
+        added: list[tuple[int, dict]] = []
+        for i, action in enumerate(iterate(self.action_space, actions)):
+            env = self.envs[i]
+            if mode == AutoresetMode.NEXT_STEP and self._autoreset_envs[i]:
+                self._env_obs[i], info = env.reset()
+                self._rewards[i] = 0.0
+                self._terminations[i] = False
+                self._truncations[i] = False
+            elif mode in (AutoresetMode.NEXT_STEP, AutoresetMode.DISABLED,
+                          AutoresetMode.SAME_STEP):
+                if mode == AutoresetMode.DISABLED:
+                    assert not self._autoreset_envs[i], f"{self._autoreset_envs=}"
+                (self._env_obs[i], self._rewards[i], self._terminations[i],
+                 self._truncations[i], info) = env.step(action)
+                if mode == AutoresetMode.SAME_STEP and (self._terminations[i]
+                                                        or self._truncations[i]):
+                    added.append((i, {"final_obs": self._env_obs[i], "final_info": info}))
+                    self._env_obs[i], info = env.reset()
+            else:
+                raise ValueError(f"Unexpected autoreset mode, {mode}")
+            added.append((i, info))
+        self._observations = concatenate(self.single_observation_space, self._env_obs,
+                                         self._observations)
+        self._autoreset_envs = np.logical_or(self._terminations, self._truncations)
+        return (deepcopy(self._observations) if self.copy else self._observations,
+                np.copy(self._rewards), np.copy(self._terminations),
+                np.copy(self._truncations), self._batch(added))
+
+    def _batch(self, added: list[tuple[int, dict]]) -> dict:
+        """The step's infos batched (:func:`batch_infos`, or Gymnasium's ``_add_info``
+        environment by environment where that declines)."""
+        # (with one or two infos Gymnasium's own way is the cheaper: the same result)
+        out = batch_infos(added, self.num_envs) if len(added) > 2 else None
+        if out is None:
+            out = {}
+            for i, info in added:
+                out = self._add_info(out, info, i)
+        return out
+
+
+def batch_infos(added: Sequence[tuple[int, dict]], num_envs: int) -> dict | None:
+    """What Gymnasium's ``VectorEnv._add_info`` makes of ``added`` (each ``(env index,
+    info)``, in the order it would add them), made key by key instead of environment by
+    environment: each key's array (created as Gymnasium creates it, from the first value's
+    type; ``final_obs`` an object array), a nested dict batched the same way, and its
+    ``_key`` mask, keys in the order Gymnasium inserts them; values assigned one by one in
+    order, so casts and overwrites are its own. None where a key holds a dict for some
+    environments and not for others, which only Gymnasium's own way defines."""
+    by_key: dict[str, list[tuple[int, Any]]] = {}
+    for i, info in added:
+        for key, value in info.items():
+            by_key.setdefault(key, []).append((i, value))
+    nested = {}
+    for key, items in by_key.items():
+        flags = {isinstance(v, dict) for _, v in items}
+        if key != "final_obs" and len(flags) > 1:
+            return None
+        nested[key] = key != "final_obs" and flags == {True}
+    out: dict[str, Any] = {}
+    for key, items in by_key.items():
+        if nested[key]:
+            array = batch_infos(items, num_envs)
+            if array is None:
+                return None
+        else:
+            array = _new_info_array(key, items[0][1], num_envs)
+            for i, value in items:
+                array[i] = value
+        mask = np.zeros(num_envs, dtype=np.bool_)
+        for i, _ in items:
+            mask[i] = True
+        out[key], out[f"_{key}"] = array, mask
+    return out
+
+
+def _new_info_array(key: str, value: Any, num_envs: int) -> np.ndarray:
+    """The array Gymnasium's ``_add_info`` creates for a key first seen with ``value``."""
+    if key == "final_obs":
+        return np.full(num_envs, fill_value=None, dtype=object)
+    if type(value) in [int, float, bool] or issubclass(type(value), np.number):
+        return np.zeros(num_envs, dtype=type(value))
+    if isinstance(value, np.ndarray):
+        return np.zeros((num_envs, *value.shape), dtype=value.dtype)
+    return np.full(num_envs, fill_value=None, dtype=object)

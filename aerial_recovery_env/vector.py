@@ -60,8 +60,8 @@ class AerialRecoveryVectorEnv(SyncVectorEnv):
         """``SyncVectorEnv.step``, its infos batched once (:func:`batch_infos`)."""
         mode = self.autoreset_mode
         added: list[tuple[int, dict]] = []
-        for i, action in enumerate(iterate(self.action_space, actions)):
-            env = self.envs[i]
+        for i, (action, env) in enumerate(zip(iterate(self.action_space, actions), self.envs,
+                                              strict=True)):
             if mode == AutoresetMode.NEXT_STEP and self._autoreset_envs[i]:
                 self._env_obs[i], info = env.reset()
                 self._rewards[i] = 0.0

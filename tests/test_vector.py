@@ -63,6 +63,9 @@ def test_the_vector_step_is_gymnasiums_own(mode, observation):
             _assert_same(ours.reset(options={"reset_mask": done}),
                          theirs.reset(options={"reset_mask": done}), "masked reset")
     assert ends >= 4 and crashes >= 1, f"{ends} ends, {crashes} crashes: too few to test"
+    for venv in (ours, theirs):     # an action short: refused, as Gymnasium refuses it
+        with pytest.raises(ValueError):
+            venv.step(np.zeros((n - 1, 4), dtype=np.float32))
     ours.close()
     theirs.close()
 

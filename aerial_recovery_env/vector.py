@@ -12,8 +12,9 @@ seeds environment i with ``s + i``: the same episodes as N single environments o
 seeds (``tests/test_env.py``). What it is not (yet): the environments' work is not batched
 across them; each still runs its own step, so N of them give N times one environment's
 steps in N times its time (``benchmarks/vector.py`` measures it; design document, "Speed").
-Its own step is Gymnasium's ``SyncVectorEnv.step`` with the infos batched once a step,
-key by key, instead of environment by environment (:func:`batch_infos`): the same results,
+Its step is Gymnasium's ``SyncVectorEnv.step`` with the infos collected as that adds them
+and batched once a step, key by key, instead of environment by environment
+(:func:`batch_infos`): the same results,
 the same info arrays and masks in the same order (``tests/test_vector.py``), and at N = 16
 0.91-0.92x one environment's steps/s where Gymnasium's own step gave 0.86-0.87x
 (``benchmarks/vector.py``, the two alternated twice on one core).
@@ -23,13 +24,11 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable, Sequence
-from copy import deepcopy
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
-from gymnasium.vector.utils import concatenate, iterate
 
 MAX_ENVS = 1024
 
@@ -57,46 +56,26 @@ class AerialRecoveryVectorEnv(SyncVectorEnv):
         super().__init__(list(env_fns), copy=True, autoreset_mode=autoreset_mode)
 
     def step(self, actions: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict]:
-        """``SyncVectorEnv.step``, its infos batched once (:func:`batch_infos`)."""
-        mode = self.autoreset_mode
+        """Gymnasium's ``SyncVectorEnv.step``, the infos it adds one by one collected instead
+        (its ``_add_info`` shadowed on this instance for the call) and batched once at the
+        end (:func:`batch_infos`)."""
         added: list[tuple[int, dict]] = []
-        for i, (action, env) in enumerate(zip(iterate(self.action_space, actions), self.envs,
-                                              strict=True)):
-            if mode == AutoresetMode.NEXT_STEP and self._autoreset_envs[i]:
-                self._env_obs[i], info = env.reset()
-                self._rewards[i] = 0.0
-                self._terminations[i] = False
-                self._truncations[i] = False
-            elif mode in (AutoresetMode.NEXT_STEP, AutoresetMode.DISABLED,
-                          AutoresetMode.SAME_STEP):
-                if mode == AutoresetMode.DISABLED:
-                    assert not self._autoreset_envs[i], f"{self._autoreset_envs=}"
-                (self._env_obs[i], self._rewards[i], self._terminations[i],
-                 self._truncations[i], info) = env.step(action)
-                if mode == AutoresetMode.SAME_STEP and (self._terminations[i]
-                                                        or self._truncations[i]):
-                    added.append((i, {"final_obs": self._env_obs[i], "final_info": info}))
-                    self._env_obs[i], info = env.reset()
-            else:
-                raise ValueError(f"Unexpected autoreset mode, {mode}")
-            added.append((i, info))
-        self._observations = concatenate(self.single_observation_space, self._env_obs,
-                                         self._observations)
-        self._autoreset_envs = np.logical_or(self._terminations, self._truncations)
-        return (deepcopy(self._observations) if self.copy else self._observations,
-                np.copy(self._rewards), np.copy(self._terminations),
-                np.copy(self._truncations), self._batch(added))
 
-    def _batch(self, added: list[tuple[int, dict]]) -> dict:
-        """The step's infos batched (:func:`batch_infos`, or Gymnasium's ``_add_info``
-        environment by environment where that declines)."""
-        # (with one or two infos Gymnasium's own way is the cheaper: the same result)
+        def collect(vector_infos: dict, env_info: dict, env_num: int) -> dict:
+            added.append((env_num, env_info))
+            return vector_infos
+
+        self._add_info = collect
+        try:
+            obs, rewards, terminations, truncations, _ = super().step(actions)
+        finally:
+            del self._add_info          # Gymnasium's own again
         out = batch_infos(added, self.num_envs) if len(added) > 2 else None
-        if out is None:
+        if out is None:   # (one or two infos: Gymnasium's own way is cheaper, and the same)
             out = {}
             for i, info in added:
                 out = self._add_info(out, info, i)
-        return out
+        return obs, rewards, terminations, truncations, out
 
 
 def batch_infos(added: Sequence[tuple[int, dict]], num_envs: int) -> dict | None:

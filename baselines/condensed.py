@@ -123,10 +123,8 @@ class CondensedQP:
                           np.ascontiguousarray(ref), np.ascontiguousarray(u_prev), self.u_max,
                           self.s, self.v_max, self.a_max, self.tol, self.max_iter, plan,
                           self.guess, self.n_guess, self.jt_work, self.r_work,
-                          self._no_jerk if jerk is None else 2.0 * self.p * jerk)
-        status, self.iterations, self.active = out
-        self.status = STATUS[status]
-        return status, plan
+                          self._jerk_term(jerk))
+        return self._record(out), plan
 
     def step(self, state: np.ndarray, ref_p: np.ndarray, ref_v: np.ndarray, ref_a: np.ndarray,
              u_prev: np.ndarray, jerk: np.ndarray | None, u_max: np.ndarray,
@@ -142,8 +140,15 @@ class CondensedQP:
                              self.model, state, ref_p, ref_v, ref_a, u_prev, u_max,
                              self.s, self.v_max, self.a_max, self.tol, self.max_iter, plan,
                              self.guess, self.n_guess, self.jt_work, self.r_work,
-                             self._no_jerk if jerk is None else 2.0 * self.p * jerk,
-                             x_next, u_next)
+                             self._jerk_term(jerk), x_next, u_next)
+        return self._record(out), plan
+
+    def _jerk_term(self, jerk: np.ndarray | None) -> np.ndarray:
+        """Each axis's ``2 p_i j_i`` for the kernels (zeros without a reference jerk)."""
+        return self._no_jerk if jerk is None else 2.0 * self.p * jerk
+
+    def _record(self, out: tuple[int, int, int]) -> int:
+        """Keep a solve's iterations, active count and status; its status code."""
         status, self.iterations, self.active = out
         self.status = STATUS[status]
-        return status, plan
+        return status

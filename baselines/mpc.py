@@ -283,7 +283,6 @@ class MPCGenerator:
             if ok:
                 self._plan = plan
                 return self._advanced(x_next, u_next, ok)
-            plan = np.zeros((c.horizon, 3))
         else:
             ok, plan = self.solve(ref_p, ref_v, ref_a, ref_j=ref_j)
         if ok:

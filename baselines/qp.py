@@ -139,26 +139,11 @@ def most_violated(c_mat: np.ndarray, band: np.ndarray, model: np.ndarray, b: np.
     t = x.shape[0]
     p = -1
     worst = -tol
-    for k in range(t):          # +-u: one term each
-        s = -b[k] + x[k]
+    for con in range(4 * t):    # +-u and +-(u_k - u_{k-1}): one or two terms each
+        s = _row_slack(c_mat, band, b, x, con)
         if s < worst:
             worst = s
-            p = k
-    for k in range(t):
-        s = -b[t + k] + (-x[k])
-        if s < worst:
-            worst = s
-            p = t + k
-    for k in range(t):          # +-(u_k - u_{k-1}): u_{k-1}'s term first, as in the band
-        s = _row_slack(c_mat, band, b, x, 2 * t + k)
-        if s < worst:
-            worst = s
-            p = 2 * t + k
-    for k in range(t):
-        s = _row_slack(c_mat, band, b, x, 3 * t + k)
-        if s < worst:
-            worst = s
-            p = 3 * t + k
+            p = con
     if b.shape[0] == 4 * t:
         return p, worst
     x_abs = 0.0

@@ -63,9 +63,14 @@ def test_the_vector_step_is_gymnasiums_own(mode, observation):
             _assert_same(ours.reset(options={"reset_mask": done}),
                          theirs.reset(options={"reset_mask": done}), "masked reset")
     assert ends >= 4 and crashes >= 1, f"{ends} ends, {crashes} crashes: too few to test"
-    for venv in (ours, theirs):     # an action short: refused, as Gymnasium refuses it
-        with pytest.raises(ValueError):
+    refused = []                    # an action short: as Gymnasium's step takes it
+    for venv in (ours, theirs):
+        try:
             venv.step(np.zeros((n - 1, 4), dtype=np.float32))
+            refused.append(None)
+        except ValueError as e:
+            refused.append(str(e))
+    assert refused[0] == refused[1]
     ours.close()
     theirs.close()
 

@@ -129,7 +129,10 @@ def most_violated(c_mat: np.ndarray, band: np.ndarray, model: np.ndarray, b: np.
     the model's ``A`` over its ``B``.
 
     Each returned slack is the row's band summed in order (:func:`_row_slack`), the same
-    bits as a dense ``C x - b``. Computing every speed and acceleration row so is ``T^2``
+    bits as a dense ``C x - b``. The jerk and jerk-rate rows' coefficients are +-1, so their
+    sums are written out without reading ``C`` (a product by +-1 is exact): reading a row
+    of ``C`` for each of those ``4T`` rows made this scan a third of a warm-started solve
+    (3.1 us an axis, 0.5 us written out). Computing every speed and acceleration row so is ``T^2``
     products; instead the forced response comes from the model's recursion (``3T`` steps)
     and only a row whose recursive slack is within a rounding margin of ``-tol`` (the active
     bounds, whose slack is zero, and the violated ones) is summed exactly. The margin,
@@ -139,11 +142,28 @@ def most_violated(c_mat: np.ndarray, band: np.ndarray, model: np.ndarray, b: np.
     t = x.shape[0]
     p = -1
     worst = -tol
-    for con in range(4 * t):    # +-u and +-(u_k - u_{k-1}): one or two terms each
-        s = _row_slack(c_mat, band, b, x, con)
+    # +-u and +-(u_k - u_{k-1}): their coefficients are +-1, so each slack is the band's
+    # sum written out (a product by +-1 is exact), without reading C
+    for k in range(t):
+        s = -b[k] + x[k]
         if s < worst:
             worst = s
-            p = con
+            p = k
+    for k in range(t):
+        s = -b[t + k] - x[k]
+        if s < worst:
+            worst = s
+            p = t + k
+    for k in range(t):
+        s = -b[2 * t + k] + x[k] if k == 0 else (-b[2 * t + k] - x[k - 1]) + x[k]
+        if s < worst:
+            worst = s
+            p = 2 * t + k
+    for k in range(t):
+        s = -b[3 * t + k] - x[k] if k == 0 else (-b[3 * t + k] + x[k - 1]) - x[k]
+        if s < worst:
+            worst = s
+            p = 3 * t + k
     if b.shape[0] == 4 * t:
         return p, worst
     x_abs = 0.0

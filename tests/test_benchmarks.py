@@ -52,3 +52,10 @@ def test_compare_commits_runs_a_commit_against_the_working_tree():
     text = _run("benchmarks/compare_commits.py", "HEAD", "--rounds", "1", "--steps", "20",
                 "--scenarios", "hover-terminal", "--set", "camera=False")
     assert "hover-terminal" in text.strip().splitlines()[-1]
+
+
+@pytest.mark.skipif(not (ROOT / ".git").exists(), reason="replays a commit's solver module")
+def test_solver_replays_a_commit_against_the_working_tree():
+    text = _run("benchmarks/solver.py", "HEAD", "--seconds", "1", "--rounds", "1",
+                "--every", "4")
+    assert "every status, plan and model state the same" in text, text

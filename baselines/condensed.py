@@ -65,6 +65,7 @@ class CondensedQP:
         self.band = np.array([[np.argmax(r), len(r) - np.argmax(r[::-1])] for r in nonzero],
                              dtype=np.int64)
         self.p = np.asarray(p, dtype=float)
+        self._two_p = 2.0 * self.p          # (2 p) j: the product NumPy's 2 p j makes
         self._no_jerk = np.zeros(3)
         self.u_max = np.asarray(u_max, dtype=float)
         self.s = np.asarray(s, dtype=float)
@@ -145,7 +146,7 @@ class CondensedQP:
 
     def _jerk_term(self, jerk: np.ndarray | None) -> np.ndarray:
         """Each axis's ``2 p_i j_i`` for the kernels (zeros without a reference jerk)."""
-        return self._no_jerk if jerk is None else 2.0 * self.p * jerk
+        return self._no_jerk if jerk is None else self._two_p * jerk
 
     def _record(self, out: tuple[int, int, int]) -> int:
         """Keep a solve's iterations, active count and status; its status code."""

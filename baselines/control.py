@@ -33,6 +33,7 @@ position and velocity gains and use ``K_R = (8, 8, 3)`` rad/s per rad (tests/tes
 from __future__ import annotations
 
 import copy
+import functools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -215,7 +216,19 @@ def model_acceleration(r: FloatArray, v: FloatArray, thrust: float, mass: float,
     velocity ``v``: thrust, gravity, rotor drag ``-R D R^T v`` in still air (compiled)."""
     out = np.empty(3)
     _model_acceleration_kernel(np.asarray(r, dtype=float), np.asarray(v, dtype=float),
-                               float(thrust) / float(mass), np.asarray(drag, dtype=float), out)
+                               float(thrust) / float(mass), _drag_vector(drag), out)
+    return out
+
+
+def _drag_vector(drag: Any) -> FloatArray:
+    """``drag`` as a float64 array; a tuple's (the configurations') made once, read-only."""
+    return _tuple_vector(drag) if isinstance(drag, tuple) else np.asarray(drag, dtype=float)
+
+
+@functools.lru_cache(maxsize=32)
+def _tuple_vector(values: tuple) -> FloatArray:
+    out = np.asarray(values, dtype=float)
+    out.setflags(write=False)
     return out
 
 

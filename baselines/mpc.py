@@ -32,6 +32,7 @@ tag-loss climb can otherwise leave the model far from the vehicle).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -263,13 +264,17 @@ class MPCGenerator:
 
     def step(self, ref_p: FloatArray, ref_v: FloatArray, ref_a: FloatArray,
              measured_p: FloatArray, measured_v: FloatArray,
-             measured_a: FloatArray, ref_j: FloatArray | None = None) -> MPCOutput:
+             measured_a: FloatArray | Callable[[], FloatArray],
+             ref_j: FloatArray | None = None) -> MPCOutput:
         """One 100 Hz step: solve, advance the model by the first input, return the
-        model's next state as the tracking reference (``ref_j``: as :meth:`solve`)."""
+        model's next state as the tracking reference (``ref_j``: as :meth:`solve`).
+        ``measured_a`` may be a function of no arguments that gives it: it is only read
+        when the model restarts on the vehicle."""
         c = self.cfg
         gap = norm3(self.state[:, 0] - measured_p)
         if not self.started or gap > c.resync_distance:
-            self.sync(measured_p, measured_v, measured_a)
+            self.sync(measured_p, measured_v,
+                      measured_a() if callable(measured_a) else measured_a)
         elif c.anchor_distance is not None and gap > c.anchor_distance:
             self.anchor(measured_p, measured_v)
         x_next, u_next = np.empty((3, 3)), np.empty(3)
@@ -305,8 +310,8 @@ class MPCGenerator:
         """Take the advanced model state and input; their output."""
         self.state = x_next
         self.u_prev = u_next
-        return MPCOutput(x_next[:, 0].copy(), x_next[:, 1].copy(), x_next[:, 2].copy(),
-                         u_next.copy(), ok)
+        pva = x_next.T.copy()   # one copy: its rows are the output's position, velocity, ...
+        return MPCOutput(pva[0], pva[1], pva[2], u_next.copy(), ok)
 
     def _jerk(self, ref_j: FloatArray | None) -> FloatArray | None:
         """The reference jerk the input cost reads (None where it reads none)."""

@@ -219,8 +219,8 @@ class ReferencePipeline:
             self._close_weights = close
             self.mpc.set_weights(*((cfg.track_q, cfg.track_q) if close
                                    else (cfg.mpc.q, cfg.mpc.q_final)))
-        out = self.mpc.step(ref_p, ref_v, ref_a, p, v, self._measured_acceleration(r, v),
-                            turn_j)
+        out = self.mpc.step(ref_p, ref_v, ref_a, p, v,
+                            lambda: self._measured_acceleration(r, v), turn_j)
         if speed > cfg.lead_speed:
             self._yaw = math.atan2(est_v[1], est_v[0])
             yaw_rate = float((est_v[0] * a[1] - est_v[1] * a[0]) / max(speed**2, 1e-6))

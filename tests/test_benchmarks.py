@@ -59,3 +59,10 @@ def test_solver_replays_a_commit_against_the_working_tree():
     text = _run("benchmarks/solver.py", "HEAD", "--seconds", "1", "--rounds", "1",
                 "--every", "4")
     assert "every status, plan and model state the same" in text, text
+
+
+@pytest.mark.skipif(not (ROOT / ".git").exists(), reason="imports a commit's baselines")
+def test_lockstep_flies_a_commit_beside_the_working_tree():
+    text = _run("benchmarks/lockstep.py", "HEAD", "--seconds", "1", "--repeats", "1",
+                "--chunk", "20")
+    assert "every action the same as recorded" in text and "HEAD / BASE per chunk" in text

@@ -136,13 +136,8 @@ class PlatformKalmanFilter:
         """Scalar-measurement update on each axis with row ``h`` (5,), values ``z`` (3,),
         the covariance in Joseph form (it keeps P symmetric positive definite). Returns the
         normalised innovation squared per axis."""
-        # P H^T and H P H^T by NumPy: its matrix-vector products (BLAS's gemv kernels) do
-        # not sum left to right, and their order is the kernel's own
-        ph = self.p @ h                      # (3, 5)
-        s = ph @ h + var                     # (3,)
         p, nis = np.empty((3, N, N)), np.empty(3)
-        _update_kernel(h, np.asarray(z, dtype=np.float64), float(var), ph, s, self.x, self.p,
-                       p, nis)
+        _update_kernel(h, np.asarray(z, dtype=np.float64), float(var), self.x, self.p, p, nis)
         self.p = p
         return nis
 
@@ -255,13 +250,36 @@ def _congruence(m: FloatArray, p: FloatArray, out: FloatArray) -> None:
 
 
 @njit(cache=True)
-def _update_kernel(h: FloatArray, z: FloatArray, var: float, ph: FloatArray, s: FloatArray,
-                   x: FloatArray, p: FloatArray, p_out: FloatArray, nis: FloatArray) -> None:
-    """Per axis, from ``PH`` and ``S = H P H^T + var``: ``K = PH / S``, ``x += K (z - H x)``
+def _dot5_two_lanes(a: FloatArray, b: FloatArray) -> float:
+    """``a . b`` for five entries in the order of the pinned gemv kernel's rows outside its
+    blocks of four (:func:`_update_kernel`): even and odd terms in two lanes, the lanes
+    added, the fifth term last."""
+    return ((a[0] * b[0] + a[2] * b[2]) + (a[1] * b[1] + a[3] * b[3])) + a[4] * b[4]
+
+
+@njit(cache=True)
+def _update_kernel(h: FloatArray, z: FloatArray, var: float, x: FloatArray, p: FloatArray,
+                   p_out: FloatArray, nis: FloatArray) -> None:
+    """Per axis: ``PH = P H^T``, ``S = H P H^T + var``, ``K = PH / S``, ``x += K (z - H x)``
     (in ``x``), ``P' = (I - K H) P (I - K H)^T + var K K^T`` symmetrised (in ``p_out``) and
-    the normalised innovation squared (in ``nis``); every product summed left to right as
-    NumPy's (the pinned BLAS kernels) summed them, so the episodes are the same bit for bit."""
+    the normalised innovation squared (in ``nis``); every product summed in the order NumPy's
+    (under the pinned OpenBLAS kernels) sums it, so the episodes are the same bit for bit.
+    ``P H^T`` and ``(P H^T) H^T`` were NumPy's matrix-vector products, BLAS's gemv, whose
+    order is not one tree of the five products over all rows: the kernel takes a matrix's
+    rows four at a time, each summed left to right, and the rest in two lanes
+    (:func:`_dot5_two_lanes`), so ``P H^T``'s rows 0-3 are left to right and row 4 and each
+    axis's ``S`` in lanes (0 mismatches in 540,000 random rows; ``tests/test_kalman.py``)."""
     n = h.shape[0]
+    ph = np.empty((3, n))
+    s = np.empty(3)
+    for a in range(3):
+        for i in range(4):
+            acc = p[a, i, 0] * h[0]
+            for k in range(1, n):
+                acc += p[a, i, k] * h[k]
+            ph[a, i] = acc
+        ph[a, 4] = _dot5_two_lanes(p[a, 4], h)
+        s[a] = _dot5_two_lanes(ph[a], h) + var
     hx = np.empty(3)
     for c in range(3):
         acc = h[0] * x[0, c]

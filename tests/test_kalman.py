@@ -159,6 +159,28 @@ def _numpy_update(x, p, h, z, var):
     return x, 0.5 * (p + p.transpose(0, 2, 1)), innov**2 / s
 
 
+def test_gemv_order_the_update_follows_is_numpys():
+    """The order the compiled update sums ``P H^T`` and ``H P H^T`` in (rows 0-3 left to
+    right, row 4 and ``S`` in two lanes: :func:`baselines.kalman._update_kernel`) is NumPy's
+    on 36,000 random filter-shaped products of widely spread magnitudes, 540,000 rows."""
+    rng = np.random.default_rng(11)
+    n = 36_000
+    p = rng.standard_normal((n, 3, 5, 5)) * 10.0 ** rng.uniform(-4, 4, (n, 3, 5, 5))
+    h = rng.standard_normal((n, 5)) * 10.0 ** rng.uniform(-3, 3, (n, 5))
+    h[::3, 4] = 0.0
+    ph = np.stack([p[k] @ h[k] for k in range(n)])          # (n, 3, 5), NumPy's
+    s = np.stack([ph[k] @ h[k] for k in range(n)]) + 0.3
+    t = p * h[:, None, None, :]                              # the products, (n, 3, 5, 5)
+    ltr = (((t[..., 0] + t[..., 1]) + t[..., 2]) + t[..., 3]) + t[..., 4]
+    lanes = ((t[..., 0] + t[..., 2]) + (t[..., 1] + t[..., 3])) + t[..., 4]
+    np.testing.assert_array_equal(ph[:, :, :4], ltr[:, :, :4])
+    np.testing.assert_array_equal(ph[:, :, 4], lanes[:, :, 4])
+    u = ph * h[:, None, :]
+    np.testing.assert_array_equal(
+        s, (((u[..., 0] + u[..., 2]) + (u[..., 1] + u[..., 3])) + u[..., 4]) + 0.3)
+    assert not np.array_equal(ph[:, :, 4], ltr[:, :, 4])    # the two orders do differ
+
+
 def test_compiled_update_is_the_numpy_expression_bit_for_bit():
     """The compiled Joseph-form update gives the NumPy expression's state and covariance
     exactly (under the tests' pinned BLAS kernels), on random filter states, for the

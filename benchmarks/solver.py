@@ -11,7 +11,8 @@ this checkout's ``baselines/qp.py`` and, given ``BASE``, through that commit's (
 BASE:baselines/qp.py`` loaded as a module of its own: the solver's module imports nothing of
 the project), alternating the two round by round so that machine-load drift falls on both.
 Checks that both give every recorded call's status, plan and advanced model state bit for
-bit, and prints each side's mean microseconds a call per round, their medians, and the
+bit (the two commits' ``generator_step`` must take the same arguments), and prints each
+side's mean microseconds a call per round, their medians, and the
 per-round ratios (HEAD over BASE). Without the pipeline's Python around it and without the
 environment between calls, this isolates the solver's own time; ``benchmarks/pipeline.py``
 times the whole step. Pin it with ``taskset -c 0`` for a one-core figure.

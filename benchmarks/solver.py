@@ -37,14 +37,12 @@ OUTPUTS = (18, 24, 25)   # generator_step's plan, x_next and u_next (written in 
 
 
 def record(scenario: str, seconds: float, seed: int, every: int) -> list[tuple]:
-    """Arguments (copied) of every ``every``-th generator step of one recovery."""
-    import baselines.condensed as condensed
-    from aerial_recovery_env import AerialRecoveryEnv
-    from baselines.reference import ReferencePolicy
+    """Arguments (copied) of every ``every``-th generator step of one recovery (the one
+    ``lockstep.py`` records)."""
+    from lockstep import record as fly  # this directory's: the same recovery
 
-    env = AerialRecoveryEnv(scenario=scenario)
-    policy = ReferencePolicy.from_env(env)
-    obs, _ = env.reset(seed=seed)
+    import baselines.condensed as condensed
+
     calls: list[tuple] = []
     original = condensed.generator_step
 
@@ -57,14 +55,9 @@ def record(scenario: str, seconds: float, seed: int, every: int) -> list[tuple]:
     spy.count = 0
     condensed.generator_step = spy
     try:
-        for _ in range(int(seconds * env.scenario.control_hz)):
-            a, _ = policy.predict(obs)
-            obs, _, term, trunc, _ = env.step(a)
-            if term or trunc:
-                break
+        fly(scenario, seconds, seed)
     finally:
         condensed.generator_step = original
-        env.close()
     return calls
 
 

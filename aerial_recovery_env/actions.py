@@ -134,6 +134,17 @@ class CommandLink:
         self._queue.append((arrival, list(command)))
         return arrival
 
+    def state(self) -> tuple[list[float], list[tuple[float, list[float]]], float]:
+        """The command acted on, the ones in flight as ``(arrival, command)`` in order, and
+        the last arrival time: what :meth:`set_state` takes back (for :mod:`.batch`)."""
+        return self.active, list(self._queue), self._last_arrival
+
+    def set_state(self, active: list[float], in_flight: list[tuple[float, list[float]]],
+                  last_arrival: float) -> None:
+        self.active = list(active)
+        self._queue = collections.deque(in_flight)
+        self._last_arrival = last_arrival
+
     def at(self, t: float) -> list[float]:
         """The command acted on at time ``t`` (delivering every one arrived by then)."""
         q = self._queue

@@ -159,22 +159,46 @@ class AerialRecoveryEnv(PicklesByArguments, gym.Env):
         self._cmds = np.empty((sc.substeps, 4))  # the physics steps' commands, reused
         self._max_steps = sc.max_episode_steps
         self._started = False
+        self.batch_sync: Any = None
+        """Set while a batched vector environment holds this one's state ahead of it
+        (:mod:`.batch`): called, it brings the environment up to date."""
 
     # ------------------------------------------------------------------------------------
     @property
     def max_episode_steps(self) -> int:
         return self.scenario.max_episode_steps
 
+    @property
+    def step_limit(self) -> int:
+        """The step at which this environment truncates its episodes."""
+        return self._max_steps
+
+    @property
+    def wind(self) -> tuple[float, float, float]:
+        """The air velocity at the formation this control step (m/s, W)."""
+        return self._wind
+
+    def resume(self) -> None:
+        """The world's mother and the truth made from the state as it stands (after a
+        batched vector environment wrote it back, :mod:`.batch`)."""
+        self._set_mother()
+        self._read_truth()
+        self._snapshot()
+
     def truth(self) -> Truth:
         """The true state after the last ``reset``/``step`` (ground truth: for scoring,
         plots and tests, never for a policy)."""
         if not self._started:
             raise RuntimeError("call reset() before truth()")
+        if self.batch_sync is not None:
+            self.batch_sync()
         return self._truth
 
     def reset(self, *, seed: int | None = None,
               options: dict[str, Any] | None = None) -> tuple[Any, dict]:
         self.world.check_open()
+        if self.batch_sync is not None:
+            self.batch_sync()
         super().reset(seed=seed)
         # one stream per subsystem, so switching a feature on leaves the others' draws alone
         seeds = self.np_random.integers(0, 2**63 - 1, size=len(self._streams))
@@ -242,6 +266,8 @@ class AerialRecoveryEnv(PicklesByArguments, gym.Env):
         """
         if not self._started:
             raise RuntimeError("call reset() before set_child_state()")
+        if self.batch_sync is not None:
+            self.batch_sync()
         r = np.eye(3) if rotation is None else np.asarray(rotation, dtype=float)
         p = np.asarray(position, dtype=float)
         self.world.set_child_state(p, rot_to_quat(r), np.asarray(velocity, dtype=float),
@@ -260,6 +286,8 @@ class AerialRecoveryEnv(PicklesByArguments, gym.Env):
         self.world.check_open()
         if not self._started:
             raise RuntimeError("call reset() before step()")
+        if self.batch_sync is not None:
+            self.batch_sync()
         al = parse_action(action)
         a = np.array(al)
         self._wind = tuple(self.air.step().tolist())
@@ -270,6 +298,11 @@ class AerialRecoveryEnv(PicklesByArguments, gym.Env):
             pieces = ([(0, n, al)] if self.link is None
                       else self.link.send_and_split(self.t, al, self.physics_dt, n))
             self._advance(pieces, n, self.world.captured)
+        return self.conclude_step(a)
+
+    def conclude_step(self, a: np.ndarray) -> tuple[Any, float, bool, bool, dict]:
+        """The step after its physics: time, the mother, the truth, the bounds, the reward,
+        the sensors, the flags and the observation (``a``: the clipped action, float64)."""
         self.t = (self.steps + 1) * self.control_dt
         self.steps += 1
         self.ms = self.mother.state(self.t)
@@ -302,7 +335,7 @@ class AerialRecoveryEnv(PicklesByArguments, gym.Env):
         """Run the ``n`` physics steps of the control step, each ``(first, count, action)``
         piece under its clipped action: in free flight the compiled step, else the world with
         the contact rules after each physics step (``captured``: as at the step's start)."""
-        sc, world, judge = self.scenario, self.world, self.judge
+        sc, world = self.scenario, self.world
         if self.dynamics.gyro is not None:
             self.dynamics.gyro.draw(n)
         ctbr = self.action_mode == "ctbr"
@@ -310,19 +343,25 @@ class AerialRecoveryEnv(PicklesByArguments, gym.Env):
                              self._cmds)
         substep = self.dynamics.control_step(cmds, ctbr, self._wind, self.ms, self.air,
                                              sc.platform_size, self.physics_dt, captured)
-        first = 0
+        body, top, first = None, 0.0, 0
         if sc.free_flight and not captured:
             body, top, first = self.dynamics.fly(n, *world.child_state(), self.contact_zone.array)
-            if first:
-                # nothing to touch in these: compiled; then the world holds it (and her coast)
-                if judge.touching:
-                    judge.contact_lost()
-                judge.airborne = judge.airborne or judge.is_airborne_height(top)
-                b = body.tolist()
-                world.set_child_state(b[0:3], b[3:7], b[7:10], b[10:13])
-                if first == n:
-                    return
-                world.set_mother_state(*self.ms.coasted(first * self.physics_dt))
+        self.finish_physics(n, substep, first, body, top)
+
+    def finish_physics(self, n: int, substep: Any, first: int, body: Any, top: float) -> None:
+        """The control step's physics from step ``first`` on, the ``first`` before flown by
+        the compiled step to ``body`` (13 floats), ``top`` the highest height one started at."""
+        world, judge = self.world, self.judge
+        if first:
+            # nothing to touch in these: compiled; then the world holds it (and her coast)
+            if judge.touching:
+                judge.contact_lost()
+            judge.airborne = judge.airborne or judge.is_airborne_height(top)
+            b = body.tolist()
+            world.set_child_state(b[0:3], b[3:7], b[7:10], b[10:13])
+            if first == n:
+                return
+            world.set_mother_state(*self.ms.coasted(first * self.physics_dt))
         near_h, near_r2 = self.contact_zone.near_h, self.contact_zone.near_r ** 2
 
         def after(out: tuple, pos: tuple, vel: tuple) -> bool:
@@ -386,6 +425,8 @@ class AerialRecoveryEnv(PicklesByArguments, gym.Env):
         """``rgb_array``: the chase camera's frame; ``human`` (called by ``step``): the
         window's camera follows the child, in real time."""
         self.world.check_open()
+        if self.batch_sync is not None:
+            self.batch_sync()
         p = self._p if self._started else np.zeros(3)
         r = self._r if self._started else np.eye(3)
         if self.render_mode == "rgb_array":

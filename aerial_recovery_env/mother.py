@@ -254,6 +254,12 @@ class MotherTrajectory:
                                            wd.amp.ravel(), wd.freq.ravel(), wd.phase.ravel(),
                                            prm])
 
+    @property
+    def packed(self) -> FloatArray | None:
+        """A built-in motion's parameters as its compiled state takes them (None for a
+        motion registered by a user)."""
+        return self._kernel
+
     def state(self, t: float) -> MotherState:
         """Mother state at time ``t`` (s)."""
         if self._kernel is not None:  # a built-in motion: compiled, the same numbers

@@ -57,6 +57,12 @@ class ObsLayout:
         self._high64 = self.high.astype(np.float64)
         self._sizes = [(f.name, f.size) for f in self.fields]
 
+    def scaled_bounds(self) -> tuple[NDArray[np.float64], NDArray[np.float64],
+                                     NDArray[np.float64]]:
+        """What :meth:`encode` multiplies by and clips to, as float64 copies: ``1 / scale``,
+        the lower and the upper bounds."""
+        return self._inv_scale.copy(), self._low64.copy(), self._high64.copy()
+
     @property
     def names(self) -> list[str]:
         return [f.name for f in self.fields]

@@ -59,6 +59,15 @@ class Reward:
         self.capture_radius = 1.0
         self._phi = 0.0
 
+    @property
+    def potential(self) -> float:
+        """The last potential (minus the distance to the landing funnel, m)."""
+        return self._phi
+
+    @potential.setter
+    def potential(self, value: float) -> None:
+        self._phi = value
+
     def _potential(self, p: NDArray[np.float64], mother: MotherState) -> float:
         return -funnel_distance(p, mother, self.rest_height, self.safe_height)
 

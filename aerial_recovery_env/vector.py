@@ -4,20 +4,28 @@
                               vectorization_mode="vector_entry_point", scenario="hover")
 
 What it is: the N environments (each exactly ``gymnasium.make("AerialRecovery-v0", ...)``)
-stepped in turn in this process, with Gymnasium's vector API around them (batched
-observations, rewards and flags, the info dict with its ``_key`` masks, autoreset in the
-chosen ``autoreset_mode``, by default the next step after an episode ends), so that a
-learner makes one policy call for all N and no process boundary is crossed. ``reset(seed=s)``
-seeds environment i with ``s + i``: the same episodes as N single environments on those
-seeds (``tests/test_env.py``). What it is not (yet): the environments' work is not batched
-across them; each still runs its own step, so N of them give N times one environment's
-steps in N times its time (``benchmarks/vector.py`` measures it; design document, "Speed").
-Its step is Gymnasium's ``SyncVectorEnv.step`` with the infos collected as that adds them
-and batched once a step, key by key, instead of environment by environment
-(:func:`batch_infos`): the same results,
-the same info arrays and masks in the same order (``tests/test_vector.py``), and at N = 16
-0.91-0.92x one environment's steps/s where Gymnasium's own step gave 0.86-0.87x
-(``benchmarks/vector.py``, the two alternated twice on one core).
+with Gymnasium's vector API around them (batched observations, rewards and flags, the info
+dict with its ``_key`` masks, autoreset in the chosen ``autoreset_mode``, by default the next
+step after an episode ends), so that a learner makes one policy call for all N and no
+process boundary is crossed. ``reset(seed=s)`` seeds environment i with ``s + i``: the same
+episodes as N single environments on those seeds (``tests/test_env.py``).
+
+How it steps them: in the default autoreset mode, for the environments it makes itself
+(``num_envs`` and settings, not ``env_fns``), through the batched step (:mod:`.batch`): one
+compiled call steps every environment's free flight, each environment's own Python only
+where the step needs PyBullet (contact possible), an episode ends, or the compiled step does
+not cover its settings (the camera, turbulence, ...). The same results bit for bit as
+stepping them in turn (``tests/test_batch.py``); at N = 16, ``state`` observations without
+the camera, several times one environment's steps per second (``benchmarks/vector.py``;
+design document, "Speed"). ``batched=False``, ``env_fns`` or another autoreset mode: the
+environments stepped in turn (:meth:`AerialRecoveryVectorEnv.step_in_turn`), Gymnasium's
+``SyncVectorEnv.step`` with the infos batched once a step, key by key, instead of
+environment by environment (:func:`batch_infos`; ``tests/test_vector.py``).
+
+While the batch holds an environment's state ahead of it, the environment's public methods
+(``truth()``, ``step``, ``reset``, ``render``, ``set_child_state``) and this class's
+``call``, ``get_attr`` and ``set_attr`` bring it up to date first; read any other attribute
+of ``envs[i]`` after :meth:`AerialRecoveryVectorEnv.sync`.
 """
 
 from __future__ import annotations
@@ -40,10 +48,12 @@ class AerialRecoveryVectorEnv(SyncVectorEnv):
 
     def __init__(self, num_envs: int = 1, env_fns: Sequence[Callable[[], gym.Env]] | None = None,
                  autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
-                 **kwargs: Any) -> None:
+                 batched: bool = True, **kwargs: Any) -> None:
         from . import make_time_limited
+        from .batch import BatchCore
 
-        if env_fns is None:
+        own = env_fns is None
+        if own:
             if isinstance(num_envs, bool) or not isinstance(num_envs, int) \
                     or not 1 <= num_envs <= MAX_ENVS:
                 raise ValueError(f"num_envs must be an integer in [1, {MAX_ENVS}], got "
@@ -54,8 +64,63 @@ class AerialRecoveryVectorEnv(SyncVectorEnv):
             raise ValueError(f"pass either env_fns or environment settings, not both "
                              f"(got {sorted(kwargs)})")
         super().__init__(list(env_fns), copy=True, autoreset_mode=autoreset_mode)
+        self.batch: BatchCore | None = None
+        """The batched step (:mod:`.batch`): with ``batched`` (the default), for the
+        environments this class makes itself, in the default autoreset mode."""
+        if (batched and own and self.autoreset_mode == AutoresetMode.NEXT_STEP
+                and isinstance(self._observations, np.ndarray)):
+            self.batch = BatchCore([e.unwrapped for e in self.envs])
+
+    def sync(self) -> None:
+        """Bring every environment up to date with the batch's state of it (module
+        docstring); a no-op without a batch."""
+        for env in self.envs:
+            if env.unwrapped.batch_sync is not None:
+                env.unwrapped.batch_sync()
+
+    def call(self, name: str, *args: Any, **kwargs: Any) -> tuple[Any, ...]:
+        self.sync()
+        return super().call(name, *args, **kwargs)
+
+    def get_attr(self, name: str) -> tuple[Any, ...]:
+        self.sync()
+        return super().get_attr(name)
+
+    def set_attr(self, name: str, values: Any) -> None:
+        self.sync()
+        super().set_attr(name, values)
 
     def step(self, actions: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict]:
+        """The batched step where there is one (:mod:`.batch`), else :meth:`step_in_turn`:
+        the same results."""
+        if self.batch is None:
+            return self.step_in_turn(actions)
+        acts = np.asarray(actions)
+        if acts.shape != (self.num_envs, 4):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 4), got {acts.shape}")
+        bad = ~np.isfinite(acts).all(axis=1)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise ValueError(f"action of environment {i} must be finite; got {acts[i]} (NaN or "
+                             "inf); each entry must lie in [-1, 1] (larger finite values are "
+                             "clipped); no environment was stepped")
+        resetting = self._autoreset_envs.copy()
+        obs = self._observations
+        rewards, terminated, truncated, added = self.batch.step(acts, ~resetting, obs)
+        for i in np.flatnonzero(resetting):
+            obs[i], info = self.envs[i].reset()
+            added.append((int(i), info))
+        added.sort(key=lambda x: x[0])
+        self._autoreset_envs = terminated | truncated
+        out = batch_infos(added, self.num_envs) if len(added) > 2 else None
+        if out is None:
+            out = {}
+            for i, info in added:
+                out = self._add_info(out, info, i)
+        return obs.copy(), rewards, terminated, truncated, out
+
+    def step_in_turn(self, actions: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray,
+                                                  dict]:
         """Gymnasium's ``SyncVectorEnv.step``, the infos it adds one by one collected instead
         (its ``_add_info`` shadowed on this instance for the call) and batched once at the
         end (:func:`batch_infos`)."""

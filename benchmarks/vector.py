@@ -1,16 +1,18 @@
 """Vector environment and training throughput.
 
-    python benchmarks/vector.py [--steps 300] [--rounds 3] [--sizes 1,4,16]
+    python benchmarks/vector.py [--steps 300] [--rounds 3] [--sizes 1,4,16] [--in-turn]
     python benchmarks/vector.py --train [--timesteps 16384] [--runs subproc:2,batched:16]
 
 Without ``--train``: aggregate environment steps per second of
 ``gymnasium.make_vec("AerialRecovery-v0", num_envs=N, vectorization_mode="vector_entry_point")``
 (``state``, camera off, ``hover-terminal``, random actions, autoreset) for each N, beside a
-single ``gymnasium.make`` environment, interleaved round by round in this process; pin it
-with ``taskset -c 0`` for a one-core figure. With ``--train``: agent steps (SB3 timesteps) per
-minute of ``aerial-recovery train --algo ppo`` (the shipped PPO configuration, ``state``,
-``hover-terminal``) for each ``vector:envs[:workers]`` run (``batched:32:2``: 32
-environments in two worker processes), wall time including PPO's updates.
+single ``gymnasium.make`` environment, interleaved round by round in this process (with
+``--in-turn`` also the vector environment stepping its environments in turn instead of its
+batched step); pin it with ``taskset -c 0`` for a one-core figure. With ``--train``: agent
+steps (SB3 timesteps) per minute of ``aerial-recovery train --algo ppo`` (the shipped PPO
+configuration, ``state``, ``hover-terminal``) for each ``vector:envs[:workers]`` run
+(``batched:32:2``: 32 environments in two worker processes), wall time including PPO's
+updates.
 """
 
 from __future__ import annotations
@@ -44,9 +46,11 @@ def _single(steps: int, seed: int) -> float:
     return steps / wall
 
 
-def _vector(n: int, steps: int, seed: int) -> float:
+def _vector(n: int, steps: int, seed: int, batched: bool = True) -> float:
+    # (a release before the batched step takes no ``batched``: it steps in turn)
+    extra = {} if batched else {"batched": False}
     venv = gym.make_vec("AerialRecovery-v0", num_envs=n, vectorization_mode="vector_entry_point",
-                        **KW)
+                        **KW, **extra)
     venv.reset(seed=seed)
     hover = venv.envs[0].unwrapped.hover_action
     venv.step(np.tile(hover, (n, 1)))
@@ -90,6 +94,8 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=300, help="vector steps per round")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--sizes", default="1,4,16")
+    ap.add_argument("--in-turn", action="store_true",
+                    help="also the same vector environments stepped in turn (batched=False)")
     ap.add_argument("--train", action="store_true")
     ap.add_argument("--timesteps", type=int, default=16384)
     ap.add_argument("--runs", default="subproc:2,batched:16,subproc:16")
@@ -104,16 +110,23 @@ def main() -> None:
     sizes = [int(x) for x in args.sizes.split(",")]
     single: list[float] = []
     vec: dict[int, list[float]] = {n: [] for n in sizes}
+    turn: dict[int, list[float]] = {n: [] for n in sizes}
     for r in range(args.rounds):
         single.append(_single(args.steps * 4, r))
         for n in sizes:
             vec[n].append(_vector(n, args.steps, r))
+            if args.in_turn:
+                turn[n].append(_vector(n, args.steps, r, batched=False))
     base = statistics.median(single)
     print(f"single environment: {base:.0f} steps/s (median of {args.rounds})")
-    print(f"{'num_envs':>8s} {'aggregate steps/s':>18s} {'x single':>9s}")
+    print(f"{'num_envs':>8s} {'aggregate steps/s':>18s} {'x single':>9s}"
+          + (f" {'in turn, x single':>18s}" if args.in_turn else ""))
     for n in sizes:
         m = statistics.median(vec[n])
-        print(f"{n:8d} {m:18.0f} {m / base:9.2f}")
+        line = f"{n:8d} {m:18.0f} {m / base:9.2f}"
+        if args.in_turn:
+            line += f" {statistics.median(turn[n]) / base:18.2f}"
+        print(line)
 
 
 if __name__ == "__main__":

@@ -27,6 +27,9 @@ LONG_FILES: dict[str, str] = {
     "aerial_recovery_env/sim.py":
         "the one module that calls PyBullet (test_pybullet_is_called_only_in_sim): the "
         "world's bodies, its state, contacts, capture and rendering all go through it",
+    "aerial_recovery_env/env.py":
+        "the environment's step in one class, in its order (the batched step, batch_step.py, "
+        "follows that order operation by operation, so the two are read side by side)",
 }
 """Files allowed over MAX_LINES, and why."""
 MAX_LINES = 400
@@ -59,10 +62,23 @@ def test_pybullet_is_called_only_in_sim():
     assert users == ["aerial_recovery_env/sim.py"]
 
 
+NUMBA_INTERNALS: dict[str, str] = {
+    "aerial_recovery_env/kernel_cache.py":
+        "Numba's cache locators and its source hash, to give a kernel a cache stamp over its "
+        "callees' files (numba/numba#8396); it checks they exist and falls back if not",
+    "aerial_recovery_env/numerics.py":
+        "a Numba intrinsic's struct proxy (``_getvalue``, the extension API's own spelling)",
+    "tests/test_batch.py": "the cache locator a cached kernel got, to test its stamp",
+}
+"""Files that read Numba's own underscored names, and why (none reads this project's)."""
+
+
 def test_no_private_attribute_of_another_object_is_read_outside_its_module():
     """``x._name`` with ``x`` not ``self``/``cls`` (private state of someone else)."""
     hits = []
     for p in _sources(*PACKAGES, "benchmarks", "tests"):
+        if str(p.relative_to(ROOT)) in NUMBA_INTERNALS:
+            continue
         for node in ast.walk(ast.parse(p.read_text())):
             if (isinstance(node, ast.Attribute) and node.attr.startswith("_")
                     and not node.attr.startswith("__")

@@ -95,6 +95,16 @@ class RadioLink(Sensor):
         self._last_arrival = -math.inf
         self._burst_end = -math.inf
 
+    def link_state(self) -> tuple[list[tuple[float, RadioMessage]], float]:
+        """The messages in flight as ``(arrival, message)`` in order and the last arrival
+        time: what :meth:`set_link_state` takes back (for :mod:`..batch`)."""
+        return list(self._in_flight), self._last_arrival
+
+    def set_link_state(self, in_flight: list[tuple[float, RadioMessage]],
+                       last_arrival: float) -> None:
+        self._in_flight = collections.deque(in_flight)
+        self._last_arrival = last_arrival
+
     def update(self, t: float, mother_position: FloatArray, mother_velocity: FloatArray) -> None:
         """Send every message due by time ``t`` and deliver every one arrived by ``t``.
 

@@ -10,17 +10,18 @@ step after an episode ends), so that a learner makes one policy call for all N a
 process boundary is crossed. ``reset(seed=s)`` seeds environment i with ``s + i``: the same
 episodes as N single environments on those seeds (``tests/test_env.py``).
 
-How it steps them: in the default autoreset mode, for the environments it makes itself
-(``num_envs`` and settings, not ``env_fns``), through the batched step (:mod:`.batch`): one
-compiled call steps every environment's free flight, each environment's own Python only
-where the step needs PyBullet (contact possible), an episode ends, or the compiled step does
-not cover its settings (the camera, turbulence, ...). The same results bit for bit as
-stepping them in turn (``tests/test_batch.py``); at N = 16, ``state`` observations without
-the camera, several times one environment's steps per second (``benchmarks/vector.py``;
-design document, "Speed"). ``batched=False``, ``env_fns`` or another autoreset mode: the
-environments stepped in turn (:meth:`AerialRecoveryVectorEnv.step_in_turn`), Gymnasium's
-``SyncVectorEnv.step`` with the infos batched once a step, key by key, instead of
-environment by environment (:func:`batch_infos`; ``tests/test_vector.py``).
+How it steps them: in the next-step and same-step autoreset modes, for the environments it
+makes itself (``num_envs`` and settings, not ``env_fns``), through the batched step
+(:mod:`.batch`): one compiled call steps every environment's free flight, each environment's
+own Python only where the step needs PyBullet (contact possible), an episode ends, or the
+compiled step does not cover its settings (the camera, turbulence, ...). The same results
+bit for bit as stepping them in turn (``tests/test_batch.py``); at N = 16, ``state``
+observations without the camera, several times one environment's steps per second
+(``benchmarks/vector.py``; design document, "Speed"). ``batched=False``, ``env_fns`` or the
+disabled autoreset mode: the environments stepped in turn
+(:meth:`AerialRecoveryVectorEnv.step_in_turn`), Gymnasium's ``SyncVectorEnv.step`` with the
+infos batched once a step, key by key, instead of environment by environment
+(:func:`batch_infos`; ``tests/test_vector.py``).
 
 While the batch holds an environment's state ahead of it, the environment's public methods
 (``truth()``, ``step``, ``reset``, ``render``, ``set_child_state``) and this class's
@@ -66,8 +67,8 @@ class AerialRecoveryVectorEnv(SyncVectorEnv):
         super().__init__(list(env_fns), copy=True, autoreset_mode=autoreset_mode)
         self.batch: BatchCore | None = None
         """The batched step (:mod:`.batch`): with ``batched`` (the default), for the
-        environments this class makes itself, in the default autoreset mode."""
-        if (batched and own and self.autoreset_mode == AutoresetMode.NEXT_STEP
+        environments this class makes itself, autoreset at the next step or the same."""
+        if (batched and own and self.autoreset_mode != AutoresetMode.DISABLED
                 and isinstance(self._observations, np.ndarray)):
             self.batch = BatchCore([e.unwrapped for e in self.envs])
 
@@ -104,9 +105,19 @@ class AerialRecoveryVectorEnv(SyncVectorEnv):
             raise ValueError(f"action of environment {i} must be finite; got {acts[i]} (NaN or "
                              "inf); each entry must lie in [-1, 1] (larger finite values are "
                              "clipped); no environment was stepped")
-        resetting = self._autoreset_envs.copy()
+        same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
+        resetting = np.zeros_like(self._autoreset_envs) if same_step else \
+            self._autoreset_envs.copy()
         obs = self._observations
         rewards, terminated, truncated, added = self.batch.step(acts, ~resetting, obs)
+        if same_step:  # an episode that ended is reset in the step, Gymnasium's way
+            ended, steps = terminated | truncated, added
+            added = []
+            for i, info in steps:
+                if ended[i]:
+                    added.append((i, {"final_obs": obs[i].copy(), "final_info": info}))
+                    obs[i], info = self.envs[i].reset()
+                added.append((i, info))
         for i in np.flatnonzero(resetting):
             obs[i], info = self.envs[i].reset()
             added.append((int(i), info))

@@ -47,8 +47,11 @@ class SB3VectorEnv(_SeedsNextReset):
         self._actions: np.ndarray | None = None
         # Gymnasium's own vector environment of environments in this process: stepped here
         # environment by environment as SB3's DummyVecEnv steps them, which gives the same
-        # results without batching each step's infos only to split them again
-        self._envs = list(venv.envs) if isinstance(venv, gym.vector.SyncVectorEnv) else None
+        # results without batching each step's infos only to split them again; except where
+        # it has a batched step (aerial_recovery_env.batch), which is faster than either
+        in_process = (isinstance(venv, gym.vector.SyncVectorEnv)
+                      and getattr(venv, "batch", None) is None)
+        self._envs = list(venv.envs) if in_process else None
 
     def reset(self) -> Any:
         obs, info = self.venv.reset(seed=self._seed)

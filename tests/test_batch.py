@@ -21,9 +21,11 @@ from aerial_recovery_env.vector import AerialRecoveryVectorEnv
 from tests.test_vector import _assert_same
 
 
-def _pair(n: int, **kw) -> tuple[AerialRecoveryVectorEnv, AerialRecoveryVectorEnv]:
-    batched = AerialRecoveryVectorEnv(n, camera=False, **kw)
-    in_turn = AerialRecoveryVectorEnv(n, batched=False, camera=False, **kw)
+def _pair(n: int, mode: str = "NextStep",
+          **kw) -> tuple[AerialRecoveryVectorEnv, AerialRecoveryVectorEnv]:
+    batched = AerialRecoveryVectorEnv(n, autoreset_mode=mode, camera=False, **kw)
+    in_turn = AerialRecoveryVectorEnv(n, autoreset_mode=mode, batched=False, camera=False,
+                                      **kw)
     assert batched.batch is not None and in_turn.batch is None
     return batched, in_turn
 
@@ -42,17 +44,18 @@ def _count_statuses(monkeypatch) -> Counter:
     return counts
 
 
-@pytest.mark.parametrize("scenario, action, steps, limit", [
-    ("hover", "ctbr", 700, 2.5),              # take-off from the ground: contact phases
-    ("circling-terminal", "ctbr", 700, 30.0),  # the circling mother, episodes ending
-    ("randomized", "ctbr", 600, 3.0),         # some episodes covered, some not (turbulence)
-    ("hover-terminal", "motors", 400, 30.0),   # rotor-speed commands
+@pytest.mark.parametrize("scenario, action, steps, limit, mode", [
+    ("hover", "ctbr", 700, 2.5, "NextStep"),    # take-off from the ground: contact phases
+    ("circling-terminal", "ctbr", 700, 30.0, "NextStep"),  # the circling mother, episode ends
+    ("randomized", "ctbr", 600, 3.0, "NextStep"),  # some episodes covered, some not
+    ("hover-terminal", "motors", 400, 30.0, "NextStep"),   # rotor-speed commands
+    ("hover-terminal", "ctbr", 400, 1.0, "SameStep"),      # the other autoreset mode
 ])
 def test_the_batched_step_flies_the_episodes_of_the_step_in_turn(monkeypatch, scenario,
-                                                                 action, steps, limit):
+                                                                 action, steps, limit, mode):
     counts = _count_statuses(monkeypatch)
     n = 4
-    ours, theirs = _pair(n, scenario=scenario, action=action, time_limit=limit)
+    ours, theirs = _pair(n, mode, scenario=scenario, action=action, time_limit=limit)
     _assert_same(ours.reset(seed=11), theirs.reset(seed=11), "reset")
     rng = np.random.default_rng(2)
     hover = ours.envs[0].unwrapped.hover_action if action == "ctbr" else np.zeros(4)

@@ -36,12 +36,12 @@ TERMS = ("progress", "velocity", "tilt", "spin", "action_rate", "capture", "fail
 def covered(env: Any, substeps: int) -> bool:
     """Whether the compiled step covers ``env``'s episode as it stands: ``state``
     observations without the camera or a render mode, the built-in sensors, a built-in
-    mother motion, no turbulence, free flight enabled, no loss bursts, and the episode on."""
+    mother motion, free flight enabled, no loss bursts, and the episode on. (Turbulence is
+    covered: the air's own step runs first, in Python, :meth:`BatchCore.step`.)"""
     sc = env.scenario
     return (env.observation_mode == "state" and env.render_mode is None and not sc.camera
             and sc.free_flight and sc.substeps == substeps and sc.radio_burst_rate == 0.0
-            and env.mother.packed is not None and not env.air.turbulence.enabled
-            and not env.air.mother_moves and env.judge.outcome is None
+            and env.mother.packed is not None and env.judge.outcome is None
             and not env.world.captured and env.layout.size == K.OBS_RAW
             and {k: type(s) for k, s in env.sensors.items()} == BUILT_IN_SENSORS
             and list(SENSORS) == list(BUILT_IN_SENSORS))
@@ -66,6 +66,8 @@ class BatchCore:
         self.wout, self.zone = z((n_env, flight.OUT_SIZE)), z((n_env, flight.ZONE_SIZE))
         self.mk = z((n_env, 64))  # the mother motions' packed parameters (grown to fit)
         self.ms, self.wind, self.prev = z((n_env, 31)), z((n_env, 3)), z((n_env, 4))
+        self.moff = z((n_env, 9))  # the mother's gust response: position, velocity, acc
+        self.turbulent = np.zeros(n_env, dtype=bool)
         self.lq, self.lactive = z((n_env, K.QUEUE, K.LINK_ROW)), z((n_env, 4))
         self.nb, self.nf, self.nsol = z((n_env, 3)), z((n_env, 3)), z((n_env, 18))
         self.rb, self.rf = z((n_env, 3)), z((n_env, 3))
@@ -110,6 +112,13 @@ class BatchCore:
         self.mk[i, :len(packed)] = packed
         self.mk[i, len(packed):] = 0.0
         K.mother_at(env.t, self.mk[i], sc.platform_height, self.ms[i])
+        air = env.air
+        f[K.F_MOVES] = 1.0 if air.mother_moves else 0.0
+        self.turbulent[i] = air.turbulence.enabled
+        if air.mother_moves:
+            self.moff[i] = (*air.offset, *air.offset_rate, *air.offset_acc)
+            if env.steps > 0:  # (the reset's state is unshifted)
+                K.shift(self.ms[i], self.moff[i])
         self.wind[i] = env.wind
         self.prev[i] = env.prev_action
         cp = env.child_params
@@ -181,16 +190,19 @@ class BatchCore:
 
     # ------------------------------------------------------------------------------------
     def step(self, actions: np.ndarray, stepping: np.ndarray, out_obs: np.ndarray
-             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[tuple[int, dict]]]:
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[tuple[int, dict]] | None]:
         """One control step of each environment where ``stepping`` (``actions``: (N, 4),
         checked finite), its observation into ``out_obs``. Returns the rewards, terminated
         and truncated flags (N each; zeros where not stepped) and the stepped ones' infos,
-        ``(index, info)`` in index order."""
+        ``(index, info)`` in index order; None for the infos where the compiled step stepped
+        them all and no episode ended (then :meth:`plain_infos` has them)."""
         for i in np.flatnonzero(self.need_load & stepping):
             self.load(int(i))
         status = np.where(stepping & self.covered, K.DONE, K.SKIP).astype(np.int64)
+        if self.turbulent.any():
+            self._air(status)
         acts = np.ascontiguousarray(actions, dtype=np.float64)
-        K.step_many(status, acts, self.f, self.iv, self.addr, self.body, self.body0,
+        K.step_many(status, acts, self.f, self.iv, self.addr, self.moff, self.body, self.body0,
                     self.qraw, self.act, self.veh, self.gyro, self.gc, self.noise, self.airc,
                     self.stepa, self.cmds, self.wout, self.zone, self.mk, self.ms, self.wind,
                     self.prev, self.lq, self.lactive, self.nb, self.nf, self.nsol, self.rb,
@@ -205,6 +217,8 @@ class BatchCore:
         terminated[done] = self.iv[done, K.I_OUTCOME] != 0
         truncated[done] = ~terminated[done] & (self.iv[done, K.I_STEPS]
                                                >= self.iv[done, K.I_MAXSTEPS])
+        if done.all() and not (terminated.any() or truncated.any()):
+            return rewards, terminated, truncated, None  # the infos: :meth:`plain_infos`
         added = []
         times, terms = self.f[:, K.F_T].tolist(), self.terms.tolist()
         for i in range(n_env):
@@ -227,11 +241,39 @@ class BatchCore:
             added.append((i, info))
         return rewards, terminated, truncated, added
 
+    def plain_infos(self) -> dict[str, Any]:
+        """The vector infos of a step in which the compiled step stepped every environment
+        and no episode ended (:meth:`step` returned None for them): what Gymnasium's
+        ``_add_info`` makes of each environment's ``{"time_s", "reward_terms"}``, the same
+        keys in the same order, dtypes and masks, made from the arrays at once."""
+        every = np.ones(self.n_env, dtype=bool)
+        terms: dict[str, Any] = {}
+        for k, name in enumerate(TERMS):
+            terms[name], terms["_" + name] = self.terms[:, k].copy(), every.copy()
+        return {"time_s": self.f[:, K.F_T].copy(), "_time_s": every.copy(),
+                "reward_terms": terms, "_reward_terms": every}
+
+    def _air(self, status: np.ndarray) -> None:
+        """The air's step of each turbulent environment about to be stepped, first, as its
+        own step takes it (NumPy's products, in Python): the wind and the mother's gust
+        response for the compiled step. One whose queues might overflow in the compiled step
+        is stepped in Python instead (its own step takes the air's)."""
+        iv = self.iv
+        for i in np.flatnonzero(self.turbulent & (status == K.DONE)):
+            if iv[i, K.I_LCOUNT] >= K.QUEUE - 1 or iv[i, K.I_RCOUNT] >= K.QUEUE - 4:
+                status[i] = K.STEP_IN_PYTHON
+                continue
+            air = self.envs[i].air
+            self.wind[i] = air.step()
+            if air.mother_moves:
+                self.moff[i] = (*air.offset, *air.offset_rate, *air.offset_acc)
+
     def _finish(self, i: int, action: np.ndarray) -> tuple:
         """Environment ``i``'s step from the physics step where contact became possible
         on: PyBullet with the contact rules, then the rest of the step, in Python."""
         self.store(i, mid_step=True)
         env = self.envs[i]
+        env.wind = tuple(self.wind[i].tolist())  # (its air stepped first, :meth:`_air`)
         sc, dyn = env.scenario, env.dynamics
         if dyn.gyro is not None:
             dyn.gyro.block = self.noise[i].copy()
@@ -261,7 +303,8 @@ class BatchCore:
         f = self.f[i]
         env.t, env.steps = float(f[K.F_T]), int(iv[K.I_STEPS])
         env.prev_action = self.prev[i].astype(np.float32)
-        env.ms = env.mother.state(env.t)
+        env.wind = tuple(self.wind[i].tolist())
+        env.ms = env.mother_now()
         b = (self.body0 if mid_step else self.body)[i].tolist()
         env.world.set_child_state(b[0:3], self.qraw[i].tolist(), b[7:10], b[10:13])
         env.dynamics.actuator.act[:] = self.act[i]

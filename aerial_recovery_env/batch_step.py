@@ -46,8 +46,8 @@ files of the kernels they call)."""
  F_AIR_THR, F_TOUCH, F_SETTLED, F_AIRBORNE, F_MAXSEP, F_CEIL, F_PLAT_H, F_PHI, F_REST_H,
  F_SAFE_H, F_CAPR, F_NBPHI, F_NBQ, F_NFPHI, F_NFQ, F_VELN, F_HATT, F_RATEN, F_RNEXT, F_RPER,
  F_RLAST, F_RBPHI, F_RBQ, F_RFPHI, F_RFQ, F_RLOSS, F_RLAT, F_RJIT, F_RMVN, F_ROSTART, F_RODUR,
- F_RT, F_HAS_LINK, F_HAS_GYRO, F_CTBR, F_HAS_MSG) = range(49)
-F_SIZE = 49
+ F_RT, F_HAS_LINK, F_HAS_GYRO, F_CTBR, F_HAS_MSG, F_MOVES) = range(50)
+F_SIZE = 50
 # --- per-environment integers (int64 columns of ``iv``) -------------------------------------
 (I_STEPS, I_MAXSTEPS, I_LHEAD, I_LCOUNT, I_RHEAD, I_RCOUNT, I_SENT, I_LOST, I_OUTCOME,
  I_DIRTY) = range(10)
@@ -75,7 +75,8 @@ NO_MESSAGE_AGE = 10.0
 # --- the step -----------------------------------------------------------------------------
 @njit(cache=CACHE)
 def step_many(status: np.ndarray, actions: np.ndarray, f: np.ndarray, iv: np.ndarray,
-              addr: np.ndarray, body: np.ndarray, body0: np.ndarray, qraw: np.ndarray,
+              addr: np.ndarray, moff: np.ndarray, body: np.ndarray, body0: np.ndarray,
+              qraw: np.ndarray,
               act: np.ndarray, veh: np.ndarray, gyro: np.ndarray, gc: np.ndarray,
               noise: np.ndarray, airc: np.ndarray, stepa: np.ndarray, cmds: np.ndarray,
               wout: np.ndarray, zone: np.ndarray, mk: np.ndarray, ms: np.ndarray,
@@ -162,7 +163,7 @@ def step_many(status: np.ndarray, actions: np.ndarray, f: np.ndarray, iv: np.nda
         qraw[i, :] = b[3:7]
         b[3], b[4], b[5], b[6] = bullet_quaternion(b[3], b[4], b[5], b[6])
         ii[I_DIRTY] = 1
-        _conclude(i, a, t, fi, ii, addr, b, mk, ms, prev, nb, nf, nsol, rb, rf, rq, rmsg,
+        _conclude(i, a, fi, ii, addr, moff, b, mk, ms, prev, nb, nf, nsol, rb, rf, rq, rmsg,
                   inv_scale, low, high, obs, rew, terms, raw)
 
 
@@ -176,14 +177,16 @@ def mother_at(t: float, packed: np.ndarray, height: float, out: np.ndarray) -> N
 
 
 @njit(cache=CACHE)
-def _conclude(i, a, t0, fi, ii, addr, b, mk, ms, prev, nb, nf, nsol, rb, rf, rq, rmsg,
+def _conclude(i, a, fi, ii, addr, moff, b, mk, ms, prev, nb, nf, nsol, rb, rf, rq, rmsg,
               inv_scale, low, high, obs, rew, terms, raw) -> None:
-    """What the environment's step does after the physics (its ``_conclude``)."""
+    """What the environment's step does after the physics (its ``conclude_step``)."""
     ii[I_STEPS] += 1
     t = ii[I_STEPS] * fi[F_CDT]
     fi[F_T] = t
     m = ms[i]
     mother_at(t, mk[i], fi[F_PLAT_H], m)
+    if fi[F_MOVES] != 0.0:  # her gust response (MotherState.shifted)
+        shift(m, moff[i])
     # the truth: as PyBullet reports the child (the converted quaternion)
     px, py, pz = b[0], b[1], b[2]
     r = quat_rows(b[3], b[4], b[5], b[6])
@@ -267,6 +270,18 @@ def _conclude(i, a, t0, fi, ii, addr, b, mk, ms, prev, nb, nf, nsol, rb, rf, rq,
         x = x if x >= low[k] else low[k]
         x = x if x <= high[k] else high[k]
         obs[i, k] = np.float32(x)
+
+
+@njit(cache=CACHE)
+def shift(m: np.ndarray, off: np.ndarray) -> None:
+    """The mother's state ``m`` displaced by ``off`` (position, velocity and acceleration
+    offsets), as :meth:`.mother.MotherState.shifted` displaces it."""
+    for k in range(3):
+        m[k] += off[k]
+        m[3 + k] += off[3 + k]
+        m[6 + k] += off[6 + k]
+        m[25 + k] += off[k]
+        m[28 + k] += off[3 + k]
 
 
 @njit(cache=CACHE)

@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 from .actions import CommandLink, CtbrScaling, command_table, parse_action
 from .config import QuadrotorParams, Scenario, make_scenario, validate
 from .lifecycle import PicklesByArguments, RealTimeClock
-from .mother import MotherTrajectory
+from .mother import MotherState, MotherTrajectory
 from .observation import ObsLayout, privileged_values
 from .outcome import OUTCOMES, ContactZone, TouchdownJudge
 from .plant import Plant, draw_plant
@@ -178,6 +178,18 @@ class AerialRecoveryEnv(PicklesByArguments, gym.Env):
         """The air velocity at the formation this control step (m/s, W)."""
         return self._wind
 
+    @wind.setter
+    def wind(self, value: tuple[float, float, float]) -> None:
+        self._wind = value
+
+    def mother_now(self) -> MotherState:
+        """The mother's state at this step's time as the step makes it (her motion, shifted
+        by her gust response where she has one)."""
+        ms = self.mother.state(self.t)
+        if self.air.mother_moves:
+            ms = ms.shifted(self.air.offset, self.air.offset_rate, self.air.offset_acc)
+        return ms
+
     def resume(self) -> None:
         """The world's mother and the truth made from the state as it stands (after a
         batched vector environment wrote it back, :mod:`.batch`)."""
@@ -305,9 +317,7 @@ class AerialRecoveryEnv(PicklesByArguments, gym.Env):
         the sensors, the flags and the observation (``a``: the clipped action, float64)."""
         self.t = (self.steps + 1) * self.control_dt
         self.steps += 1
-        self.ms = self.mother.state(self.t)
-        if self.air.mother_moves:
-            self.ms = self.ms.shifted(self.air.offset, self.air.offset_rate, self.air.offset_acc)
+        self.ms = self.mother_now()
         if not self.world.captured:
             self._set_mother()
         self._read_truth()

@@ -110,6 +110,9 @@ class AerialRecoveryVectorEnv(SyncVectorEnv):
             self._autoreset_envs.copy()
         obs = self._observations
         rewards, terminated, truncated, added = self.batch.step(acts, ~resetting, obs)
+        if added is None:  # every environment stepped by the compiled step, none ended
+            self._autoreset_envs = terminated | truncated
+            return obs.copy(), rewards, terminated, truncated, self.batch.plain_infos()
         if same_step:  # an episode that ended is reset in the step, Gymnasium's way
             ended, steps = terminated | truncated, added
             added = []

@@ -1,11 +1,13 @@
 """Vector environment and training throughput.
 
     python benchmarks/vector.py [--steps 300] [--rounds 3] [--sizes 1,4,16] [--in-turn]
+                                [--scenario hover-terminal]
     python benchmarks/vector.py --train [--timesteps 16384] [--runs subproc:2,batched:16]
 
 Without ``--train``: aggregate environment steps per second of
 ``gymnasium.make_vec("AerialRecovery-v0", num_envs=N, vectorization_mode="vector_entry_point")``
-(``state``, camera off, ``hover-terminal``, random actions, autoreset) for each N, beside a
+(``state``, camera off, ``--scenario``, by default ``hover-terminal``, random actions,
+autoreset) for each N, beside a
 single ``gymnasium.make`` environment, interleaved round by round in this process (with
 ``--in-turn`` also the vector environment stepping its environments in turn instead of its
 batched step); pin it with ``taskset -c 0`` for a one-core figure. With ``--train``: agent
@@ -94,12 +96,15 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=300, help="vector steps per round")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--sizes", default="1,4,16")
+    ap.add_argument("--scenario", default="hover-terminal",
+                    help="the environments' scenario (camera off)")
     ap.add_argument("--in-turn", action="store_true",
                     help="also the same vector environments stepped in turn (batched=False)")
     ap.add_argument("--train", action="store_true")
     ap.add_argument("--timesteps", type=int, default=16384)
     ap.add_argument("--runs", default="subproc:2,batched:16,subproc:16")
     args = ap.parse_args()
+    KW["scenario"] = args.scenario
     if args.train:
         print(f"{'run':16s} {'agent steps/min':>16s}")
         for run in args.runs.split(","):

@@ -47,7 +47,8 @@ def _count_statuses(monkeypatch) -> Counter:
 @pytest.mark.parametrize("scenario, action, steps, limit, mode", [
     ("hover", "ctbr", 700, 2.5, "NextStep"),    # take-off from the ground: contact phases
     ("circling-terminal", "ctbr", 700, 30.0, "NextStep"),  # the circling mother, episode ends
-    ("randomized", "ctbr", 600, 3.0, "NextStep"),  # some episodes covered, some not
+    ("randomized", "ctbr", 600, 3.0, "NextStep"),  # turbulence, her gust response, drawn
+    ("circling-gusty", "ctbr", 500, 2.0, "NextStep"),    # turbulence, her gust response
     ("hover-terminal", "motors", 400, 30.0, "NextStep"),   # rotor-speed commands
     ("hover-terminal", "ctbr", 400, 1.0, "SameStep"),      # the other autoreset mode
 ])
@@ -75,6 +76,26 @@ def test_the_batched_step_flies_the_episodes_of_the_step_in_turn(monkeypatch, sc
     assert counts[batch_step.DONE] > steps  # the compiled step did the bulk of the work
     if scenario == "hover":
         assert counts[batch_step.FINISH_IN_PYTHON] > 0  # and handed contact phases over
+    ours.close()
+    theirs.close()
+
+
+def test_environments_the_batch_does_not_cover_step_themselves_beside_it(monkeypatch):
+    """An environment the compiled step does not cover (here marked so by hand) is stepped
+    by its own ``step`` among ones the batch steps, and every episode is the same."""
+    from aerial_recovery_env import batch
+
+    ours, theirs = _pair(3, scenario="circling-terminal", time_limit=1.0)
+    target = ours.envs[1].unwrapped
+    real = batch.covered
+    monkeypatch.setattr(batch, "covered", lambda env, n: real(env, n) and env is not target)
+    _assert_same(ours.reset(seed=8), theirs.reset(seed=8), "reset")
+    rng = np.random.default_rng(5)
+    hover = target.hover_action
+    for k in range(250):
+        a = (hover + 0.2 * rng.standard_normal((3, 4))).astype(np.float32)
+        _assert_same(ours.step(a), theirs.step(a), f"step {k}")
+    assert not ours.batch.covered[1] and ours.batch.covered[[0, 2]].all()
     ours.close()
     theirs.close()
 

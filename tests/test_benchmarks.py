@@ -55,6 +55,7 @@ def test_compare_commits_runs_a_commit_against_the_working_tree():
 
 
 @pytest.mark.skipif(not (ROOT / ".git").exists(), reason="replays a commit's solver module")
+@pytest.mark.slow  # compiles a commit's solver kernels afresh (about 25 s)
 def test_solver_replays_a_commit_against_the_working_tree():
     text = _run("benchmarks/solver.py", "HEAD", "--seconds", "1", "--rounds", "1",
                 "--every", "4")
@@ -62,6 +63,7 @@ def test_solver_replays_a_commit_against_the_working_tree():
 
 
 @pytest.mark.skipif(not (ROOT / ".git").exists(), reason="imports a commit's baselines")
+@pytest.mark.slow  # compiles a commit's pipeline kernels afresh (about 30 s)
 def test_lockstep_flies_a_commit_beside_the_working_tree():
     text = _run("benchmarks/lockstep.py", "HEAD", "--seconds", "1", "--repeats", "1",
                 "--chunk", "20")

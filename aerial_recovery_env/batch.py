@@ -36,8 +36,7 @@ TERMS = ("progress", "velocity", "tilt", "spin", "action_rate", "capture", "fail
 def covered(env: Any, substeps: int) -> bool:
     """Whether the compiled step covers ``env``'s episode as it stands: ``state``
     observations without the camera or a render mode, the built-in sensors, a built-in
-    mother motion, free flight enabled, no loss bursts, and the episode on. (Turbulence is
-    covered: the air's own step runs first, in Python, :meth:`BatchCore.step`.)"""
+    mother motion, free flight enabled, no loss bursts, and the episode on."""
     sc = env.scenario
     return (env.observation_mode == "state" and env.render_mode is None and not sc.camera
             and sc.free_flight and sc.substeps == substeps and sc.radio_burst_rate == 0.0
@@ -67,7 +66,7 @@ class BatchCore:
         self.mk = z((n_env, 64))  # the mother motions' packed parameters (grown to fit)
         self.ms, self.wind, self.prev = z((n_env, 31)), z((n_env, 3)), z((n_env, 4))
         self.moff = z((n_env, 9))  # the mother's gust response: position, velocity, acc
-        self.turbulent = np.zeros(n_env, dtype=bool)
+        self.airs = z((n_env, K.AIR_SIZE))  # the air (batch_step's A_ layout)
         self.lq, self.lactive = z((n_env, K.QUEUE, K.LINK_ROW)), z((n_env, 4))
         self.nb, self.nf, self.nsol = z((n_env, 3)), z((n_env, 3)), z((n_env, 18))
         self.rb, self.rf = z((n_env, 3)), z((n_env, 3))
@@ -114,7 +113,11 @@ class BatchCore:
         K.mother_at(env.t, self.mk[i], sc.platform_height, self.ms[i])
         air = env.air
         f[K.F_MOVES] = 1.0 if air.mother_moves else 0.0
-        self.turbulent[i] = air.turbulence.enabled
+        f[K.F_TURB] = 1.0 if air.turbulence.enabled else 0.0
+        f[K.F_OMEGA], f[K.F_ZETA], f[K.F_ADT] = air.omega, air.zeta, air.dt
+        self.airs[i, :K.A_STEADY] = air.turbulence.packed()
+        self.airs[i, K.A_STEADY:K.A_RESP], self.airs[i, K.A_RESP:] = air.steady, air.response
+        self.addr[i, K.R_WIND] = bit_generator(air.turbulence.rng)
         if air.mother_moves:
             self.moff[i] = (*air.offset, *air.offset_rate, *air.offset_acc)
             if env.steps > 0:  # (the reset's state is unshifted)
@@ -199,10 +202,9 @@ class BatchCore:
         for i in np.flatnonzero(self.need_load & stepping):
             self.load(int(i))
         status = np.where(stepping & self.covered, K.DONE, K.SKIP).astype(np.int64)
-        if self.turbulent.any():
-            self._air(status)
         acts = np.ascontiguousarray(actions, dtype=np.float64)
-        K.step_many(status, acts, self.f, self.iv, self.addr, self.moff, self.body, self.body0,
+        K.step_many(status, acts, self.f, self.iv, self.addr, self.airs, self.moff, self.body,
+                    self.body0,
                     self.qraw, self.act, self.veh, self.gyro, self.gc, self.noise, self.airc,
                     self.stepa, self.cmds, self.wout, self.zone, self.mk, self.ms, self.wind,
                     self.prev, self.lq, self.lactive, self.nb, self.nf, self.nsol, self.rb,
@@ -253,27 +255,12 @@ class BatchCore:
         return {"time_s": self.f[:, K.F_T].copy(), "_time_s": every.copy(),
                 "reward_terms": terms, "_reward_terms": every}
 
-    def _air(self, status: np.ndarray) -> None:
-        """The air's step of each turbulent environment about to be stepped, first, as its
-        own step takes it (NumPy's products, in Python): the wind and the mother's gust
-        response for the compiled step. One whose queues might overflow in the compiled step
-        is stepped in Python instead (its own step takes the air's)."""
-        iv = self.iv
-        for i in np.flatnonzero(self.turbulent & (status == K.DONE)):
-            if iv[i, K.I_LCOUNT] >= K.QUEUE - 1 or iv[i, K.I_RCOUNT] >= K.QUEUE - 4:
-                status[i] = K.STEP_IN_PYTHON
-                continue
-            air = self.envs[i].air
-            self.wind[i] = air.step()
-            if air.mother_moves:
-                self.moff[i] = (*air.offset, *air.offset_rate, *air.offset_acc)
-
     def _finish(self, i: int, action: np.ndarray) -> tuple:
         """Environment ``i``'s step from the physics step where contact became possible
         on: PyBullet with the contact rules, then the rest of the step, in Python."""
         self.store(i, mid_step=True)
         env = self.envs[i]
-        env.wind = tuple(self.wind[i].tolist())  # (its air stepped first, :meth:`_air`)
+        env.wind = tuple(self.wind[i].tolist())  # (the compiled step stepped its air)
         sc, dyn = env.scenario, env.dynamics
         if dyn.gyro is not None:
             dyn.gyro.block = self.noise[i].copy()
@@ -297,6 +284,7 @@ class BatchCore:
             if env.dynamics.gyro is not None:
                 env.dynamics.gyro.state[:] = self.gyro[i]
             self._store_link(i, env)
+            self._store_air(i, env)
         if not iv[K.I_DIRTY]:
             return
         iv[K.I_DIRTY] = 0
@@ -311,6 +299,7 @@ class BatchCore:
         if env.dynamics.gyro is not None:
             env.dynamics.gyro.state[:] = self.gyro[i]
         self._store_link(i, env)
+        self._store_air(i, env)
         judge = env.judge
         judge.touching, judge.settled_time = bool(f[K.F_TOUCH]), float(f[K.F_SETTLED])
         judge.airborne = bool(f[K.F_AIRBORNE])
@@ -344,6 +333,19 @@ class BatchCore:
                        [(float(row[0]), row[1:5].tolist())
                         for row in self._ring(self.lq[i], iv[K.I_LHEAD], iv[K.I_LCOUNT])],
                        float(self.f[i, K.F_LLAST]))
+
+    def _store_air(self, i: int, env: Any) -> None:
+        air, a = env.air, self.airs[i]
+        if not air.turbulence.enabled:
+            return
+        air.turbulence.unpack_state(float(a[K.A_U]), a[K.A_X:K.A_X + 2].tolist(),
+                                    a[K.A_X + 2:K.A_X + 4].tolist(),
+                                    a[K.A_GUST:K.A_GUST + 3].tolist())
+        air.wind = self.wind[i].copy()
+        if air.mother_moves:
+            m = self.moff[i]
+            air.offset, air.offset_rate, air.offset_acc = m[0:3].copy(), m[3:6].copy(), \
+                m[6:9].copy()
 
     @staticmethod
     def _ring(q: np.ndarray, head: int, count: int) -> list[np.ndarray]:

@@ -46,8 +46,14 @@ files of the kernels they call)."""
  F_AIR_THR, F_TOUCH, F_SETTLED, F_AIRBORNE, F_MAXSEP, F_CEIL, F_PLAT_H, F_PHI, F_REST_H,
  F_SAFE_H, F_CAPR, F_NBPHI, F_NBQ, F_NFPHI, F_NFQ, F_VELN, F_HATT, F_RATEN, F_RNEXT, F_RPER,
  F_RLAST, F_RBPHI, F_RBQ, F_RFPHI, F_RFQ, F_RLOSS, F_RLAT, F_RJIT, F_RMVN, F_ROSTART, F_RODUR,
- F_RT, F_HAS_LINK, F_HAS_GYRO, F_CTBR, F_HAS_MSG, F_MOVES) = range(50)
-F_SIZE = 50
+ F_RT, F_HAS_LINK, F_HAS_GYRO, F_CTBR, F_HAS_MSG, F_MOVES, F_TURB, F_OMEGA, F_ZETA, F_ADT
+ ) = range(54)
+F_SIZE = 54
+# --- the air (``airs``): wind.DrydenTurbulence.packed, then the steady wind and the mother's
+# gust response (3 each) ---------------------------------------------------------------------
+A_PHI_U, A_Q_U, A_LANES, A_COS, A_SIN, A_U, A_X, A_GUST, A_STEADY, A_RESP = (
+    0, 1, 2, 22, 23, 24, 25, 29, 32, 35)
+AIR_SIZE = 38
 # --- per-environment integers (int64 columns of ``iv``) -------------------------------------
 (I_STEPS, I_MAXSTEPS, I_LHEAD, I_LCOUNT, I_RHEAD, I_RCOUNT, I_SENT, I_LOST, I_OUTCOME,
  I_DIRTY) = range(10)
@@ -55,8 +61,8 @@ I_SIZE = 10
 OUTCOME_CODES = (None, "out_of_bounds", "crashed_ground")
 """``iv[:, I_OUTCOME]``: the outcomes a free-flight step can end in (the rest need contact)."""
 # --- the random streams' slots in ``addr`` --------------------------------------------------
-R_COMMAND, R_GYRO, R_NAV, R_RADIO = range(4)
-STREAM_SLOTS = 4
+R_COMMAND, R_GYRO, R_NAV, R_RADIO, R_WIND = range(5)
+STREAM_SLOTS = 5
 # --- queue depth (link commands; radio messages) --------------------------------------------
 QUEUE = 64
 LINK_ROW = 5     # arrival, command (4)
@@ -75,8 +81,8 @@ NO_MESSAGE_AGE = 10.0
 # --- the step -----------------------------------------------------------------------------
 @njit(cache=CACHE)
 def step_many(status: np.ndarray, actions: np.ndarray, f: np.ndarray, iv: np.ndarray,
-              addr: np.ndarray, moff: np.ndarray, body: np.ndarray, body0: np.ndarray,
-              qraw: np.ndarray,
+              addr: np.ndarray, airs: np.ndarray, moff: np.ndarray, body: np.ndarray,
+              body0: np.ndarray, qraw: np.ndarray,
               act: np.ndarray, veh: np.ndarray, gyro: np.ndarray, gc: np.ndarray,
               noise: np.ndarray, airc: np.ndarray, stepa: np.ndarray, cmds: np.ndarray,
               wout: np.ndarray, zone: np.ndarray, mk: np.ndarray, ms: np.ndarray,
@@ -103,6 +109,8 @@ def step_many(status: np.ndarray, actions: np.ndarray, f: np.ndarray, iv: np.nda
             a[k] = -1.0 if x < -1.0 else 1.0 if x > 1.0 else x
         t = fi[F_T]
         pdt = fi[F_PDT]
+        if fi[F_TURB] != 0.0:
+            _air(fi, airs[i], moff[i], wind[i], addr[i, R_WIND])
         # the command link: send, then the command held at each physics step
         cmd = np.empty(4)
         if fi[F_HAS_LINK] != 0.0:
@@ -270,6 +278,38 @@ def _conclude(i, a, fi, ii, addr, moff, b, mk, ms, prev, nb, nf, nsol, rb, rf, r
         x = x if x >= low[k] else low[k]
         x = x if x <= high[k] else high[k]
         obs[i, k] = np.float32(x)
+
+
+@njit(cache=CACHE)
+def _air(fi, a, off, wind, addrs) -> None:
+    """The air's control step (:meth:`.wind.AirModel.step`): the Dryden filter's step
+    (:meth:`.wind.DrydenTurbulence.step`, its products written out as it writes them), the
+    wind, and the mother's gust response into ``off`` (offset, its rate, its acceleration)."""
+    bg = _bitgen_of(addrs)
+    a[A_U] = a[A_PHI_U] * a[A_U] + a[A_Q_U] * random_standard_normal(bg)
+    for lane in range(2):
+        p, x = A_LANES + 10 * lane, A_X + 2 * lane
+        x0, x1 = a[x], a[x + 1]
+        z0 = random_standard_normal(bg)
+        z1 = random_standard_normal(bg)
+        a[x] = (a[p] * x0 + a[p + 1] * x1) + (a[p + 4] * z0 + a[p + 5] * z1)
+        a[x + 1] = (a[p + 2] * x0 + a[p + 3] * x1) + (a[p + 6] * z0 + a[p + 7] * z1)
+    u = a[A_U]
+    v = a[A_LANES + 8] * a[A_X] + a[A_LANES + 9] * a[A_X + 1]
+    w = a[A_LANES + 18] * a[A_X + 2] + a[A_LANES + 19] * a[A_X + 3]
+    c, s = a[A_COS], a[A_SIN]
+    a[A_GUST], a[A_GUST + 1], a[A_GUST + 2] = c * u - s * v, s * u + c * v, w
+    for k in range(3):
+        wind[k] = a[A_STEADY + k] + a[A_GUST + k]
+    if fi[F_MOVES] != 0.0:
+        om, ze, dt = fi[F_OMEGA], fi[F_ZETA], fi[F_ADT]
+        for k in range(3):
+            rate = off[3 + k]
+            acc = (a[A_RESP + k] * (a[A_GUST + k] - rate) - om * om * off[k]
+                   - 2.0 * ze * om * rate)
+            off[3 + k] = rate + acc * dt
+            off[k] = off[k] + off[3 + k] * dt
+            off[6 + k] = acc
 
 
 @njit(cache=CACHE)

@@ -162,8 +162,12 @@ class DrydenTurbulence:
 
     def _output(self) -> FloatArray:
         u = self._u
-        v = float(self._lat[0][2] @ self._x[0])
-        w = float(self._lat[1][2] @ self._x[1])
+        (c0, c1), (d0, d1) = self._lat[0][2].tolist(), self._lat[1][2].tolist()
+        (x0, x1), (y0, y1) = self._x[0].tolist(), self._x[1].tolist()
+        # the products written out (as BLAS sums them without fused multiply-adds): the
+        # same numbers on every machine, and in the batched step (:mod:`.batch_step`)
+        v = c0 * x0 + c1 * x1
+        w = d0 * y0 + d1 * y1
         # (u, v) in the flow axes -> W
         return np.array([self.c * u - self.s * v, self.s * u + self.c * v, w])
 
@@ -174,9 +178,31 @@ class DrydenTurbulence:
         rng = self.rng
         self._u = self._phi_u * self._u + self._q_u * float(rng.standard_normal())
         for i, (phi, chol, _) in enumerate(self._lat):
-            self._x[i] = phi @ self._x[i] + chol @ rng.standard_normal(2)
+            (p00, p01), (p10, p11) = phi.tolist()
+            (l00, l01), (l10, l11) = chol.tolist()
+            x0, x1 = self._x[i].tolist()
+            z0, z1 = rng.standard_normal(2).tolist()
+            self._x[i] = np.array([(p00 * x0 + p01 * x1) + (l00 * z0 + l01 * z1),
+                                   (p10 * x0 + p11 * x1) + (l10 * z0 + l11 * z1)])
         self.gust = self._output()
         return self.gust
+
+    def packed(self) -> list[float]:
+        """The filter's constants and state as :mod:`.batch_step` steps them: phi_u, q_u,
+        then for v and w phi (2 x 2, row-major), the noise factor (2 x 2) and the output
+        row (2), the flow axes' cos and sin, then u, x_v (2), x_w (2) and the gust (3)."""
+        out = [self._phi_u, self._q_u]
+        for phi, chol, c in self._lat:
+            out += phi.ravel().tolist() + chol.ravel().tolist() + c.tolist()
+        return out + [self.c, self.s, self._u, *self._x[0].tolist(), *self._x[1].tolist(),
+                      *self.gust.tolist()]
+
+    def unpack_state(self, u: float, x_v: list[float], x_w: list[float],
+                     gust: list[float]) -> None:
+        """The state :meth:`packed` ends with, taken back (after :mod:`.batch` stepped it)."""
+        self._u = u
+        self._x = [np.array(x_v), np.array(x_w)]
+        self.gust = np.array(gust)
 
     def flow_axes(self, gust_w: FloatArray) -> FloatArray:
         """(u, v, w) of a W-frame gust, for tests."""

@@ -100,6 +100,23 @@ def test_environments_the_batch_does_not_cover_step_themselves_beside_it(monkeyp
     theirs.close()
 
 
+def test_make_vec_takes_the_batched_switch():
+    """``gym.make_vec(..., batched=False)`` reaches the entry point; the batch is the default
+    only for the autoreset modes it implements."""
+    import gymnasium as gym
+
+    kw = dict(num_envs=2, vectorization_mode="vector_entry_point", camera=False)
+    for batched, mode, has in ((True, "NextStep", True), (False, "NextStep", False),
+                               (True, "SameStep", True), (True, "Disabled", False)):
+        venv = gym.make_vec("AerialRecovery-v0", batched=batched, autoreset_mode=mode, **kw)
+        assert (venv.unwrapped.batch is not None) == has, (batched, mode)
+        venv.close()
+    venv = gym.make_vec("AerialRecovery-v0", num_envs=2, vectorization_mode="vector_entry_point",
+                        observation="vision")  # a Dict space
+    assert venv.unwrapped.batch is None
+    venv.close()
+
+
 def test_a_bad_action_steps_no_environment():
     venv = AerialRecoveryVectorEnv(3, scenario="hover-terminal", camera=False)
     venv.reset(seed=0)

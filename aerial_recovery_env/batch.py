@@ -78,6 +78,10 @@ class BatchCore:
         self.first, self.top = np.zeros(n_env, dtype=np.int64), z(n_env)
         self.covered = np.zeros(n_env, dtype=bool)
         self.need_load = np.ones(n_env, dtype=bool)
+        self.in_contact = np.zeros(n_env, dtype=bool)
+        """Environments the last step handed back for contact: each steps itself while
+        contact is possible within its next step (:meth:`_still_in_contact`), which saves
+        writing its state back and loading it again every step."""
         self._syncs = [functools.partial(self.store, i) for i in range(n_env)]
 
     # ------------------------------------------------------------------------------------
@@ -199,9 +203,12 @@ class BatchCore:
         and truncated flags (N each; zeros where not stepped) and the stepped ones' infos,
         ``(index, info)`` in index order; None for the infos where the compiled step stepped
         them all and no episode ended (then :meth:`plain_infos` has them)."""
-        for i in np.flatnonzero(self.need_load & stepping):
+        for i in np.flatnonzero(self.in_contact & stepping):
+            self.in_contact[i] = self._still_in_contact(int(i))
+        for i in np.flatnonzero(self.need_load & stepping & ~self.in_contact):
             self.load(int(i))
-        status = np.where(stepping & self.covered, K.DONE, K.SKIP).astype(np.int64)
+        status = np.where(stepping & self.covered & ~self.in_contact, K.DONE,
+                          K.SKIP).astype(np.int64)
         acts = np.ascontiguousarray(actions, dtype=np.float64)
         K.step_many(status, acts, self.f, self.iv, self.addr, self.airs, self.moff, self.body,
                     self.body0,
@@ -235,6 +242,7 @@ class BatchCore:
             else:
                 if status[i] == K.FINISH_IN_PYTHON:
                     result = self._finish(i, actions[i])
+                    self.in_contact[i] = True
                 else:
                     self.store(i)
                     result = env.step(actions[i])
@@ -254,6 +262,14 @@ class BatchCore:
             terms[name], terms["_" + name] = self.terms[:, k].copy(), every.copy()
         return {"time_s": self.f[:, K.F_T].copy(), "_time_s": every.copy(),
                 "reward_terms": terms, "_reward_terms": every}
+
+    def _still_in_contact(self, i: int) -> bool:
+        """Whether contact is possible within environment ``i``'s next control step (its
+        contact zone's bound over the whole step, from its state now)."""
+        env = self.envs[i]
+        if env.judge.outcome is not None or env.world.captured:
+            return False
+        return env.contact_zone.possible(self.substeps, *env.world.child_state(), env.ms)
 
     def _finish(self, i: int, action: np.ndarray) -> tuple:
         """Environment ``i``'s step from the physics step where contact became possible

@@ -50,18 +50,24 @@ def _bitgen_of(tyctx, addrs):
     return sig, codegen
 
 
+_FUNCTIONS: dict[type, tuple[int, int, int]] = {}
+"""A bit generator type's three C functions' addresses (one set per type: each instance
+passes them its own state)."""
+
+
 def bit_generator(rng: np.random.Generator | None) -> list[int]:
-    """The four addresses :func:`step_many` draws ``rng``'s stream through (zeros: none). The
-    generator must outlive their use (its environment holds it)."""
+    """The four addresses :func:`.batch_step.step_many` draws ``rng``'s stream through
+    (zeros: none). The generator must outlive their use (its environment holds it)."""
     if rng is None:
         return [0, 0, 0, 0]
-    c = rng.bit_generator.ctypes
-
-    def address(f):
-        return ctypes.cast(f, ctypes.c_void_p).value
-
-    return [c.state_address, address(c.next_uint64), address(c.next_uint32),
-            address(c.next_double)]
+    bits = rng.bit_generator
+    c = bits.ctypes
+    functions = _FUNCTIONS.get(type(bits))
+    if functions is None:
+        functions = _FUNCTIONS[type(bits)] = tuple(
+            ctypes.cast(f, ctypes.c_void_p).value
+            for f in (c.next_uint64, c.next_uint32, c.next_double))
+    return [c.state_address, *functions]
 
 
 @njit(cache=True)

@@ -2,9 +2,15 @@
 ``hover-terminal``, with SB3's own vector environment and evaluation.
 
     python examples/train_sb3.py [--timesteps 200000] [--envs 2] [--out runs/example-ppo]
+                                 [--batched]
 
 This is the bare loop a user writes first; ``aerial-recovery train`` adds the project's
 adapter, normalisation, curriculum, checkpoints and resume (README, "Learned agents").
+``--batched``: the environments through the vector entry point instead of SB3's
+``DummyVecEnv``, stepped by its batched step (README, "Speed"), with SB3's view of it
+(``agents.vec_env.SB3VectorEnv``): the same episodes at several times the environment
+steps per second, though PPO's own work then takes most of the time (16,384 steps with 16
+environments on one core: 16.4 s against 18.1 s with ``DummyVecEnv``).
 A few minutes of training does not land yet; the shipped agents took 30-60 minutes.
 """
 
@@ -27,11 +33,21 @@ def main() -> None:
     ap.add_argument("--eval-episodes", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="runs/example-ppo")
+    ap.add_argument("--batched", action="store_true",
+                    help="the vector entry point's batched step instead of SB3's DummyVecEnv")
     args = ap.parse_args()
 
     kwargs = {"scenario": "hover-terminal", "camera": False}
-    venv = make_vec_env("AerialRecovery-v0", n_envs=args.envs, seed=args.seed,
-                        env_kwargs=kwargs)
+    if args.batched:
+        from agents.vec_env import SB3VectorEnv
+
+        venv = SB3VectorEnv(gym.make_vec("AerialRecovery-v0", num_envs=args.envs,
+                                         vectorization_mode="vector_entry_point",
+                                         autoreset_mode="SameStep", **kwargs))
+        venv.seed(args.seed)
+    else:
+        venv = make_vec_env("AerialRecovery-v0", n_envs=args.envs, seed=args.seed,
+                            env_kwargs=kwargs)
     model = PPO("MlpPolicy", venv, n_steps=max(64, min(1024, args.timesteps // args.envs)),
                 batch_size=64, seed=args.seed, verbose=0, device="cpu")
     model.learn(total_timesteps=args.timesteps)

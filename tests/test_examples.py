@@ -36,3 +36,9 @@ def test_example_runs(name, tmp_path):
     assert run.returncode == 0, run.stderr[-3000:]
     assert expect in run.stdout, run.stdout[-2000:]
     assert "pybullet build time" not in run.stderr  # the banner is silenced
+    if name == "train_sb3.py":  # and through the vector entry point's batched step
+        run = subprocess.run([sys.executable, str(ROOT / "examples" / name), *args,
+                              "--batched"], cwd=ROOT, capture_output=True, text=True,
+                             timeout=600)
+        assert run.returncode == 0, run.stderr[-3000:]
+        assert expect in run.stdout, run.stdout[-2000:]

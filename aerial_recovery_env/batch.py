@@ -152,8 +152,7 @@ class BatchCore:
         f[K.F_MAXSEP], f[K.F_CEIL], f[K.F_PLAT_H] = (sc.max_separation, sc.ceiling,
                                                      sc.platform_height)
         rw = env.reward_model
-        f[K.F_PHI], f[K.F_REST_H], f[K.F_SAFE_H], f[K.F_CAPR] = (
-            rw.potential, rw.rest_height, rw.safe_height, rw.capture_radius)
+        f[K.F_PHI], f[K.F_REST_H], f[K.F_SAFE_H] = rw.potential, rw.rest_height, rw.safe_height
         iv[K.I_STEPS], iv[K.I_MAXSTEPS], iv[K.I_OUTCOME] = env.steps, env.step_limit, 0
         self._load_sensors(i, env)
         self.addr[i, K.R_COMMAND] = bit_generator(link.rng if link is not None else None)
@@ -295,7 +294,7 @@ class BatchCore:
         iv, env = self.iv[i], self.envs[i]
         env.batch_sync = None
         self.need_load[i] = True
-        if mid_step:
+        if mid_step or iv[K.I_DIRTY]:  # what the step changes before its physics is done
             env.dynamics.actuator.act[:] = self.act[i]
             if env.dynamics.gyro is not None:
                 env.dynamics.gyro.state[:] = self.gyro[i]
@@ -311,11 +310,6 @@ class BatchCore:
         env.ms = env.mother_now()
         b = (self.body0 if mid_step else self.body)[i].tolist()
         env.world.set_child_state(b[0:3], self.qraw[i].tolist(), b[7:10], b[10:13])
-        env.dynamics.actuator.act[:] = self.act[i]
-        if env.dynamics.gyro is not None:
-            env.dynamics.gyro.state[:] = self.gyro[i]
-        self._store_link(i, env)
-        self._store_air(i, env)
         judge = env.judge
         judge.touching, judge.settled_time = bool(f[K.F_TOUCH]), float(f[K.F_SETTLED])
         judge.airborne = bool(f[K.F_AIRBORNE])

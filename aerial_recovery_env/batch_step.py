@@ -44,11 +44,11 @@ files of the kernels they call)."""
 # --- per-environment scalars (float64 columns of ``f``) ------------------------------------
 (F_T, F_CDT, F_PDT, F_MAXT, F_BR0, F_BR1, F_BR2, F_RMAX, F_RLO, F_RHI, F_LAT, F_JIT, F_LLAST,
  F_AIR_THR, F_TOUCH, F_SETTLED, F_AIRBORNE, F_MAXSEP, F_CEIL, F_PLAT_H, F_PHI, F_REST_H,
- F_SAFE_H, F_CAPR, F_NBPHI, F_NBQ, F_NFPHI, F_NFQ, F_VELN, F_HATT, F_RATEN, F_RNEXT, F_RPER,
+ F_SAFE_H, F_NBPHI, F_NBQ, F_NFPHI, F_NFQ, F_VELN, F_HATT, F_RATEN, F_RNEXT, F_RPER,
  F_RLAST, F_RBPHI, F_RBQ, F_RFPHI, F_RFQ, F_RLOSS, F_RLAT, F_RJIT, F_RMVN, F_ROSTART, F_RODUR,
  F_RT, F_HAS_LINK, F_HAS_GYRO, F_CTBR, F_HAS_MSG, F_MOVES, F_TURB, F_OMEGA, F_ZETA, F_ADT
- ) = range(54)
-F_SIZE = 54
+ ) = range(53)
+F_SIZE = 53
 # --- the air (``airs``): wind.DrydenTurbulence.packed, then the steady wind and the mother's
 # gust response (3 each) ---------------------------------------------------------------------
 A_PHI_U, A_Q_U, A_LANES, A_COS, A_SIN, A_U, A_X, A_GUST, A_STEADY, A_RESP = (

@@ -274,10 +274,10 @@ class SE3Controller:
         self.mass = mass
         self.drag = tuple(float(d) for d in drag)
         self.gains = gains or SE3Gains()
-        self._kp = np.asarray(self.gains.k_pos, dtype=float)
-        self._kv = np.asarray(self.gains.k_vel, dtype=float)
-        self._kr = np.asarray(self.gains.k_r, dtype=float)
-        self._drag = np.asarray(self.drag, dtype=float)
+        self.law = np.empty((4, 3))
+        """The law's rotor drag (1/s) and its position, velocity and attitude gains, one row
+        each, as its kernel reads them (kept up to date by the setters)."""
+        self._set_law()
         self.min_lift = -math.inf
         """Least vertical ``a_des`` (m/s^2, gravity's in): -inf, Table 2's law (min_lift)."""
         self.drag_at_command = False
@@ -310,15 +310,18 @@ class SE3Controller:
                              f"k_vel 1/s), got ({k_pos}, {k_vel})")
         g = self.gains
         self.gains = SE3Gains((k_pos, k_pos, g.k_pos[2]), (k_vel, k_vel, g.k_vel[2]), g.k_r)
-        self._kp = np.asarray(self.gains.k_pos, dtype=float)
-        self._kv = np.asarray(self.gains.k_vel, dtype=float)
+        self._set_law()
+
+    def _set_law(self) -> None:
+        g = self.gains
+        self.law[:] = (self.drag, g.k_pos, g.k_vel, g.k_r)
 
     def __call__(self, p: FloatArray, v: FloatArray, r: FloatArray, ref: Reference,
                  dt: float = 0.01) -> Command:
         out = np.empty(4)
         _se3_kernel(_f64(p), _f64(v), _f64(r), _f64(ref.position), _f64(ref.velocity),
                     _f64(ref.acceleration), _f64(ref.jerk), float(ref.yaw),
-                    float(ref.yaw_rate), self._drag, self._kp, self._kv, self._kr,
+                    float(ref.yaw_rate), self.law[0], self.law[1], self.law[2], self.law[3],
                     float(self.mass), self.min_lift, self.drag_at_command, out)
         return Command(float(out[0]), out[1:])
 

@@ -157,8 +157,11 @@ class DisturbanceObserver(Feature):
     def reset(self) -> None:
         self.v_hat: FloatArray | None = None
         self.d_hat = np.zeros(3)
-        self._a_model_prev = np.zeros(3)
-        self._prev_rv: tuple[FloatArray, FloatArray] | None = None
+        self.a_model = np.zeros(3)
+        """The model's acceleration (m/s^2, W) under the last thrust, from the attitude and
+        velocity it was commanded at: what the next :meth:`update` integrates."""
+        self.flown_from: tuple[FloatArray, FloatArray] | None = None
+        """The attitude and velocity the last command was given at (None before one)."""
 
     def update(self, v: FloatArray, active: bool) -> FloatArray:
         """One control step's estimate from the navigation velocity ``v`` (W), the model's
@@ -166,7 +169,7 @@ class DisturbanceObserver(Feature):
         ``active`` False holds it and restarts the velocity observer at ``v``."""
         w, dt = self.w, self.dt
         if self.v_hat is not None and active:
-            _observer_kernel(self.v_hat, self.d_hat, self._a_model_prev,
+            _observer_kernel(self.v_hat, self.d_hat, self.a_model,
                              np.asarray(v, dtype=np.float64), dt, 2.0 * w * dt, w * w * dt,
                              float(self.limit))
         else:
@@ -176,8 +179,8 @@ class DisturbanceObserver(Feature):
     def flown(self, r: FloatArray, v: FloatArray, thrust: float) -> None:
         """The step just commanded: attitude ``r``, velocity ``v`` and thrust (N) at its
         start, whose model acceleration the next :meth:`update` integrates."""
-        self._a_model_prev = model_acceleration(r, v, thrust, self.mass, self.drag)
-        self._prev_rv = (r, v)
+        self.a_model = model_acceleration(r, v, thrust, self.mass, self.drag)
+        self.flown_from = (r, v)
 
     def correct(self, ctx, ref):
         d_hat = self.update(ctx.v, ctx.phase != "takeoff" and ctx.height > self.freeze_height)
@@ -189,8 +192,8 @@ class DisturbanceObserver(Feature):
 
     def executed(self, thrust: float) -> None:
         """The thrust (N) that actually flew the last step (the labelling mode)."""
-        if self._prev_rv is not None:
-            self.flown(*self._prev_rv, thrust)
+        if self.flown_from is not None:
+            self.flown(*self.flown_from, thrust)
 
     def follow(self, r: FloatArray, v: FloatArray, thrust: float, active: bool) -> FloatArray:
         """One step of an observer that reads what flew rather than what it commanded (a
@@ -198,7 +201,7 @@ class DisturbanceObserver(Feature):
         velocity of the previous call, and the child is now at ``r``, ``v``."""
         self.executed(thrust)
         d_hat = self.update(v, active)
-        self._prev_rv = (r, v)
+        self.flown_from = (r, v)
         return d_hat
 
 

@@ -36,6 +36,7 @@ from aerial_recovery_env.observation import ObsLayout
 from aerial_recovery_env.policy import PolicyDiagnostics
 from aerial_recovery_env.sensors import STATE_LAYOUT
 
+from .command import THRUST, YAW, YAW_RATE, CompiledTail
 from .control import Reference, SE3Controller, make_controller, model_acceleration, tune_se3
 from .gust import StepContext, features_for
 from .kalman import predict_window, window_powers
@@ -88,6 +89,10 @@ class ReferencePipeline:
         self.scaling = CtbrScaling(cfg.max_thrust, cfg.max_body_rate)
         self.flight = commands_in_flight(cfg, self.dt)
         """The commands in flight (:mod:`baselines.lead`); None where there is no lead."""
+        self.tail = CompiledTail.of(cfg, self.controller, self.features, self.flight)
+        """The step from the generator's output on, compiled (:mod:`baselines.command`);
+        None where the configuration is not the one it covers, or while :attr:`controller`
+        is not the one it was built with (then the Python below runs)."""
         self._windows: dict[float, tuple[FloatArray, tuple[FloatArray, FloatArray],
                                          FloatArray]] = {}
         self.reset()
@@ -110,7 +115,21 @@ class ReferencePipeline:
         self._close_weights = False
         """Whether the generator flies ``track_q`` (the MPC's reset restores Table 2's)."""
         self._guard = TrackGuard(self.cfg.track_guard or 0.0)
-        self.log: StepLog | None = None
+        self._log: StepLog | None = None
+        self._tail_log: tuple | None = None   # the compiled step's log, built when read
+
+    @property
+    def log(self) -> StepLog | None:
+        """What the last step through the generator did (None before one)."""
+        if self._tail_log is not None:
+            phase, est_p, solved, ref_p, tail = self._tail_log
+            ref = tail.ref.copy()
+            st = tail.state
+            self._log = StepLog(phase, est_p, Reference(*ref, float(st[YAW]),
+                                                        float(st[YAW_RATE])), solved,
+                                ref_p[0].copy())
+            self._tail_log = None
+        return self._log
 
     @property
     def phase(self) -> str:
@@ -226,6 +245,14 @@ class ReferencePipeline:
             yaw_rate = float((est_v[0] * a[1] - est_v[1] * a[0]) / max(speed**2, 1e-6))
         else:
             yaw_rate = 0.0
+        tail = self.tail
+        if tail is not None and tail.controller is self.controller:
+            action = tail(out, p, v, r, ctx, speed, self._yaw)
+            self._yaw = float(tail.state[YAW])
+            self._last_thrust = float(tail.state[THRUST])
+            self._tail_log = (mission.phase, est_p, out.solved, ref_p, tail)
+            self.t += dt
+            return action
         ref_pos, ref_vel, ref_acc = out.position, out.velocity, out.acceleration
         for f in self.features:
             ref_pos, ref_vel, ref_acc = f.shape(ctx, ref_pos, ref_vel, ref_acc)
@@ -241,7 +268,8 @@ class ReferencePipeline:
         self._last_thrust = cmd.thrust
         for f in self.features:
             f.after(ctx, cmd)
-        self.log = StepLog(mission.phase, est_p, ref, out.solved, ref_p[0].copy())
+        self._log, self._tail_log = (StepLog(mission.phase, est_p, ref, out.solved,
+                                             ref_p[0].copy()), None)
         self.t += dt
         return self.scaling.encode(cmd.thrust, cmd.body_rate)
 

@@ -48,7 +48,12 @@ def fly(scenario: str, seconds: float, seed: int, solver: str) -> dict[str, np.n
     kf.update_radio = timed("filter", kf.update_radio)
     kf.update_vision = timed("filter", kf.update_vision)
     pipe.mpc.step = timed("mpc", pipe.mpc.step)   # the solve and the model's advance
-    pipe.controller = timed("controller", pipe.controller)
+    if pipe.tail is not None:
+        # the compiled end of the step (the yaw, the gust features, the SE(3) law and the
+        # encoding) stands for the controller's call: it is timed as the controller
+        pipe.tail = _TimedTail(pipe.tail, timed("controller", pipe.tail))
+    else:
+        pipe.controller = timed("controller", pipe.controller)
     whole, flown = [], []
     outcome = "running"
     for _ in range(int(seconds * env.scenario.control_hz)):
@@ -66,6 +71,17 @@ def fly(scenario: str, seconds: float, seed: int, solver: str) -> dict[str, np.n
     return {"mpc step": np.array(timings["mpc"]), "controller": np.array(timings["controller"]),
             "filter call": np.array(timings["filter"]), "whole step": np.array(whole),
             "recovery env step": np.array(flown), "outcome": outcome}
+
+
+class _TimedTail:
+    """The pipeline's compiled tail with its calls timed (it reads the same arrays)."""
+
+    def __init__(self, tail, timed_call) -> None:
+        self.controller, self.state, self.ref = tail.controller, tail.state, tail.ref
+        self._call = timed_call
+
+    def __call__(self, *args):
+        return self._call(*args)
 
 
 def env_step(scenario: str, steps: int, seed: int) -> np.ndarray:
@@ -111,7 +127,8 @@ def main() -> None:
     print(f"{args.scenario}, seed {args.seed}: "
           + ", ".join(f"{s} {len(r['whole step'])} steps ({r['outcome']})"
                       for s, r in runs.items()))
-    print("milliseconds per 100 Hz step: median / mean / p99")
+    print("milliseconds per 100 Hz step: median / mean / p99 (controller: the compiled end "
+          "of the step where it runs: the yaw, the gust features, the SE(3) law, the encoding)")
     print(f"{'part':12s} " + " ".join(f"{s:>24s}" for s in runs))
     for name in ("mpc step", "controller", "filter call", "whole step"):
         cells = [f"{1e3 * np.median(r[name]):6.3f} {1e3 * np.mean(r[name]):6.3f} "

@@ -30,6 +30,10 @@ LONG_FILES: dict[str, str] = {
     "aerial_recovery_env/env.py":
         "the environment's step in one class, in its order (the batched step, batch_step.py, "
         "follows that order operation by operation, so the two are read side by side)",
+    "baselines/reference.py":
+        "the pipeline's step in one method, in its order (the compiled end of it, "
+        "command.py, follows that order operation by operation, so the two are read side "
+        "by side)",
 }
 """Files allowed over MAX_LINES, and why."""
 MAX_LINES = 400

@@ -1,0 +1,206 @@
+"""The end of the reference pipeline's step in one compiled call.
+
+From the generator's output to the action, :class:`~baselines.reference.ReferencePipeline`
+does what this kernel does for the usual configuration (an SE(3) controller, no lead of
+the commands in flight, any of the three gust features): the yaw reference, the features'
+``shape`` and ``correct`` hooks (:mod:`baselines.gust`), the SE(3) law, the disturbance
+observer's record of the command, and the action's encoding. It is the same arithmetic,
+operation by operation in the same order, as the Python it stands for (each piece calls
+the kernel that piece calls, or writes out the NumPy expression element by element), so
+the actions are the same to the bit: ``tests/test_command.py`` flies whole episodes both
+ways. Where the configuration is another, the pipeline runs the Python hooks.
+
+The features' state lives in their own arrays (the disturbance observer's velocity and
+disturbance estimates and its model acceleration, the direct touchdown's blend time is
+handed in and out), so that either path can take over from the other at any step.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+from aerial_recovery_env.kernel_cache import cache_with
+
+from . import control, gust
+from .control import SE3Controller, _model_acceleration_kernel, _se3_kernel
+from .gust import DirectTouchdown, DisturbanceObserver, HeaveFeedforward, _observer_kernel
+from .mission import blind_sink_rate
+
+CACHE = cache_with(__file__, control.__file__, gust.__file__)
+
+HEAVE, DIRECT, OBSERVER = 1, 2, 4
+"""The feature bits of :data:`FLAGS` (``params``' last entry)."""
+
+(LEAD_SPEED, DT, BLEND, FREEZE, GAIN_V, GAIN_D, LIMIT, OBS_MASS, MAX_THRUST, RATE_X, RATE_Y,
+ RATE_Z, FLAGS) = range(13)
+"""Entries of the kernel's ``params``: the lead speed (m/s), the control step (s), the direct
+touchdown's blend (s), the observer's freeze height (m), its gains ``2 w dt`` and ``w^2 dt``,
+its bound (m/s^2), the nominal mass (kg) its model reads, the action's full thrust (N) and
+body rates (rad/s), and the features present."""
+
+YAW, YAW_RATE, DIRECT_TIME, THRUST = range(4)
+"""Entries of ``state``: the yaw reference (rad, kept from step to step), its rate (rad/s, out),
+the direct touchdown's time below the blind height (s, in and out) and the thrust commanded
+(N, out)."""
+
+
+@njit(cache=CACHE)
+def command_step(gen_p, gen_v, gen_a, jerk, p, v, r, est_p, est_v, a, speed, speed2, height,
+                 takeoff, blind, z_plan, sink, has_v_hat, params, state, v_hat, d_hat, a_model,
+                 obs_drag, law, mass, min_lift, at_command, ref, action):
+    """The pipeline's step from the generator's output (its model's next position,
+    velocity, acceleration and jerk) to the action (float32, into ``action``); the
+    tracking reference it flew into ``ref`` (rows position, velocity, acceleration, jerk).
+
+    ``p``, ``v``, ``r``: the child's state; ``est_p``, ``est_v``, ``a``: the platform's
+    estimate (``est_v`` as the blind descent reads it); ``speed``: the estimated horizontal
+    speed, and ``speed2`` its square as CPython's ``speed**2`` gives it (the C library's
+    ``pow``, which is not always ``speed * speed``: LLVM would make it that); ``height``:
+    over the platform's resting height; ``takeoff``, ``blind``: the mission's phase;
+    ``z_plan``: the height the generator planned over; ``sink``: the blind descent's sink
+    rate (read only there); ``has_v_hat``: whether the observer has a velocity estimate
+    yet (``v_hat`` is written either way). ``law`` (4, 3): the SE(3) controller's drag and
+    its position, velocity and attitude gains; ``mass``, ``min_lift``, ``at_command``: its
+    other settings."""
+    flags = int(params[FLAGS])
+    if speed > params[LEAD_SPEED]:
+        state[YAW] = math.atan2(est_v[1], est_v[0])
+        state[YAW_RATE] = (est_v[0] * a[1] - est_v[1] * a[0]) / max(speed2, 1e-6)
+    else:
+        state[YAW_RATE] = 0.0
+    for i in range(3):
+        ref[0, i] = gen_p[i]
+        ref[1, i] = gen_v[i]
+        ref[2, i] = gen_a[i]
+        ref[3, i] = jerk[i]
+    if flags & HEAVE and not takeoff:
+        # the generator planned over the datum ``z_plan``: the platform's height and heave
+        # go back in (NumPy's sum with [0, 0, dz]: x + 0.0 turns a -0.0 into 0.0)
+        ref[0, 0] += 0.0
+        ref[0, 1] += 0.0
+        ref[0, 2] += est_p[2] - z_plan
+        ref[1, 0] += 0.0
+        ref[1, 1] += 0.0
+        ref[1, 2] += est_v[2]
+    if flags & DIRECT:
+        if not blind:
+            state[DIRECT_TIME] = 0.0
+        else:
+            state[DIRECT_TIME] += params[DT]
+            blend = params[BLEND]
+            w = min(1.0, state[DIRECT_TIME] / blend) if blend > 0 else 1.0
+            for i in range(2):
+                ref[0, i] += w * (est_p[i] - ref[0, i])
+                ref[1, i] += w * (est_v[i] - ref[1, i])
+                ref[2, i] += w * (a[i] - ref[2, i])
+            ref[0, 2] = p[2]
+            ref[1, 2] = est_v[2] - sink
+            ref[2, 2] = 0.0
+    if flags & OBSERVER:
+        if has_v_hat and (not takeoff and height > params[FREEZE]):
+            _observer_kernel(v_hat, d_hat, a_model, v, params[DT], params[GAIN_V],
+                             params[GAIN_D], params[LIMIT])
+        else:
+            for i in range(3):
+                v_hat[i] = v[i]
+        for i in range(3):
+            ref[2, i] = ref[2, i] - d_hat[i]
+    out = np.empty(4)
+    _se3_kernel(p, v, r, ref[0], ref[1], ref[2], ref[3], state[YAW], state[YAW_RATE],
+                law[0], law[1], law[2], law[3], mass, min_lift, at_command, out)
+    thrust = out[0]
+    state[THRUST] = thrust
+    if flags & OBSERVER:
+        _model_acceleration_kernel(r, v, thrust / params[OBS_MASS], obs_drag, a_model)
+    units = (2.0 * thrust / params[MAX_THRUST] - 1.0, out[1] / params[RATE_X],
+             out[2] / params[RATE_Y], out[3] / params[RATE_Z])
+    for i in range(4):
+        x = units[i]
+        action[i] = np.float32(-1.0 if x < -1.0 else 1.0 if x > 1.0 else x)
+
+
+
+class CompiledTail:
+    """:func:`command_step` for one pipeline: its settings packed once, the features' state
+    handed in and out. Build it with :meth:`of`, which gives None where the pipeline's
+    configuration is not the one the kernel covers (another controller, commands in flight
+    to lead, a feature of another kind)."""
+
+    def __init__(self, cfg: Any, controller: SE3Controller, features: list) -> None:
+        self.controller = controller
+        kinds = {type(f): f for f in features}
+        self.direct: DirectTouchdown | None = kinds.get(DirectTouchdown)
+        self.observer: DisturbanceObserver | None = kinds.get(DisturbanceObserver)
+        self.cfg = cfg
+        params = np.zeros(FLAGS + 1)
+        params[LEAD_SPEED] = cfg.lead_speed
+        params[DT] = 1.0 / cfg.control_hz
+        params[MAX_THRUST] = cfg.max_thrust
+        params[RATE_X:RATE_Z + 1] = cfg.max_body_rate
+        flags = HEAVE if HeaveFeedforward in kinds else 0
+        if self.direct is not None:
+            flags |= DIRECT
+            params[BLEND] = self.direct.blend
+        self._drag = np.zeros(3)
+        ob = self.observer
+        if ob is not None:
+            flags |= OBSERVER
+            # the gains as the observer's own update computes them
+            params[GAIN_V], params[GAIN_D] = 2.0 * ob.w * ob.dt, ob.w * ob.w * ob.dt
+            params[FREEZE], params[LIMIT], params[OBS_MASS] = (ob.freeze_height,
+                                                               float(ob.limit), ob.mass)
+            self._drag = np.asarray(ob.drag, dtype=float)
+        params[FLAGS] = flags
+        self.params = params
+        self.state = np.zeros(THRUST + 1)
+        self.ref = np.empty((4, 3))
+        """The reference the last step tracked: position, velocity, acceleration, jerk."""
+        self._spare = np.zeros(3)   # the observer's arrays where there is none
+
+    @classmethod
+    def of(cls, cfg: Any, controller: Any, features: list, flight: Any) -> CompiledTail | None:
+        if type(controller) is not SE3Controller or flight is not None:
+            return None
+        kinds = [type(f) for f in features]
+        if len(set(kinds)) != len(kinds) or not set(kinds) <= {HeaveFeedforward,
+                                                               DirectTouchdown,
+                                                               DisturbanceObserver}:
+            return None
+        return cls(cfg, controller, features)
+
+    def __call__(self, out: Any, p: np.ndarray, v: np.ndarray, r: np.ndarray, ctx: Any,
+                 speed: float, yaw: float) -> np.ndarray:
+        """The action for the generator's output ``out``; :attr:`state` holds the yaw,
+        its rate and the thrust after it (``yaw``: the yaw reference before it)."""
+        st = self.state
+        st[YAW] = yaw
+        direct, ob = self.direct, self.observer
+        sink = 0.0
+        if direct is not None:
+            st[DIRECT_TIME] = direct.time
+            if ctx.blind:
+                sink = blind_sink_rate(self.cfg, ctx.height, ctx.sliding)
+        if ob is not None:
+            has = ob.v_hat is not None
+            if not has:
+                ob.v_hat = np.empty(3)
+            v_hat, d_hat, a_model = ob.v_hat, ob.d_hat, ob.a_model
+        else:
+            has, v_hat = False, self._spare
+            d_hat = a_model = v_hat
+        c = self.controller
+        action = np.empty(4, dtype=np.float32)
+        command_step(out.position, out.velocity, out.acceleration, out.jerk, p, v, r,
+                     ctx.est_p, ctx.est_v, ctx.est_a, speed, speed**2, ctx.height,
+                     ctx.phase == "takeoff", ctx.blind, ctx.z_plan, sink, has, self.params,
+                     st, v_hat, d_hat, a_model, self._drag, c.law, float(c.mass),
+                     c.min_lift, c.drag_at_command, self.ref, action)
+        if direct is not None:
+            direct.time = float(st[DIRECT_TIME])
+        if ob is not None:
+            ob.flown_from = (r, v)
+        return action

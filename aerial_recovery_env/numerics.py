@@ -124,3 +124,11 @@ def py_hypot(x: float, y: float) -> float:
     frac1 += lo
     h += (csum - 1.0 + (frac1 + frac2)) / (2.0 * h)
     return h / scale
+
+
+@njit(cache=True)
+def py_pow(x: float, y: float) -> float:
+    """CPython's ``x ** y`` for floats (the C library's ``pow``), which for ``y = 2`` is not
+    always ``x * x``: in the last bit of about 0.06 % of arguments. Pass ``y`` as data read
+    at run time, not a literal: LLVM turns ``pow(x, 2.0)`` into ``x * x``."""
+    return math.pow(x, y)

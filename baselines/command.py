@@ -23,29 +23,109 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from aerial_recovery_env import numerics
 from aerial_recovery_env.kernel_cache import cache_with
+from aerial_recovery_env.numerics import py_pow
 
-from . import control, gust
+from . import control, gust, kalman
 from .control import SE3Controller, _model_acceleration_kernel, _se3_kernel
 from .gust import DirectTouchdown, DisturbanceObserver, HeaveFeedforward, _observer_kernel
-from .mission import blind_sink_rate
+from .kalman import _window_kernel
+from .mission import PHASES, blind_sink_rate
 
-CACHE = cache_with(__file__, control.__file__, gust.__file__)
+CACHE = cache_with(__file__, control.__file__, gust.__file__, kalman.__file__,
+                   numerics.__file__)
 
 HEAVE, DIRECT, OBSERVER = 1, 2, 4
 """The feature bits of :data:`FLAGS` (``params``' last entry)."""
 
 (LEAD_SPEED, DT, BLEND, FREEZE, GAIN_V, GAIN_D, LIMIT, OBS_MASS, MAX_THRUST, RATE_X, RATE_Y,
- RATE_Z, FLAGS) = range(13)
-"""Entries of the kernel's ``params``: the lead speed (m/s), the control step (s), the direct
+ RATE_Z, LEAD_SPEED2, TWO, REST_HEIGHT, FINAL_HEIGHT, DESCENT, FINAL_DESCENT, TOUCHDOWN,
+ TAKEOFF_HEIGHT, FLAGS) = range(21)
+"""Entries of the kernels' ``params``: the lead speed (m/s), the control step (s), the direct
 touchdown's blend (s), the observer's freeze height (m), its gains ``2 w dt`` and ``w^2 dt``,
 its bound (m/s^2), the nominal mass (kg) its model reads, the action's full thrust (N) and
-body rates (rad/s), and the features present."""
+body rates (rad/s), the lead speed squared (as CPython's ``**`` gives it), 2 (the exponent
+:func:`~aerial_recovery_env.numerics.py_pow` reads), the mission's resting height, final
+height (m), descent rates (m/s), touchdown target and take-off height (m), and the features
+present."""
+
+TAKEOFF, LAND = PHASES.index("takeoff"), PHASES.index("land")
 
 YAW, YAW_RATE, DIRECT_TIME, THRUST = range(4)
 """Entries of ``state``: the yaw reference (rad, kept from step to step), its rate (rad/s, out),
 the direct touchdown's time below the blind height (s, in and out) and the thrust commanded
 (N, out)."""
+
+
+@njit(cache=CACHE)
+def plan_step(x, est_v, taus, half, sixth, ahead, params, phase, holding, offset, start_p,
+              datum, blind, sink, gen_z, turn, ref, turn_j):
+    """The reference the generator chases over its horizon into ``ref`` (3, T, 3: position,
+    velocity, acceleration at each step of the window), and the turn's jerk into
+    ``turn_j`` where ``turn`` is set: what the pipeline's step does from the platform's
+    estimate to the generator's call. Returns the height the generator plans over.
+
+    ``x`` (4, 3): the filter's state; ``est_v``: its velocity as the blind descent reads it;
+    ``taus``, ``half``, ``sixth``: the window's times and their powers, ``ahead`` the
+    times less the lead; ``phase``, ``holding``, ``offset``: the mission's; ``start_p``:
+    where the flight started; ``datum`` (2,): whether the heave feedforward's datum is set
+    and the datum (set here at its first step); ``blind``, ``sink``: the blind descent and
+    its sink rate; ``gen_z``: the generator's model height."""
+    _window_kernel(x[0], x[1], x[2], x[3], taus, half, sixth, ref)
+    t = taus.shape[0]
+    z_plan, vz_plan = x[0, 2], est_v[2]
+    if int(params[FLAGS]) & HEAVE:
+        if datum[0] == 0.0:
+            datum[0], datum[1] = 1.0, x[0, 2]
+        for k in range(t):
+            ref[0, k, 2] = datum[1]
+            ref[1, k, 2] = 0.0
+            ref[2, k, 2] = 0.0
+        z_plan, vz_plan = datum[1], 0.0
+    # the height offset over the horizon (Mission.offset_profile), then its rate
+    landing = phase == LAND and not holding
+    rest = params[REST_HEIGHT]
+    if landing:
+        fh, rate, final = params[FINAL_HEIGHT], params[DESCENT], params[FINAL_DESCENT]
+        t_fast = max(0.0, offset - fh) / rate
+        for k in range(t):
+            tau = ahead[k]
+            prof = offset - rate * tau if tau < t_fast else min(offset, fh) - final * (
+                tau - t_fast)
+            ref[0, k, 2] += rest + max(prof, params[TOUCHDOWN])
+    else:
+        for k in range(t):
+            ref[0, k, 2] += rest + offset
+    if phase == TAKEOFF:
+        top = max(ref[0, 0, 2], start_p[2] + params[TAKEOFF_HEIGHT])
+        for k in range(t):
+            for i in range(2):
+                ref[0, k, i] = start_p[i]
+                ref[1, k, i] = 0.0
+                ref[2, k, i] = 0.0
+            ref[0, k, 2] = top
+    rate_z = 0.0   # Mission.offset_rate (a + 0.0, as NumPy's, turns a -0.0 into 0.0)
+    if landing and offset > params[TOUCHDOWN]:
+        rate_z = -(params[DESCENT] if offset > params[FINAL_HEIGHT] else params[FINAL_DESCENT])
+    for k in range(t):
+        ref[1, k, 2] += rate_z
+    if blind:
+        total = 0.0
+        for k in range(t):
+            ref[1, k, 2] = vz_plan - sink
+            ref[2, k, 2] = 0.0
+            total += ref[1, k, 2]
+            ref[0, k, 2] = gen_z + total * params[DT]
+    if turn:
+        vx, vy = x[1, 0], x[1, 1]
+        speed2 = vx * vx + vy * vy
+        w = 0.0 if speed2 <= params[LEAD_SPEED2] else (vx * x[2, 1] - vy * x[2, 0]) / speed2
+        w2 = py_pow(w, params[TWO])
+        turn_j[0] = -w2 * x[1, 0]
+        turn_j[1] = -w2 * x[1, 1]
+        turn_j[2] = 0.0
+    return z_plan
 
 
 @njit(cache=CACHE)
@@ -124,15 +204,16 @@ def command_step(gen_p, gen_v, gen_a, jerk, p, v, r, est_p, est_v, a, speed, spe
 
 
 
-class CompiledTail:
-    """:func:`command_step` for one pipeline: its settings packed once, the features' state
-    handed in and out. Build it with :meth:`of`, which gives None where the pipeline's
-    configuration is not the one the kernel covers (another controller, commands in flight
-    to lead, a feature of another kind)."""
+class CompiledStep:
+    """:func:`plan_step` and :func:`command_step` for one pipeline: its settings packed
+    once, the features' state handed in and out. Build it with :meth:`of`, which gives None
+    where the pipeline's configuration is not the one the kernels cover (another
+    controller, commands in flight to lead, a feature of another kind)."""
 
     def __init__(self, cfg: Any, controller: SE3Controller, features: list) -> None:
         self.controller = controller
         kinds = {type(f): f for f in features}
+        self.heave: HeaveFeedforward | None = kinds.get(HeaveFeedforward)
         self.direct: DirectTouchdown | None = kinds.get(DirectTouchdown)
         self.observer: DisturbanceObserver | None = kinds.get(DisturbanceObserver)
         self.cfg = cfg
@@ -141,6 +222,15 @@ class CompiledTail:
         params[DT] = 1.0 / cfg.control_hz
         params[MAX_THRUST] = cfg.max_thrust
         params[RATE_X:RATE_Z + 1] = cfg.max_body_rate
+        params[LEAD_SPEED2] = cfg.lead_speed**2
+        params[TWO] = 2.0
+        params[REST_HEIGHT], params[FINAL_HEIGHT] = cfg.rest_height, cfg.final_height
+        params[DESCENT], params[FINAL_DESCENT] = cfg.descent_rate, cfg.final_descent_rate
+        params[TOUCHDOWN], params[TAKEOFF_HEIGHT] = cfg.touchdown_target, cfg.takeoff_height
+        self.turn = cfg.mpc.jerk_reference or cfg.track_resync is not None
+        """Whether the generator reads the turn's jerk."""
+        self.datum = np.zeros(2)
+        self.turn_j = np.zeros(3)
         flags = HEAVE if HeaveFeedforward in kinds else 0
         if self.direct is not None:
             flags |= DIRECT
@@ -162,7 +252,7 @@ class CompiledTail:
         self._spare = np.zeros(3)   # the observer's arrays where there is none
 
     @classmethod
-    def of(cls, cfg: Any, controller: Any, features: list, flight: Any) -> CompiledTail | None:
+    def of(cls, cfg: Any, controller: Any, features: list, flight: Any) -> CompiledStep | None:
         if type(controller) is not SE3Controller or flight is not None:
             return None
         kinds = [type(f) for f in features]
@@ -172,18 +262,39 @@ class CompiledTail:
             return None
         return cls(cfg, controller, features)
 
-    def __call__(self, out: Any, p: np.ndarray, v: np.ndarray, r: np.ndarray, ctx: Any,
-                 speed: float, yaw: float) -> np.ndarray:
-        """The action for the generator's output ``out``; :attr:`state` holds the yaw,
-        its rate and the thrust after it (``yaw``: the yaw reference before it)."""
+    def plan(self, x: np.ndarray, est_v: np.ndarray, window: tuple, phase: str,
+             holding: bool, offset: float, start_p: np.ndarray, blind: bool, sink: float,
+             gen_z: float) -> tuple[np.ndarray, float, np.ndarray | None]:
+        """:func:`plan_step`: the reference over the horizon (3, T, 3), the height planned
+        over and the turn's jerk (None where the generator does not read it)."""
+        taus, (half, sixth), ahead = window
+        ref = np.empty((3, taus.shape[0], 3))
+        heave, datum = self.heave, self.datum
+        if heave is not None:
+            datum[0] = heave.datum is not None
+            datum[1] = heave.datum or 0.0
+        z_plan = plan_step(x, est_v, taus, half, sixth, ahead, self.params, PHASES.index(phase),
+                           holding, offset, start_p, datum, blind, sink, gen_z, self.turn, ref,
+                           self.turn_j)
+        if heave is not None and heave.datum is None:
+            heave.datum = float(datum[1])
+        return ref, z_plan, self.turn_j.copy() if self.turn else None
+
+    def command(self, out: Any, p: np.ndarray, v: np.ndarray, r: np.ndarray,
+                est_p: np.ndarray, est_v: np.ndarray, a: np.ndarray, speed: float,
+                height: float, takeoff: bool, blind: bool, z_plan: float, sliding: float,
+                yaw: float) -> np.ndarray:
+        """:func:`command_step`: the action for the generator's output ``out``;
+        :attr:`state` holds the yaw, its rate and the thrust after it (``yaw``: the yaw
+        reference before it)."""
         st = self.state
         st[YAW] = yaw
         direct, ob = self.direct, self.observer
         sink = 0.0
         if direct is not None:
             st[DIRECT_TIME] = direct.time
-            if ctx.blind:
-                sink = blind_sink_rate(self.cfg, ctx.height, ctx.sliding)
+            if blind:
+                sink = blind_sink_rate(self.cfg, height, sliding)
         if ob is not None:
             has = ob.v_hat is not None
             if not has:
@@ -194,10 +305,9 @@ class CompiledTail:
             d_hat = a_model = v_hat
         c = self.controller
         action = np.empty(4, dtype=np.float32)
-        command_step(out.position, out.velocity, out.acceleration, out.jerk, p, v, r,
-                     ctx.est_p, ctx.est_v, ctx.est_a, speed, speed**2, ctx.height,
-                     ctx.phase == "takeoff", ctx.blind, ctx.z_plan, sink, has, self.params,
-                     st, v_hat, d_hat, a_model, self._drag, c.law, float(c.mass),
+        command_step(out.position, out.velocity, out.acceleration, out.jerk, p, v, r, est_p,
+                     est_v, a, speed, speed**2, height, takeoff, blind, z_plan, sink, has,
+                     self.params, st, v_hat, d_hat, a_model, self._drag, c.law, float(c.mass),
                      c.min_lift, c.drag_at_command, self.ref, action)
         if direct is not None:
             direct.time = float(st[DIRECT_TIME])

@@ -36,7 +36,7 @@ from aerial_recovery_env.observation import ObsLayout
 from aerial_recovery_env.policy import PolicyDiagnostics
 from aerial_recovery_env.sensors import STATE_LAYOUT
 
-from .command import THRUST, YAW, YAW_RATE, CompiledTail
+from .command import THRUST, YAW, YAW_RATE, CompiledStep
 from .control import Reference, SE3Controller, make_controller, model_acceleration, tune_se3
 from .gust import StepContext, features_for
 from .kalman import predict_window, window_powers
@@ -89,10 +89,10 @@ class ReferencePipeline:
         self.scaling = CtbrScaling(cfg.max_thrust, cfg.max_body_rate)
         self.flight = commands_in_flight(cfg, self.dt)
         """The commands in flight (:mod:`baselines.lead`); None where there is no lead."""
-        self.tail = CompiledTail.of(cfg, self.controller, self.features, self.flight)
-        """The step from the generator's output on, compiled (:mod:`baselines.command`);
-        None where the configuration is not the one it covers, or while :attr:`controller`
-        is not the one it was built with (then the Python below runs)."""
+        self.compiled = CompiledStep.of(cfg, self.controller, self.features, self.flight)
+        """The step from the platform's estimate on, compiled (:mod:`baselines.command`);
+        None where the configuration is not the one it covers. While :attr:`controller` is
+        not the one it was built with, the Python step runs."""
         self._windows: dict[float, tuple[FloatArray, tuple[FloatArray, FloatArray],
                                          FloatArray]] = {}
         self.reset()
@@ -116,19 +116,19 @@ class ReferencePipeline:
         """Whether the generator flies ``track_q`` (the MPC's reset restores Table 2's)."""
         self._guard = TrackGuard(self.cfg.track_guard or 0.0)
         self._log: StepLog | None = None
-        self._tail_log: tuple | None = None   # the compiled step's log, built when read
+        self._compiled_log: tuple | None = None   # the compiled step's log, built when read
 
     @property
     def log(self) -> StepLog | None:
         """What the last step through the generator did (None before one)."""
-        if self._tail_log is not None:
-            phase, est_p, solved, ref_p, tail = self._tail_log
-            ref = tail.ref.copy()
-            st = tail.state
+        if self._compiled_log is not None:
+            phase, est_p, solved, ref_p, compiled = self._compiled_log
+            ref = compiled.ref.copy()
+            st = compiled.state
             self._log = StepLog(phase, est_p, Reference(*ref, float(st[YAW]),
                                                         float(st[YAW_RATE])), solved,
                                 ref_p[0].copy())
-            self._tail_log = None
+            self._compiled_log = None
         return self._log
 
     @property
@@ -188,6 +188,9 @@ class ReferencePipeline:
         speed = norm2(est_v)
         lead = cfg.lead_circling if speed > cfg.lead_speed else cfg.lead_hover
         taus, powers, ahead = self._window(lead)
+        compiled = self.compiled
+        if compiled is not None and compiled.controller is self.controller:
+            return self._compiled_step(p, v, r, est_p, est_v, height, speed, lead, compiled)
         a = self.kf.acceleration
         ref_p, ref_v, ref_a = predict_window(est_p, est_v, a, self.kf.jerk, taus, powers)
         blind = mission.blind(height)
@@ -224,20 +227,10 @@ class ReferencePipeline:
             ref_v[:, 2] = vz_plan - blind_sink_rate(cfg, height, self._sliding)
             ref_a[:, 2] = 0.0
             ref_p[:, 2] = self.mpc.state[2, 0] + np.cumsum(ref_v[:, 2]) * dt
-        close = cfg.track_q is not None and mission.phase in ("track", "land", "climb")
         # the turn's jerk, once a step, for the generator's cost and its restart
         turn_j = (self.tracker.turn_jerk()
                   if cfg.mpc.jerk_reference or cfg.track_resync is not None else None)
-        if close and cfg.track_guard is not None:
-            close = self._guard.allows(self.mpc.restart_if_off(
-                ref_p[0], ref_v[0], ref_a[0], cfg.track_resync if self._guard.armed else None,
-                dt, turn_j, p))
-        else:
-            self._guard.reset()
-        if close != self._close_weights:
-            self._close_weights = close
-            self.mpc.set_weights(*((cfg.track_q, cfg.track_q) if close
-                                   else (cfg.mpc.q, cfg.mpc.q_final)))
+        self._choose_weights(ref_p, ref_v, ref_a, turn_j, p)
         out = self.mpc.step(ref_p, ref_v, ref_a, p, v,
                             lambda: self._measured_acceleration(r, v), turn_j)
         if speed > cfg.lead_speed:
@@ -245,14 +238,6 @@ class ReferencePipeline:
             yaw_rate = float((est_v[0] * a[1] - est_v[1] * a[0]) / max(speed**2, 1e-6))
         else:
             yaw_rate = 0.0
-        tail = self.tail
-        if tail is not None and tail.controller is self.controller:
-            action = tail(out, p, v, r, ctx, speed, self._yaw)
-            self._yaw = float(tail.state[YAW])
-            self._last_thrust = float(tail.state[THRUST])
-            self._tail_log = (mission.phase, est_p, out.solved, ref_p, tail)
-            self.t += dt
-            return action
         ref_pos, ref_vel, ref_acc = out.position, out.velocity, out.acceleration
         for f in self.features:
             ref_pos, ref_vel, ref_acc = f.shape(ctx, ref_pos, ref_vel, ref_acc)
@@ -268,10 +253,61 @@ class ReferencePipeline:
         self._last_thrust = cmd.thrust
         for f in self.features:
             f.after(ctx, cmd)
-        self._log, self._tail_log = (StepLog(mission.phase, est_p, ref, out.solved,
+        self._log, self._compiled_log = (StepLog(mission.phase, est_p, ref, out.solved,
                                              ref_p[0].copy()), None)
         self.t += dt
         return self.scaling.encode(cmd.thrust, cmd.body_rate)
+
+    def _compiled_step(self, p: FloatArray, v: FloatArray, r: FloatArray, est_p: FloatArray,
+                       est_v: FloatArray, height: float, speed: float, lead: float,
+                       compiled: CompiledStep) -> NDArray[np.float32]:
+        """The rest of :meth:`step` from the platform's estimate on, the same operations in
+        the same order, through the compiled kernels (:mod:`baselines.command`)."""
+        cfg, dt, mission = self.cfg, self.dt, self.mission
+        x = self.kf.x
+        blind = mission.blind(height)
+        if blind and cfg.blind_radio_velocity:
+            radio_v = self.tracker.radio_platform_velocity()
+            if radio_v is not None:
+                est_v = radio_v
+        if cfg.sink_hold_speed > 0.0:  # only the hold reads it
+            rel = hold_speed(cfg, est_v, v)
+            self._sliding = (rel if math.isnan(self._sliding) else
+                             self._sliding + dt / SLIDING_TIME * (rel - self._sliding))
+        sink = blind_sink_rate(cfg, height, self._sliding) if blind else 0.0
+        ref, z_plan, turn_j = compiled.plan(x, est_v, self._window(lead), mission.phase,
+                                            mission.holding, mission.offset, self._start_p,
+                                            blind, sink, float(self.mpc.state[2, 0]))
+        ref_p, ref_v, ref_a = ref[0], ref[1], ref[2]
+        self._choose_weights(ref_p, ref_v, ref_a, turn_j, p)
+        out = self.mpc.step(ref_p, ref_v, ref_a, p, v,
+                            lambda: self._measured_acceleration(r, v), turn_j)
+        action = compiled.command(out, p, v, r, est_p, est_v, x[2], speed, height,
+                                  mission.phase == "takeoff", blind, z_plan, self._sliding,
+                                  self._yaw)
+        self._yaw = float(compiled.state[YAW])
+        self._last_thrust = float(compiled.state[THRUST])
+        self._compiled_log = (mission.phase, est_p, out.solved, ref_p, compiled)
+        self.t += dt
+        return action
+
+    def _choose_weights(self, ref_p: FloatArray, ref_v: FloatArray, ref_a: FloatArray,
+                        turn_j: FloatArray | None, p: FloatArray) -> None:
+        """The generator's weights for this step: the tracking weights in the tracking
+        phases while the guard allows them (the model restarted on the reference where it
+        is off), Table 2's otherwise."""
+        cfg, mission = self.cfg, self.mission
+        close = cfg.track_q is not None and mission.phase in ("track", "land", "climb")
+        if close and cfg.track_guard is not None:
+            close = self._guard.allows(self.mpc.restart_if_off(
+                ref_p[0], ref_v[0], ref_a[0], cfg.track_resync if self._guard.armed else None,
+                self.dt, turn_j, p))
+        else:
+            self._guard.reset()
+        if close != self._close_weights:
+            self._close_weights = close
+            self.mpc.set_weights(*((cfg.track_q, cfg.track_q) if close
+                                   else (cfg.mpc.q, cfg.mpc.q_final)))
 
     def _window(self, lead: float) -> tuple[FloatArray, tuple[FloatArray, FloatArray],
                                             FloatArray]:

@@ -48,10 +48,10 @@ def fly(scenario: str, seconds: float, seed: int, solver: str) -> dict[str, np.n
     kf.update_radio = timed("filter", kf.update_radio)
     kf.update_vision = timed("filter", kf.update_vision)
     pipe.mpc.step = timed("mpc", pipe.mpc.step)   # the solve and the model's advance
-    if pipe.tail is not None:
+    if pipe.compiled is not None:
         # the compiled end of the step (the yaw, the gust features, the SE(3) law and the
         # encoding) stands for the controller's call: it is timed as the controller
-        pipe.tail = _TimedTail(pipe.tail, timed("controller", pipe.tail))
+        pipe.compiled.command = timed("controller", pipe.compiled.command)
     else:
         pipe.controller = timed("controller", pipe.controller)
     whole, flown = [], []
@@ -71,17 +71,6 @@ def fly(scenario: str, seconds: float, seed: int, solver: str) -> dict[str, np.n
     return {"mpc step": np.array(timings["mpc"]), "controller": np.array(timings["controller"]),
             "filter call": np.array(timings["filter"]), "whole step": np.array(whole),
             "recovery env step": np.array(flown), "outcome": outcome}
-
-
-class _TimedTail:
-    """The pipeline's compiled tail with its calls timed (it reads the same arrays)."""
-
-    def __init__(self, tail, timed_call) -> None:
-        self.controller, self.state, self.ref = tail.controller, tail.state, tail.ref
-        self._call = timed_call
-
-    def __call__(self, *args):
-        return self._call(*args)
 
 
 def env_step(scenario: str, steps: int, seed: int) -> np.ndarray:

@@ -89,12 +89,17 @@ class ObsLayout:
 
     def decode(self, obs: NDArray) -> dict[str, NDArray[np.float64]]:
         """SI values by field name from one observation vector (or a batch, last axis)."""
+        si = self.si(obs)  # one product, then views (cheaper than one per field)
+        return {name: si[..., sl] for name, sl in self.slices.items()}
+
+    def si(self, obs: NDArray) -> NDArray[np.float64]:
+        """The observation vector (or a batch, last axis) in SI units, float64: what
+        :meth:`decode` slices."""
         x = np.asarray(obs, dtype=np.float64)
         if x.shape[-1] != self.size:
             raise ValueError(f"observation has {x.shape[-1]} entries, this layout has "
                              f"{self.size}")
-        si = x * self._scale  # one product, then views (cheaper than one per field)
-        return {name: si[..., sl] for name, sl in self.slices.items()}
+        return x * self._scale
 
     def table(self) -> str:
         """Markdown table of the fields, for the README and docstrings."""

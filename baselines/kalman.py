@@ -112,24 +112,34 @@ class PlatformKalmanFilter:
         self.__init__(self.config)
 
     def initialise(self, position: FloatArray, velocity: FloatArray) -> None:
-        c = self.config
         self.x[:] = 0.0
         self.x[0], self.x[1] = position, velocity
-        d = np.array([c.initial_position_std, c.initial_velocity_std, c.initial_acceleration_std,
-                      c.initial_jerk_std, c.initial_bias_std]) ** 2
-        self.p[:] = np.diag(d)
+        self.p[:] = self.initial_covariance()
         self.initialised = True
 
-    def predict(self, dt: float) -> None:
-        if not self.initialised:
-            return
+    def initial_covariance(self) -> FloatArray:
+        """(5, 5): the covariance :meth:`initialise` starts each axis from."""
+        c = self.config
+        d = np.array([c.initial_position_std, c.initial_velocity_std, c.initial_acceleration_std,
+                      c.initial_jerk_std, c.initial_bias_std]) ** 2
+        return np.diag(d)
+
+    def model(self, dt: float) -> tuple[FloatArray, FloatArray]:
+        """The transition (5, 5) and the process noise (3, 5, 5) over ``dt`` (kept for the
+        last ``dt`` asked)."""
         if dt != self._dt:
             c = self.config
             self._f = transition(dt)
             self._q = np.stack([process_noise(dt, s, c.bias_psd) for s in c.axis_snap_psds])
             self._dt = dt
+        return self._f, self._q
+
+    def predict(self, dt: float) -> None:
+        if not self.initialised:
+            return
+        f, q = self.model(dt)
         x, p = np.empty((N, 3)), np.empty((3, N, N))
-        _predict_kernel(self._f, self.x, self.p, self._q, x, p)
+        _predict_kernel(f, self.x, self.p, q, x, p)
         self.x, self.p = x, p
 
     def _update(self, h: FloatArray, z: FloatArray, var: float) -> FloatArray:

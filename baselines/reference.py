@@ -45,6 +45,7 @@ from .mission import PHASES, JoltMeter, Mission, TrackGuard, blind_sink_rate, ho
 from .mpc import MPCGenerator, norm2, norm3
 from .presets import GUST_SETTINGS, PRESETS, windy
 from .settings import PolicyConfig
+from .tracker import FIELDS as TRACKER_FIELDS
 from .tracker import PlatformTracker
 
 FloatArray = NDArray[np.float64]
@@ -58,6 +59,31 @@ SLIDING_TIME = 0.1
 
 __all__ = ["GUST_SETTINGS", "PHASES", "PRESETS", "PolicyConfig", "ReferencePipeline",
            "ReferencePolicy", "StepLog", "labeller", "windy"]
+
+
+@dataclass(frozen=True)
+class ObservationFields:
+    """Where :meth:`ReferencePipeline.step_vector` finds its fields in an observation vector:
+    slices of the pipeline's own and the tracker's offsets
+    (:data:`~baselines.tracker.FIELDS`)."""
+
+    position: slice
+    velocity: slice
+    rotation: slice
+    body_rate: slice
+    last_action: slice
+    tracker: NDArray[np.int64]
+
+    @classmethod
+    def of(cls, layout: ObsLayout) -> ObservationFields | None:
+        """The layout's fields; None where it lacks one (then the pipeline decodes)."""
+        sl = layout.slices
+        if not all(name in sl for name in (*TRACKER_FIELDS, "velocity", "body_rate",
+                                           "last_action")):
+            return None
+        offsets = np.array([sl[name].start for name in TRACKER_FIELDS], dtype=np.int64)
+        return cls(sl["position"], sl["velocity"], sl["rotation"], sl["body_rate"],
+                   sl["last_action"], offsets)
 
 
 @dataclass
@@ -149,20 +175,41 @@ class ReferencePipeline:
 
     # ------------------------------------------------------------------------------------
     def step(self, o: dict[str, FloatArray]) -> NDArray[np.float32]:
-        cfg, dt, mission = self.cfg, self.dt, self.mission
+        """The action for a decoded ``state`` observation (:meth:`ObsLayout.decode`)."""
         p, v = o["position"], o["velocity"]
         r = o["rotation"].reshape(3, 3)
+        self._begin(p, r, o["last_action"])
+        self.tracker.step(o, self.t)
+        return self._fly(p, v, r, o["body_rate"])
+
+    def step_vector(self, si: FloatArray, fields: ObservationFields) -> NDArray[np.float32]:
+        """:meth:`step` on the observation vector in SI units (:meth:`ObsLayout.si`) whose
+        fields ``fields`` locates: the tracker's step compiled
+        (:meth:`~baselines.tracker.PlatformTracker.step_vector`), no dictionary built."""
+        p, v = si[fields.position], si[fields.velocity]
+        r = si[fields.rotation].reshape(3, 3)
+        self._begin(p, r, si[fields.last_action])
+        self.tracker.step_vector(si, self.t, fields.tracker)
+        return self._fly(p, v, r, si[fields.body_rate])
+
+    def _begin(self, p: FloatArray, r: FloatArray, last_action: FloatArray) -> None:
+        """The first step's start; in the labelling mode, the thrust that flew."""
+        cfg, mission = self.cfg, self.mission
         if self._start_p is None:
             self._start_p = p.copy()
             self._yaw = math.atan2(r[1, 0], r[0, 0])
             mission.start(p)
         if cfg.follow_executed and self.t > 0.0:
-            thrust = self.scaling.decode(o["last_action"])[0]
+            thrust = self.scaling.decode(last_action)[0]
             self._last_thrust = thrust
             for f in self.features:
                 if hasattr(f, "executed"):
                     f.executed(thrust)
-        self.tracker.step(o, self.t)
+
+    def _fly(self, p: FloatArray, v: FloatArray, r: FloatArray,
+             body_rate: FloatArray) -> NDArray[np.float32]:
+        """The step after the tracker's."""
+        cfg, dt, mission = self.cfg, self.dt, self.mission
         if not self.kf.initialised:
             self.t += dt
             return self._hover_action()
@@ -178,12 +225,12 @@ class ReferencePipeline:
                    if mission.phase == "land" else math.nan)
         # the jolt, only where the detector may read it (the landing; fresh at each attempt)
         if cfg.land_detect_jolt is not None and mission.phase == "land":
-            jolt = self._jolt(o["body_rate"])
+            jolt = self._jolt(body_rate)
         else:
             self._jolt.reset()
             jolt = 0.0
         if mission.touchdown(height, float(est_v[2] - v[2]), support, jolt):
-            return self._idle_action(o["body_rate"] if cfg.idle_follows_rate else np.zeros(3))
+            return self._idle_action(body_rate if cfg.idle_follows_rate else np.zeros(3))
         # --- reference: predicted platform, lead window, height offset ---
         speed = norm2(est_v)
         lead = cfg.lead_circling if speed > cfg.lead_speed else cfg.lead_hover
@@ -361,6 +408,7 @@ class ReferencePolicy:
         self.config = config or PolicyConfig()
         self.controller = controller
         self.layout = layout
+        self._fields = ObservationFields.of(layout)
         self._pipes: list[ReferencePipeline] = []
 
     @property
@@ -409,9 +457,14 @@ class ReferencePolicy:
                 if start:
                     self._pipes[i].reset()
         if single:  # (each step's action is a new array already)
-            return self._pipes[0].step(self.layout.decode(obs)), None
-        return np.stack([self._pipes[i].step(self.layout.decode(batch[i]))
-                         for i in range(len(batch))]), None
+            return self._act(self._pipes[0], obs), None
+        return np.stack([self._act(self._pipes[i], batch[i]) for i in range(len(batch))]), None
+
+    def _act(self, pipe: ReferencePipeline, obs: FloatArray) -> NDArray[np.float32]:
+        """One pipeline's action: on the vector where the step is compiled, else decoded."""
+        if pipe.compiled is not None and self._fields is not None:
+            return pipe.step_vector(self.layout.si(obs), self._fields)
+        return pipe.step(self.layout.decode(obs))
 
 
 LABEL_ANCHOR = 0.2

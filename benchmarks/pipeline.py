@@ -44,9 +44,12 @@ def fly(scenario: str, seconds: float, seed: int, solver: str) -> dict[str, np.n
         return wrapper
 
     kf = pipe.kf
-    kf.predict = timed("filter", kf.predict)
-    kf.update_radio = timed("filter", kf.update_radio)
-    kf.update_vision = timed("filter", kf.update_vision)
+    if pipe.compiled is not None:   # the tracker's whole step is one compiled call
+        pipe.tracker.step_vector = timed("filter", pipe.tracker.step_vector)
+    else:
+        kf.predict = timed("filter", kf.predict)
+        kf.update_radio = timed("filter", kf.update_radio)
+        kf.update_vision = timed("filter", kf.update_vision)
     pipe.mpc.step = timed("mpc", pipe.mpc.step)   # the solve and the model's advance
     if pipe.compiled is not None:
         # the compiled end of the step (the yaw, the gust features, the SE(3) law and the
@@ -116,8 +119,9 @@ def main() -> None:
     print(f"{args.scenario}, seed {args.seed}: "
           + ", ".join(f"{s} {len(r['whole step'])} steps ({r['outcome']})"
                       for s, r in runs.items()))
-    print("milliseconds per 100 Hz step: median / mean / p99 (controller: the compiled end "
-          "of the step where it runs: the yaw, the gust features, the SE(3) law, the encoding)")
+    print("milliseconds per 100 Hz step: median / mean / p99 (where the step is compiled, "
+          "the controller is its end: the yaw, the gust features, the SE(3) law, the encoding; "
+          "the filter call the tracker's whole step)")
     print(f"{'part':12s} " + " ".join(f"{s:>24s}" for s in runs))
     for name in ("mpc step", "controller", "filter call", "whole step"):
         cells = [f"{1e3 * np.median(r[name]):6.3f} {1e3 * np.mean(r[name]):6.3f} "

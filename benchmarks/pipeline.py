@@ -8,8 +8,10 @@ method, the default, and OSQP, the previous one), timing each part of every step
 ``time.perf_counter`` (the environment's own time is not counted), then times the
 environment's own step with the camera off (a hover-thrust action, as
 ``benchmarks/env_throughput.py`` flies) in the same run. Prints the median, mean and 99th
-percentile in milliseconds, the whole step's ratio to the environment's, and the share of
-the recovery's own time (the environment stepped with its camera, as an evaluation steps
+percentile in milliseconds, the whole step's ratio to the environment's, the whole step in
+the same recovery flown with the camera off (state observations: no tag fixes, no frames
+rendered between the pipeline's steps, which evict its data from the caches), and the share
+of the recovery's own time (the environment stepped with its camera, as an evaluation steps
 it) that the pipeline takes. Pin to one core
 with ``taskset -c 0`` for a one-core figure.
 """
@@ -26,8 +28,9 @@ from baselines.mpc import MPCConfig
 from baselines.reference import ReferencePolicy
 
 
-def fly(scenario: str, seconds: float, seed: int, solver: str) -> dict[str, np.ndarray]:
-    env = AerialRecoveryEnv(scenario=scenario)
+def fly(scenario: str, seconds: float, seed: int, solver: str,
+        camera: bool = True) -> dict[str, np.ndarray]:
+    env = AerialRecoveryEnv(scenario=scenario, camera=camera)
     policy = ReferencePolicy.from_env(env, mpc=MPCConfig(solver=solver))
     obs, _ = env.reset(seed=seed)
     policy.predict(obs)  # builds the pipeline (and loads the compiled solver)
@@ -44,17 +47,18 @@ def fly(scenario: str, seconds: float, seed: int, solver: str) -> dict[str, np.n
         return wrapper
 
     kf = pipe.kf
-    if pipe.compiled is not None:   # the tracker's whole step is one compiled call
+    compiled = getattr(pipe, "compiled", None)   # (None before the compiled step)
+    if compiled is not None:   # the tracker's whole step is one compiled call
         pipe.tracker.step_vector = timed("filter", pipe.tracker.step_vector)
     else:
         kf.predict = timed("filter", kf.predict)
         kf.update_radio = timed("filter", kf.update_radio)
         kf.update_vision = timed("filter", kf.update_vision)
     pipe.mpc.step = timed("mpc", pipe.mpc.step)   # the solve and the model's advance
-    if pipe.compiled is not None:
+    if compiled is not None:
         # the compiled end of the step (the yaw, the gust features, the SE(3) law and the
         # encoding) stands for the controller's call: it is timed as the controller
-        pipe.compiled.command = timed("controller", pipe.compiled.command)
+        compiled.command = timed("controller", compiled.command)
     else:
         pipe.controller = timed("controller", pipe.controller)
     whole, flown = [], []
@@ -108,13 +112,17 @@ def main() -> None:
     if not solvers or any(x not in ("active-set", "osqp") for x in solvers):
         ap.error(f"--solvers: choose from active-set, osqp; got {args.solvers!r}")
     runs = {s: fly(args.scenario, args.seconds, args.seed, s) for s in solvers}
+    # the same recovery without the camera (state observations, no tag fixes, no frames
+    # rendered between the pipeline's steps), the default solver
+    dark = fly(args.scenario, args.seconds, args.seed, solvers[0], camera=False)
     own = env_step(args.scenario, 3000, args.seed)
     if args.json:
         import json
 
         print(json.dumps({"env_step_ms": 1e3 * float(np.median(own)), **{
             f"{s} {name}_ms": 1e3 * float(np.median(r[name]))
-            for s, r in runs.items() for name in ("mpc step", "controller", "whole step")}}))
+            for s, r in runs.items() for name in ("mpc step", "controller", "whole step")},
+            f"{solvers[0]} camera-off whole step_ms": 1e3 * float(np.median(dark["whole step"]))}))
         return
     print(f"{args.scenario}, seed {args.seed}: "
           + ", ".join(f"{s} {len(r['whole step'])} steps ({r['outcome']})"
@@ -133,6 +141,9 @@ def main() -> None:
     for s, r in runs.items():
         print(f"whole pipeline step / environment step ({s}): "
               f"{np.median(r['whole step']) / med:.2f} (medians)")
+    print(f"the same recovery with the camera off ({solvers[0]}): whole pipeline step "
+          f"{1e3 * np.median(dark['whole step']):.3f} ms median, "
+          f"{np.median(dark['whole step']) / med:.2f} of the environment step")
     for s, r in runs.items():
         env_t, pipe_t = r["recovery env step"], r["whole step"]
         print(f"in the recovery itself ({s}, camera on): environment step "

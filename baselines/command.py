@@ -235,7 +235,7 @@ class CompiledStep:
         if self.direct is not None:
             flags |= DIRECT
             params[BLEND] = self.direct.blend
-        self._drag = np.zeros(3)
+        self.obs_drag = np.zeros(3)
         ob = self.observer
         if ob is not None:
             flags |= OBSERVER
@@ -243,13 +243,14 @@ class CompiledStep:
             params[GAIN_V], params[GAIN_D] = 2.0 * ob.w * ob.dt, ob.w * ob.w * ob.dt
             params[FREEZE], params[LIMIT], params[OBS_MASS] = (ob.freeze_height,
                                                                float(ob.limit), ob.mass)
-            self._drag = np.asarray(ob.drag, dtype=float)
+            self.obs_drag = np.asarray(ob.drag, dtype=float)
         params[FLAGS] = flags
         self.params = params
         self.state = np.zeros(THRUST + 1)
         self.ref = np.empty((4, 3))
         """The reference the last step tracked: position, velocity, acceleration, jerk."""
-        self._spare = np.zeros(3)   # the observer's arrays where there is none
+        self.spare = np.zeros(3)
+        """The observer's arrays where there is none."""
 
     @classmethod
     def of(cls, cfg: Any, controller: Any, features: list, flight: Any) -> CompiledStep | None:
@@ -301,14 +302,14 @@ class CompiledStep:
                 ob.v_hat = np.empty(3)
             v_hat, d_hat, a_model = ob.v_hat, ob.d_hat, ob.a_model
         else:
-            has, v_hat = False, self._spare
+            has, v_hat = False, self.spare
             d_hat = a_model = v_hat
         c = self.controller
         action = np.empty(4, dtype=np.float32)
         command_step(out.position, out.velocity, out.acceleration, out.jerk, p, v, r, est_p,
                      est_v, a, speed, speed**2, height, takeoff, blind, z_plan, sink, has,
-                     self.params, st, v_hat, d_hat, a_model, self._drag, c.law, float(c.mass),
-                     c.min_lift, c.drag_at_command, self.ref, action)
+                     self.params, st, v_hat, d_hat, a_model, self.obs_drag, c.law,
+                     float(c.mass), c.min_lift, c.drag_at_command, self.ref, action)
         if direct is not None:
             direct.time = float(st[DIRECT_TIME])
         if ob is not None:

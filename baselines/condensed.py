@@ -65,7 +65,8 @@ class CondensedQP:
         self.band = np.array([[np.argmax(r), len(r) - np.argmax(r[::-1])] for r in nonzero],
                              dtype=np.int64)
         self.p = np.asarray(p, dtype=float)
-        self._two_p = 2.0 * self.p          # (2 p) j: the product NumPy's 2 p j makes
+        self.two_p = 2.0 * self.p
+        """``2 p``: the product NumPy's ``2 p j`` makes of the jerk term."""
         self._no_jerk = np.zeros(3)
         self.u_max = np.asarray(u_max, dtype=float)
         self.s = np.asarray(s, dtype=float)
@@ -125,7 +126,7 @@ class CondensedQP:
                           self.s, self.v_max, self.a_max, self.tol, self.max_iter, plan,
                           self.guess, self.n_guess, self.jt_work, self.r_work,
                           self._jerk_term(jerk))
-        return self._record(out), plan
+        return self.record(out), plan
 
     def step(self, state: np.ndarray, ref_p: np.ndarray, ref_v: np.ndarray, ref_a: np.ndarray,
              u_prev: np.ndarray, jerk: np.ndarray | None, u_max: np.ndarray,
@@ -142,14 +143,14 @@ class CondensedQP:
                              self.s, self.v_max, self.a_max, self.tol, self.max_iter, plan,
                              self.guess, self.n_guess, self.jt_work, self.r_work,
                              self._jerk_term(jerk), x_next, u_next)
-        return self._record(out), plan
+        return self.record(out), plan
 
     def _jerk_term(self, jerk: np.ndarray | None) -> np.ndarray:
         """Each axis's ``2 p_i j_i`` for the kernels (zeros without a reference jerk)."""
-        return self._no_jerk if jerk is None else self._two_p * jerk
+        return self._no_jerk if jerk is None else self.two_p * jerk
 
-    def _record(self, out: tuple[int, int, int]) -> int:
-        """Keep a solve's iterations, active count and status; its status code."""
+    def record(self, out: tuple[int, int, int]) -> int:
+        """Keep a solve's ``(status, iterations, active count)``; its status code."""
         status, self.iterations, self.active = out
         self.status = STATUS[status]
         return status

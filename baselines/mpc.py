@@ -313,6 +313,35 @@ class MPCGenerator:
         pva = x_next.T.copy()   # one copy: its rows are the output's position, velocity, ...
         return MPCOutput(pva[0], pva[1], pva[2], u_next.copy(), ok)
 
+    def problem(self) -> tuple | None:
+        """The active-set solver's problem and the generator's state for a compiled step
+        (:mod:`baselines.fused`): the condensed matrices, the warm start, ``2 p``, the jerk-rate
+        and jerk bounds and the last good plan (None without one); None for OSQP."""
+        qp = self._qp
+        if not isinstance(qp, CondensedQP):
+            return None
+        return (qp.j, qp.mt, qp.k, qp.phi, qp.c_mat, qp.band, qp.model, qp.guess, qp.n_guess,
+                qp.jt_work, qp.r_work, qp.two_p, self._s, self._u_max, self._plan)
+
+    def account(self, status: int, iterations: int, active: int, plan: FloatArray,
+                reset: bool, shifted: bool, restarted: bool) -> None:
+        """Book a step the compiled pipeline flew (:mod:`baselines.fused`) as :meth:`step`
+        books its own: the solve's outcome (the active-set solver's), the new plan where it
+        solved, the last one forgotten where the model was ``reset`` (restarted on the
+        reference or resynchronised) or ``shifted`` where the fallback flew its next input,
+        and a horizontal restart counted."""
+        if restarted:
+            self.restarts += 1
+        if reset:
+            self._plan = None
+        self.started = True
+        assert isinstance(self._qp, CondensedQP)
+        self._qp.record((status, iterations, active))
+        if self._count(status):
+            self._plan = plan
+        elif shifted:
+            self._plan = self._plan[1:]
+
     def _jerk(self, ref_j: FloatArray | None) -> FloatArray | None:
         """The reference jerk the input cost reads (None where it reads none)."""
         return (np.asarray(ref_j, dtype=float) if self.cfg.jerk_reference and ref_j is not None

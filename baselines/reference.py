@@ -38,6 +38,7 @@ from aerial_recovery_env.sensors import STATE_LAYOUT
 
 from .command import THRUST, YAW, YAW_RATE, CompiledStep
 from .control import Reference, SE3Controller, make_controller, model_acceleration, tune_se3
+from .fused import FusedStep
 from .gust import StepContext, features_for
 from .kalman import predict_window, window_powers
 from .lead import commands_in_flight
@@ -119,6 +120,9 @@ class ReferencePipeline:
         """The step from the platform's estimate on, compiled (:mod:`baselines.command`);
         None where the configuration is not the one it covers. While :attr:`controller` is
         not the one it was built with, the Python step runs."""
+        self.fused = FusedStep.of(cfg, self.compiled, self.mpc)
+        """With the active-set generator, the compiled step from the estimate to the action
+        in one call (:mod:`baselines.fused`); None otherwise."""
         self._windows: dict[float, tuple[FloatArray, tuple[FloatArray, FloatArray],
                                          FloatArray]] = {}
         self.reset()
@@ -322,6 +326,17 @@ class ReferencePipeline:
             self._sliding = (rel if math.isnan(self._sliding) else
                              self._sliding + dt / SLIDING_TIME * (rel - self._sliding))
         sink = blind_sink_rate(cfg, height, self._sliding) if blind else 0.0
+        fused = self.fused
+        if fused is not None:
+            action = fused(x, est_v, self._window(lead), mission.phase, mission.holding,
+                           mission.offset, self._start_p, blind, sink, p, v, r, speed, height,
+                           self._guard, self._last_thrust, self._close_weights, self._yaw,
+                           self._switch_weights)
+            self._yaw = float(compiled.state[YAW])
+            self._last_thrust = float(compiled.state[THRUST])
+            self._compiled_log = (mission.phase, est_p, fused.solved, fused.ref_p, compiled)
+            self.t += dt
+            return action
         ref, z_plan, turn_j = compiled.plan(x, est_v, self._window(lead), mission.phase,
                                             mission.holding, mission.offset, self._start_p,
                                             blind, sink, float(self.mpc.state[2, 0]))
@@ -352,9 +367,14 @@ class ReferencePipeline:
         else:
             self._guard.reset()
         if close != self._close_weights:
-            self._close_weights = close
-            self.mpc.set_weights(*((cfg.track_q, cfg.track_q) if close
-                                   else (cfg.mpc.q, cfg.mpc.q_final)))
+            self._switch_weights(close)
+
+    def _switch_weights(self, close: bool) -> None:
+        """Fly the tracking weights (``close``) or Table 2's from this step's solve on."""
+        cfg = self.cfg
+        self._close_weights = close
+        self.mpc.set_weights(*((cfg.track_q, cfg.track_q) if close
+                               else (cfg.mpc.q, cfg.mpc.q_final)))
 
     def _window(self, lead: float) -> tuple[FloatArray, tuple[FloatArray, FloatArray],
                                             FloatArray]:

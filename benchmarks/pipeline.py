@@ -54,6 +54,14 @@ def fly(scenario: str, seconds: float, seed: int, solver: str,
         kf.predict = timed("filter", kf.predict)
         kf.update_radio = timed("filter", kf.update_radio)
         kf.update_vision = timed("filter", kf.update_vision)
+    fused = getattr(pipe, "fused", None)
+    if fused is not None:
+        # one compiled call from the estimate to the action: timed as the generator's step
+        # (the reference over the horizon, the solve and the model's advance, and the
+        # controller with it: no controller of its own)
+        import baselines.fused as fused_module
+
+        fused_module.fused_step = timed("mpc", fused_module.fused_step)
     pipe.mpc.step = timed("mpc", pipe.mpc.step)   # the solve and the model's advance
     if compiled is not None:
         # the compiled end of the step (the yaw, the gust features, the SE(3) law and the
@@ -120,7 +128,7 @@ def main() -> None:
         import json
 
         print(json.dumps({"env_step_ms": 1e3 * float(np.median(own)), **{
-            f"{s} {name}_ms": 1e3 * float(np.median(r[name]))
+            f"{s} {name}_ms": 1e3 * float(np.median(r[name])) if len(r[name]) else None
             for s, r in runs.items() for name in ("mpc step", "controller", "whole step")},
             f"{solvers[0]} camera-off whole step_ms": 1e3 * float(np.median(dark["whole step"]))}))
         return
@@ -128,12 +136,13 @@ def main() -> None:
           + ", ".join(f"{s} {len(r['whole step'])} steps ({r['outcome']})"
                       for s, r in runs.items()))
     print("milliseconds per 100 Hz step: median / mean / p99 (where the step is compiled, "
-          "the controller is its end: the yaw, the gust features, the SE(3) law, the encoding; "
-          "the filter call the tracker's whole step)")
+          "the mpc step is one call from the platform's estimate to the action, the controller "
+          "within it, and the filter call the tracker's whole step)")
     print(f"{'part':12s} " + " ".join(f"{s:>24s}" for s in runs))
     for name in ("mpc step", "controller", "filter call", "whole step"):
         cells = [f"{1e3 * np.median(r[name]):6.3f} {1e3 * np.mean(r[name]):6.3f} "
-                 f"{1e3 * np.percentile(r[name], 99):6.3f}" for r in runs.values()]
+                 f"{1e3 * np.percentile(r[name], 99):6.3f}" if len(r[name]) else "-"
+                 for r in runs.values()]
         print(f"{name:12s} " + " ".join(f"{c:>24s}" for c in cells))
     med = np.median(own)
     print(f"environment step, camera off: {1e3 * med:.3f} ms median "

@@ -10,15 +10,20 @@ import pytest
 from aerial_recovery_env import AerialRecoveryEnv
 from baselines.command import CompiledStep
 from baselines.lead import commands_in_flight
-from baselines.reference import ReferencePolicy
+from baselines.mpc import MPCConfig
+from baselines.reference import ReferencePolicy, labeller
 from baselines.settings import PolicyConfig
 from baselines.tracker import POSE_HISTORY, PoseHistory, _pose_slot
 
 
 def _flight(scenario: str, seed: int, compiled: bool, steps: int, preset: str | None = None,
-            camera: bool = False):
+            camera: bool = False, student: float = 0.0, **overrides):
+    """One flight; ``student``: the actions flown are the reference's with this much noise
+    (as a student's in imitation, with the labelling mode: the preset ``labeller``)."""
     env = AerialRecoveryEnv(scenario=scenario, camera=camera)
-    policy = ReferencePolicy.from_env(env, preset=preset)
+    policy = (labeller(env) if preset == "labeller"
+              else ReferencePolicy.from_env(env, preset=preset, **overrides))
+    rng = np.random.default_rng(seed)
     obs, _ = env.reset(seed=seed)
     policy.predict(obs)
     policy.reset()
@@ -34,6 +39,8 @@ def _flight(scenario: str, seed: int, compiled: bool, steps: int, preset: str | 
             log.reference.position, log.reference.velocity, log.reference.acceleration,
             log.reference.jerk, [log.reference.yaw, log.reference.yaw_rate], log.target]))
         phases.add(pipe.phase)
+        if student:
+            a = np.clip(a + student * rng.standard_normal(4), -1.0, 1.0).astype(np.float32)
         obs, _, term, trunc, info = env.step(a)
         if term or trunc:
             break
@@ -41,15 +48,26 @@ def _flight(scenario: str, seed: int, compiled: bool, steps: int, preset: str | 
     return np.array(actions), logs, phases, info.get("outcome"), pipe
 
 
-@pytest.mark.parametrize("scenario,seed,steps,preset,camera", [
-    ("hover-terminal", 3, 3000, None, False),  # the default's features, to the blind descent
-    ("circling-gusty", 5, 1500, None, False),  # the windy ones: the heave feedforward, the hold
-    ("circling-terminal", 1, 400, "paper", False),  # no feature, Table 2's weights, OSQP
-    ("circling-terminal", 2, 300, None, True),  # tag fixes: the delayed poses, R t and |R t|
-])
-def test_compiled_step_flies_the_python_step_bit_for_bit(scenario, seed, steps, preset, camera):
-    a_c, logs_c, phases, outcome, pipe = _flight(scenario, seed, True, steps, preset, camera)
-    a_p, logs_p, _, outcome_p, _ = _flight(scenario, seed, False, steps, preset, camera)
+CASES = {
+    "default": ("hover-terminal", 3, 3000, None, False, 0.0, {}),  # down to the blind descent
+    "windy": ("circling-gusty", 5, 1500, None, False, 0.0, {}),  # the heave feedforward, the hold
+    "paper": ("circling-terminal", 1, 400, "paper", False, 0.0, {}),  # no feature, OSQP
+    "tags": ("circling-terminal", 2, 300, None, True, 0.0, {}),  # delayed poses, R t, |R t|
+    # the generator's fallback on its last plan: solves cut off after three iterations
+    "failures": ("hover-terminal", 3, 600, None, False, 0.0,
+                 {"mpc": MPCConfig(jerk_reference=True, max_iter=3)}),
+    # the labelling mode under a student's actions: anchors, the thrust that flew, restarts
+    "labeller": ("hover-terminal", 7, 1500, "labeller", False, 0.15, {}),
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_compiled_step_flies_the_python_step_bit_for_bit(case):
+    scenario, seed, steps, preset, camera, student, overrides = CASES[case]
+    a_c, logs_c, phases, outcome, pipe = _flight(scenario, seed, True, steps, preset, camera,
+                                                 student, **overrides)
+    a_p, logs_p, _, outcome_p, pipe_p = _flight(scenario, seed, False, steps, preset, camera,
+                                                student, **overrides)
     assert pipe.compiled is not None
     assert a_c.shape == a_p.shape and a_c.view(np.uint32).tolist() == a_p.view(np.uint32).tolist()
     assert outcome == outcome_p
@@ -57,10 +75,18 @@ def test_compiled_step_flies_the_python_step_bit_for_bit(scenario, seed, steps, 
         assert (x is None) == (y is None)
         if x is not None:
             assert x.view(np.uint64).tolist() == y.view(np.uint64).tolist()
-    if scenario == "hover-terminal":   # the blind descent (direct touchdown) was flown too
+    assert (pipe.fused is not None) == (preset != "paper")
+    counters = [(m.solves, m.failures, m.relaxed, m.restarts, m.last_status, m.last_iterations)
+                for m in (pipe.mpc, pipe_p.mpc)]
+    assert counters[0] == counters[1]
+    if case == "default":   # the blind descent (direct touchdown) was flown too
         assert outcome == "captured" and "land" in phases
     if camera:
         assert pipe.kf.vision_seen and "track" in phases
+    if case == "failures":
+        assert pipe.mpc.failures > 100
+    if case == "labeller":
+        assert pipe.mpc.restarts > 10
 
 
 def test_the_pose_ring_finds_the_nearest_pose_as_the_deque_did():

@@ -288,15 +288,12 @@ def test_the_default_reference_flies_the_turn_and_the_papers_does_not(make_env, 
     default.predict(obs)
     pipe = default.pipeline(0)
     handed = []
-    step = pipe.mpc.step
-
-    def spy(*args, **kwargs):   # step(ref_p, ref_v, ref_a, p, v, a, ref_j=None)
-        handed.append(args[6] if len(args) > 6 else kwargs.get("ref_j"))
-        return step(*args, **kwargs)
-
-    pipe.mpc.step = spy
     for _ in range(600):
         obs, *_ = env.step(default.predict(obs)[0])
+        # what the step handed the generator (the compiled step's copy: tests/test_command.py
+        # checks it is the Python step's, the tracker's turn_jerk)
+        handed.append(pipe.compiled.turn_j.copy())
+    np.testing.assert_array_equal(handed[-1], pipe.tracker.turn_jerk())
     v = pipe.kf.velocity
     w = 11.5 / 78.0
     j = handed[-1]

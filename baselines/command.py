@@ -270,16 +270,25 @@ class CompiledStep:
         over and the turn's jerk (None where the generator does not read it)."""
         taus, (half, sixth), ahead = window
         ref = np.empty((3, taus.shape[0], 3))
+        z_plan = plan_step(x, est_v, taus, half, sixth, ahead, self.params, PHASES.index(phase),
+                           holding, offset, start_p, self.datum_in(), blind, sink, gen_z,
+                           self.turn, ref, self.turn_j)
+        self.datum_back()
+        return ref, z_plan, self.turn_j.copy() if self.turn else None
+
+    def datum_in(self) -> np.ndarray:
+        """Before :func:`plan_step`: the heave feedforward's datum (whether set, its value)."""
         heave, datum = self.heave, self.datum
         if heave is not None:
             datum[0] = heave.datum is not None
             datum[1] = heave.datum or 0.0
-        z_plan = plan_step(x, est_v, taus, half, sixth, ahead, self.params, PHASES.index(phase),
-                           holding, offset, start_p, datum, blind, sink, gen_z, self.turn, ref,
-                           self.turn_j)
+        return datum
+
+    def datum_back(self) -> None:
+        """After it: the datum its first step set."""
+        heave = self.heave
         if heave is not None and heave.datum is None:
-            heave.datum = float(datum[1])
-        return ref, z_plan, self.turn_j.copy() if self.turn else None
+            heave.datum = float(self.datum[1])
 
     def command(self, out: Any, p: np.ndarray, v: np.ndarray, r: np.ndarray,
                 est_p: np.ndarray, est_v: np.ndarray, a: np.ndarray, speed: float,
@@ -288,30 +297,38 @@ class CompiledStep:
         """:func:`command_step`: the action for the generator's output ``out``;
         :attr:`state` holds the yaw, its rate and the thrust after it (``yaw``: the yaw
         reference before it)."""
-        st = self.state
-        st[YAW] = yaw
-        direct, ob = self.direct, self.observer
-        sink = 0.0
-        if direct is not None:
-            st[DIRECT_TIME] = direct.time
-            if blind:
-                sink = blind_sink_rate(self.cfg, height, sliding)
-        if ob is not None:
-            has = ob.v_hat is not None
-            if not has:
-                ob.v_hat = np.empty(3)
-            v_hat, d_hat, a_model = ob.v_hat, ob.d_hat, ob.a_model
-        else:
-            has, v_hat = False, self.spare
-            d_hat = a_model = v_hat
+        sink = (blind_sink_rate(self.cfg, height, sliding)
+                if self.direct is not None and blind else 0.0)
+        has, v_hat, d_hat, a_model = self.hand_in(yaw)
         c = self.controller
         action = np.empty(4, dtype=np.float32)
         command_step(out.position, out.velocity, out.acceleration, out.jerk, p, v, r, est_p,
                      est_v, a, speed, speed**2, height, takeoff, blind, z_plan, sink, has,
-                     self.params, st, v_hat, d_hat, a_model, self.obs_drag, c.law,
+                     self.params, self.state, v_hat, d_hat, a_model, self.obs_drag, c.law,
                      float(c.mass), c.min_lift, c.drag_at_command, self.ref, action)
-        if direct is not None:
-            direct.time = float(st[DIRECT_TIME])
-        if ob is not None:
-            ob.flown_from = (r, v)
+        self.hand_back(r, v)
         return action
+
+    def hand_in(self, yaw: float) -> tuple[bool, np.ndarray, np.ndarray, np.ndarray]:
+        """Before :func:`command_step`: the yaw and the direct touchdown's time into
+        :attr:`state`; whether the observer has a velocity estimate and its arrays (a spare
+        where there is none)."""
+        st = self.state
+        st[YAW] = yaw
+        if self.direct is not None:
+            st[DIRECT_TIME] = self.direct.time
+        ob = self.observer
+        if ob is None:
+            return False, self.spare, self.spare, self.spare
+        has = ob.v_hat is not None
+        if not has:
+            ob.v_hat = np.empty(3)
+        return has, ob.v_hat, ob.d_hat, ob.a_model
+
+    def hand_back(self, r: np.ndarray, v: np.ndarray) -> None:
+        """After it: the direct touchdown's time, the attitude and velocity the observer's
+        command was given at."""
+        if self.direct is not None:
+            self.direct.time = float(self.state[DIRECT_TIME])
+        if self.observer is not None:
+            self.observer.flown_from = (r, v)

@@ -27,7 +27,7 @@ from aerial_recovery_env.kernel_cache import cache_with
 from aerial_recovery_env.numerics import py_hypot
 
 from . import command, control, gust, kalman, qp
-from .command import DIRECT_TIME, THRUST, YAW, CompiledStep, command_step, plan_step
+from .command import THRUST, CompiledStep, command_step, plan_step
 from .control import _model_acceleration_kernel
 from .mission import PHASES
 from .mpc import MPCGenerator
@@ -216,27 +216,12 @@ class FusedStep:
         cs, mpc, g, gen, info = self.compiled, self.mpc, self.guard, self.gen, self.info
         taus, (half, sixth), ahead = window
         ref = np.empty((3, taus.shape[0], 3))
-        heave, datum = cs.heave, cs.datum
-        if heave is not None:
-            datum[0] = heave.datum is not None
-            datum[1] = heave.datum or 0.0
+        datum = cs.datum_in()
         g[CLOSE_PHASE] = self.close_phases and phase in ("track", "land", "climb")
         g[ARMED], g[TRIPPED], g[CLOSE_WEIGHTS] = guard.armed, guard.tripped, close_weights
         gen[STARTED], gen[LAST_THRUST] = mpc.started, last_thrust
         takeoff = phase == "takeoff"
-        st = cs.state
-        st[YAW] = yaw
-        direct, ob = cs.direct, cs.observer
-        if direct is not None:
-            st[DIRECT_TIME] = direct.time
-        if ob is not None:
-            has = ob.v_hat is not None
-            if not has:
-                ob.v_hat = np.empty(3)
-            v_hat, d_hat, a_model = ob.v_hat, ob.d_hat, ob.a_model
-        else:
-            has, v_hat = False, cs.spare
-            d_hat = a_model = v_hat
+        has, v_hat, d_hat, a_model = cs.hand_in(yaw)
         c = cs.controller
         action = np.empty(4, dtype=np.float32)
         plan = np.zeros((mpc.cfg.horizon, 3))
@@ -250,7 +235,8 @@ class FusedStep:
                        mpc.u_prev, s, u_max, two_p, j_all, mt, k_mat, phi, c_mat, band, model,
                        guess, n_guess, jt_work, r_work,
                        self._no_plan if plan_prev is None else plan_prev, plan, speed,
-                       speed**2, height, takeoff, has, st, v_hat, d_hat, a_model, cs.obs_drag,
+                       speed**2, height, takeoff, has, cs.state, v_hat, d_hat, a_model,
+                       cs.obs_drag,
                        c.law, float(c.mass), c.min_lift, c.drag_at_command, cs.ref, action,
                        info)
             if info[CODE] != SWITCH:
@@ -258,12 +244,8 @@ class FusedStep:
             switch(bool(info[CLOSE]))
             stage = 1
         guard.armed, guard.tripped = bool(g[ARMED]), bool(g[TRIPPED])
-        if heave is not None and heave.datum is None:
-            heave.datum = float(datum[1])
-        if direct is not None:
-            direct.time = float(st[DIRECT_TIME])
-        if ob is not None:
-            ob.flown_from = (r, v)
+        cs.datum_back()
+        cs.hand_back(r, v)
         mpc.account(int(info[STATUS]), int(info[ITERATIONS]), int(info[ACTIVE]), plan,
                     bool(info[SYNCED] or info[RESTARTED]), bool(info[SHIFTED]),
                     bool(info[RESTARTED]))

@@ -244,15 +244,7 @@ class ReferencePipeline:
             return self._compiled_step(p, v, r, est_p, est_v, height, speed, lead, compiled)
         a = self.kf.acceleration
         ref_p, ref_v, ref_a = predict_window(est_p, est_v, a, self.kf.jerk, taus, powers)
-        blind = mission.blind(height)
-        if blind and cfg.blind_radio_velocity:
-            radio_v = self.tracker.radio_platform_velocity()
-            if radio_v is not None:
-                est_v = radio_v
-        if cfg.sink_hold_speed > 0.0:  # only the hold reads it
-            rel = hold_speed(cfg, est_v, v)
-            self._sliding = (rel if math.isnan(self._sliding) else
-                             self._sliding + dt / SLIDING_TIME * (rel - self._sliding))
+        blind, est_v = self._blind(height, est_v, v)
         ctx = StepContext(p, v, r, est_p, est_v, a, height, mission.phase, blind,
                           sliding=self._sliding)
         # the height the generator plans over, and its rate: the platform's (the paper), or
@@ -316,15 +308,7 @@ class ReferencePipeline:
         the same order, through the compiled kernels (:mod:`baselines.command`)."""
         cfg, dt, mission = self.cfg, self.dt, self.mission
         x = self.kf.x
-        blind = mission.blind(height)
-        if blind and cfg.blind_radio_velocity:
-            radio_v = self.tracker.radio_platform_velocity()
-            if radio_v is not None:
-                est_v = radio_v
-        if cfg.sink_hold_speed > 0.0:  # only the hold reads it
-            rel = hold_speed(cfg, est_v, v)
-            self._sliding = (rel if math.isnan(self._sliding) else
-                             self._sliding + dt / SLIDING_TIME * (rel - self._sliding))
+        blind, est_v = self._blind(height, est_v, v)
         sink = blind_sink_rate(cfg, height, self._sliding) if blind else 0.0
         fused = self.fused
         if fused is not None:
@@ -352,6 +336,21 @@ class ReferencePipeline:
         self._compiled_log = (mission.phase, est_p, out.solved, ref_p, compiled)
         self.t += dt
         return action
+
+    def _blind(self, height: float, est_v: FloatArray, v: FloatArray) -> tuple[bool, FloatArray]:
+        """Whether the descent is blind, and the platform velocity it flies: the newest
+        radio message's where the settings say so; the sink hold's speed low-passed."""
+        cfg = self.cfg
+        blind = self.mission.blind(height)
+        if blind and cfg.blind_radio_velocity:
+            radio_v = self.tracker.radio_platform_velocity()
+            if radio_v is not None:
+                est_v = radio_v
+        if cfg.sink_hold_speed > 0.0:  # only the hold reads it
+            rel = hold_speed(cfg, est_v, v)
+            self._sliding = (rel if math.isnan(self._sliding) else
+                             self._sliding + self.dt / SLIDING_TIME * (rel - self._sliding))
+        return blind, est_v
 
     def _choose_weights(self, ref_p: FloatArray, ref_v: FloatArray, ref_a: FloatArray,
                         turn_j: FloatArray | None, p: FloatArray) -> None:

@@ -34,14 +34,21 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def record(scenario: str, seconds: float, seed: int) -> tuple[list, list]:
-    """The observations and actions of one recovery flown by this checkout's reference."""
+def record(scenario: str, seconds: float, seed: int,
+           compiled: bool = True) -> tuple[list, list]:
+    """The observations and actions of one recovery flown by this checkout's reference
+    (``compiled=False``: its Python step, which calls the generator's kernel from Python;
+    the same actions)."""
     from aerial_recovery_env import AerialRecoveryEnv
     from baselines.reference import ReferencePolicy
 
     env = AerialRecoveryEnv(scenario=scenario, observation="vision")
     policy = ReferencePolicy.from_env(env)
     obs, _ = env.reset(seed=seed)
+    if not compiled:
+        policy.predict(obs)
+        policy.reset()
+        policy.pipeline(0).compiled = None
     observations, actions = [], []
     for _ in range(int(seconds * env.scenario.control_hz)):
         observations.append(obs["state"].copy())

@@ -55,7 +55,7 @@ def record(scenario: str, seconds: float, seed: int, every: int) -> list[tuple]:
     spy.count = 0
     condensed.generator_step = spy
     try:
-        fly(scenario, seconds, seed)
+        fly(scenario, seconds, seed, compiled=False)  # (the Python step calls it from Python)
     finally:
         condensed.generator_step = original
     return calls

@@ -165,6 +165,28 @@ def test_py_hypot_is_cpythons_math_hypot():
     assert np.count_nonzero(libm != want) > 0
 
 
+def test_py_pow_is_cpythons_float_power_and_a_literal_square_is_not():
+    """CPython's ``x ** 2`` is the C library's pow; a kernel's ``x ** 2`` (or pow with a
+    literal 2) is LLVM's ``x * x``, which this machine's C library differs from in the last
+    bit now and then (where a C library's pow is correctly rounded, the two agree)."""
+    rng = np.random.default_rng(5)
+    x = rng.standard_normal(200_000) * 10.0 ** rng.uniform(-6, 4, 200_000)
+    two = np.array([2.0])
+
+    @njit
+    def squares(a, e, out, folded):
+        for i in range(a.size):
+            out[i] = numerics.py_pow(a[i], e[0])
+            folded[i] = a[i] ** 2
+
+    got, folded = np.empty_like(x), np.empty_like(x)
+    squares(x, two, got, folded)
+    want = np.array([v ** 2 for v in x.tolist()])
+    assert np.array_equal(got, want)
+    if not np.array_equal(folded, want):   # (here: the C library's pow is not x * x)
+        assert np.count_nonzero(folded != want) < 0.01 * x.size
+
+
 def test_the_cache_stamp_covers_the_callees_files(tmp_path):
     caller, callee = tmp_path / "caller_mod.py", tmp_path / "callee_mod.py"
     caller.write_text("def f(x):\n    return x + 1.0\n")

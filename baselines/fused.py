@@ -27,7 +27,7 @@ from aerial_recovery_env.kernel_cache import cache_with
 from aerial_recovery_env.numerics import py_hypot
 
 from . import command, control, gust, kalman, qp
-from .command import THRUST, CompiledStep, command_step, plan_step
+from .command import CompiledStep, command_step, plan_step
 from .control import _model_acceleration_kernel
 from .mission import PHASES
 from .mpc import MPCGenerator
@@ -52,12 +52,12 @@ set, its armed and tripped flags (in and out), whether the tracking weights fly 
 guard's limit and the restart's (``track_resync``; NaN: none) (m)."""
 
 (RESYNC, ANCHOR, V_MAX, A_MAX, AHEAD, TOL, MAX_ITER, STARTED, JERK_REF, LAST_THRUST,
- MASS) = range(11)
+ MASS, Z_PLAN) = range(12)
 """Entries of ``gen``: the generator's resynchronisation and anchor distances (m; NaN: no
 anchor), its speed and acceleration bounds, its horizon's length (s), the solver's
 tolerance and iteration limit, whether the model has started (in and out), whether the
-input cost reads the turn's jerk, the last thrust commanded (N) and the nominal mass
-(kg)."""
+input cost reads the turn's jerk, the last thrust commanded (N), the nominal mass (kg)
+and the height planned over (m; stage 0 leaves it for stage 1)."""
 
 
 @njit(cache=CACHE)
@@ -83,7 +83,7 @@ def fused_step(stage, x, est_v, taus, half, sixth, ahead, params, phase, holding
         info[:] = 0
         z_plan = plan_step(x, est_v, taus, half, sixth, ahead, params, phase, holding, offset,
                            start_p, datum, blind, sink, state[2, 0], turn, ref, turn_j)
-        cstate[THRUST] = z_plan     # kept for stage 1 (the thrust's slot: written below)
+        gen[Z_PLAN] = z_plan
         close = guard[CLOSE_PHASE] != 0.0
         if close and guard[HAS_GUARD] != 0.0:
             limit = guard[RESYNC_LIMIT] if guard[ARMED] != 0.0 else math.nan
@@ -100,7 +100,7 @@ def fused_step(stage, x, est_v, taus, half, sixth, ahead, params, phase, holding
         if close != (guard[CLOSE_WEIGHTS] != 0.0):
             info[CODE] = SWITCH
             return
-    z_plan = cstate[THRUST]
+    z_plan = gen[Z_PLAN]
     info[CODE] = DONE
     # MPCGenerator.step: resynchronise (or anchor) the model on the vehicle, then solve
     d0, d1, d2 = state[0, 0] - p[0], state[1, 0] - p[1], state[2, 0] - p[2]
@@ -181,7 +181,7 @@ class FusedStep:
     def __init__(self, cfg: Any, compiled: CompiledStep, mpc: MPCGenerator) -> None:
         self.compiled, self.mpc = compiled, mpc
         c = mpc.cfg
-        gen = np.zeros(MASS + 1)
+        gen = np.zeros(Z_PLAN + 1)
         gen[RESYNC], gen[V_MAX], gen[A_MAX] = c.resync_distance, c.v_max, c.a_max
         gen[ANCHOR] = math.nan if c.anchor_distance is None else c.anchor_distance
         gen[AHEAD], gen[TOL], gen[MAX_ITER] = c.horizon * c.dt, c.active_set_tol, c.max_iter

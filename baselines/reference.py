@@ -238,10 +238,11 @@ class ReferencePipeline:
         # --- reference: predicted platform, lead window, height offset ---
         speed = norm2(est_v)
         lead = cfg.lead_circling if speed > cfg.lead_speed else cfg.lead_hover
-        taus, powers, ahead = self._window(lead)
+        window = self._window(lead)
         compiled = self.compiled
         if compiled is not None and compiled.controller is self.controller:
-            return self._compiled_step(p, v, r, est_p, est_v, height, speed, lead, compiled)
+            return self._compiled_step(p, v, r, est_p, est_v, height, speed, window, compiled)
+        taus, powers, ahead = window
         a = self.kf.acceleration
         ref_p, ref_v, ref_a = predict_window(est_p, est_v, a, self.kf.jerk, taus, powers)
         blind, est_v = self._blind(height, est_v, v)
@@ -302,7 +303,7 @@ class ReferencePipeline:
         return self.scaling.encode(cmd.thrust, cmd.body_rate)
 
     def _compiled_step(self, p: FloatArray, v: FloatArray, r: FloatArray, est_p: FloatArray,
-                       est_v: FloatArray, height: float, speed: float, lead: float,
+                       est_v: FloatArray, height: float, speed: float, window: tuple,
                        compiled: CompiledStep) -> NDArray[np.float32]:
         """The rest of :meth:`step` from the platform's estimate on, the same operations in
         the same order, through the compiled kernels (:mod:`baselines.command`)."""
@@ -311,29 +312,27 @@ class ReferencePipeline:
         blind, est_v = self._blind(height, est_v, v)
         sink = blind_sink_rate(cfg, height, self._sliding) if blind else 0.0
         fused = self.fused
-        if fused is not None:
-            action = fused(x, est_v, self._window(lead), mission.phase, mission.holding,
-                           mission.offset, self._start_p, blind, sink, p, v, r, speed, height,
-                           self._guard, self._last_thrust, self._close_weights, self._yaw,
+        if fused is not None:   # one call (the active-set generator)
+            action = fused(x, est_v, window, mission.phase, mission.holding, mission.offset,
+                           self._start_p, blind, sink, p, v, r, speed, height, self._guard,
+                           self._last_thrust, self._close_weights, self._yaw,
                            self._switch_weights)
-            self._yaw = float(compiled.state[YAW])
-            self._last_thrust = float(compiled.state[THRUST])
-            self._compiled_log = (mission.phase, est_p, fused.solved, fused.ref_p, compiled)
-            self.t += dt
-            return action
-        ref, z_plan, turn_j = compiled.plan(x, est_v, self._window(lead), mission.phase,
-                                            mission.holding, mission.offset, self._start_p,
-                                            blind, sink, float(self.mpc.state[2, 0]))
-        ref_p, ref_v, ref_a = ref[0], ref[1], ref[2]
-        self._choose_weights(ref_p, ref_v, ref_a, turn_j, p)
-        out = self.mpc.step(ref_p, ref_v, ref_a, p, v,
-                            lambda: self._measured_acceleration(r, v), turn_j)
-        action = compiled.command(out, p, v, r, est_p, est_v, x[2], speed, height,
-                                  mission.phase == "takeoff", blind, z_plan, self._sliding,
-                                  self._yaw)
+            solved, ref_p = fused.solved, fused.ref_p
+        else:                   # the generator's own step between two (OSQP)
+            ref, z_plan, turn_j = compiled.plan(x, est_v, window, mission.phase,
+                                                mission.holding, mission.offset, self._start_p,
+                                                blind, sink, float(self.mpc.state[2, 0]))
+            ref_p, ref_v, ref_a = ref[0], ref[1], ref[2]
+            self._choose_weights(ref_p, ref_v, ref_a, turn_j, p)
+            out = self.mpc.step(ref_p, ref_v, ref_a, p, v,
+                                lambda: self._measured_acceleration(r, v), turn_j)
+            action = compiled.command(out, p, v, r, est_p, est_v, x[2], speed, height,
+                                      mission.phase == "takeoff", blind, z_plan, self._sliding,
+                                      self._yaw)
+            solved = out.solved
         self._yaw = float(compiled.state[YAW])
         self._last_thrust = float(compiled.state[THRUST])
-        self._compiled_log = (mission.phase, est_p, out.solved, ref_p, compiled)
+        self._compiled_log = (mission.phase, est_p, solved, ref_p, compiled)
         self.t += dt
         return action
 

@@ -56,32 +56,56 @@ def _low_pass(state: float, x: float, a: float) -> float:
     return x if math.isnan(state) else state + a * (x - state)
 
 
+def steady_gain(cfg: PolicyConfig) -> float:
+    """The steady test's low-pass gain a control step (1: no filter)."""
+    return min(1.0, 1.0 / cfg.control_hz / cfg.steady_filter) if cfg.steady_filter > 0.0 else 1.0
+
+
 class SteadyTest:
     """The test the landing command waits on: the estimated horizontal offset from the
     platform under ``steady_error`` and the relative speed under ``steady_speed``, both
     low-passed over ``steady_filter`` seconds when it is set (the filter runs at every
-    step it is fed, in every phase)."""
+    step it is fed, in every phase). ``store``: where the two filters' states live (2,);
+    its own array by default (a :class:`Mission`'s state gives a view of its own)."""
 
-    def __init__(self, cfg: PolicyConfig) -> None:
+    def __init__(self, cfg: PolicyConfig, store: FloatArray | None = None) -> None:
         self.cfg = cfg
-        dt = 1.0 / cfg.control_hz
-        self.gain = min(1.0, dt / cfg.steady_filter) if cfg.steady_filter > 0.0 else 1.0
+        self.gain = steady_gain(cfg)
+        self.store = np.empty(2) if store is None else store
         self.reset()
 
     def reset(self) -> None:
-        self._xy_lp = math.nan
-        self._speed_lp = math.nan
+        self.store[:] = math.nan
 
     def __call__(self, rel_xy: float, rel_speed: float, late: bool = False) -> bool:
         """Whether the child is steady over the platform now; ``late``: the mission has
         waited ``steady_patience`` for it, so the speed bound is ``steady_speed_late``."""
-        cfg = self.cfg
+        cfg, lp = self.cfg, self.store
         if cfg.steady_filter > 0.0:
-            self._xy_lp = _low_pass(self._xy_lp, rel_xy, self.gain)
-            self._speed_lp = _low_pass(self._speed_lp, rel_speed, self.gain)
-            rel_xy, rel_speed = self._xy_lp, self._speed_lp
+            lp[0] = _low_pass(float(lp[0]), rel_xy, self.gain)
+            lp[1] = _low_pass(float(lp[1]), rel_speed, self.gain)
+            rel_xy, rel_speed = float(lp[0]), float(lp[1])
         speed_bound = cfg.steady_speed_late if late else cfg.steady_speed
         return rel_xy < cfg.steady_error and rel_speed < speed_bound
+
+
+(PHASE, ATTEMPTS, OFFSET, HOLDING, TRACKED, STEADY, TRACKED_FOR, XY_LP, SPEED_LP, SUPPORTED,
+ SUPPORT_BASE, ABORT) = range(12)
+"""Entries of :attr:`Mission.state`: the phase (its index in :data:`PHASES`), the landing
+attempts, the height offset, whether the descent holds, whether the tag was acquired, the
+steady timer, the seconds tracked, the steady test's two filters, the land detector's
+support timer and base line, and the last step's abort (0: none, 1: ``tag_lost``, 2:
+``drifted``; the compiled machine's, :mod:`baselines.machine`)."""
+ABORTS = ("", "tag_lost", "drifted")
+
+
+def _field(index: int, kind: type, doc: str) -> property:
+    """A :class:`Mission` attribute kept in its state array."""
+    if kind is str:
+        return property(lambda m: PHASES[int(m.state[index])],
+                        lambda m, v: m.state.__setitem__(index, PHASES.index(v)), doc=doc)
+    return property(lambda m: kind(m.state[index]),
+                    lambda m, v: m.state.__setitem__(index, v), doc=doc)
 
 
 class JoltMeter:
@@ -91,45 +115,61 @@ class JoltMeter:
     (:attr:`PolicyConfig.land_detect_jolt`)."""
 
     def __init__(self) -> None:
+        self.state = np.zeros(8)
+        """Whether a rate and a change are kept, the last rate and the last change (the
+        compiled step's :func:`baselines.machine.jolt` steps it too)."""
         self.reset()
 
     def reset(self) -> None:
         """Forget the rates seen: the next two calls give 0."""
-        self._rate: FloatArray | None = None
-        self._delta: FloatArray | None = None
+        self.state[:] = 0.0
 
     def __call__(self, rate: FloatArray) -> float:
         """The jolt at this step from the body rate ``rate`` (rad/s); 0 for the first two."""
-        delta = None if self._rate is None else rate - self._rate
-        jolt = (0.0 if delta is None or self._delta is None
-                else float(np.linalg.norm(delta - self._delta)))
-        self._rate, self._delta = rate.copy(), delta
+        st = self.state
+        delta = None if not st[0] else rate - st[2:5]
+        jolt = 0.0 if delta is None or not st[1] else float(np.linalg.norm(delta - st[5:8]))
+        st[2:5] = rate
+        st[0] = 1.0
+        if delta is not None:
+            st[5:8] = delta
+            st[1] = 1.0
         return jolt
 
 
 class Mission:
-    """Phase, landing attempts and the height offset over the platform."""
+    """Phase, landing attempts and the height offset over the platform. Its state is the
+    array :attr:`state` (the attributes below read and write it), so that the compiled
+    pipeline's machine (:mod:`baselines.machine`) steps the same state."""
+
+    phase = _field(PHASE, str, "The phase, one of :data:`PHASES`.")
+    attempts = _field(ATTEMPTS, int, "Landings commanded this episode.")
+    offset = _field(OFFSET, float, "Height (m) of the reference over the platform's "
+                    "resting height.")
+    holding = _field(HOLDING, bool, "Whether the descent holds its height (the horizontal "
+                     "error is large).")
+    tracked = _field(TRACKED, bool, "Whether the tag was acquired (``track`` reached) this "
+                     "episode.")
+    tracked_for = _field(TRACKED_FOR, float, "Seconds spent in ``track`` this episode (the "
+                         "landing command's patience).")
+    _steady = _field(STEADY, float, "The steady timer (s).")
+    _supported = _field(SUPPORTED, float, "The land detector's support timer (s).")
+    _support_base = _field(SUPPORT_BASE, float, "The land detector's base line (m/s^2).")
 
     def __init__(self, cfg: PolicyConfig) -> None:
         self.cfg = cfg
         self.dt = 1.0 / cfg.control_hz
+        self.state = np.zeros(ABORT + 1)
+        self._steady_test = SteadyTest(cfg, self.state[XY_LP:SPEED_LP + 1])
         self.reset()
 
     def reset(self) -> None:
+        self.state[:] = 0.0
         self.phase = "takeoff"
-        self.attempts = 0
         self.offset = self.cfg.safe_height
-        """Height (m) of the reference over the platform's resting height."""
-        self.holding = False
-        self.tracked = False
-        """Whether the tag was acquired (``track`` reached) this episode."""
         self.aborts: list[str] = []
         """Why each landing was broken off: ``tag_lost`` or ``drifted``."""
-        self._steady = 0.0
-        self.tracked_for = 0.0
-        """Seconds spent in ``track`` this episode (the landing command's patience)."""
-        self._steady_test = SteadyTest(self.cfg)
-        self._supported = 0.0
+        self._steady_test.reset()
         self._support_base = math.nan
 
     @property

@@ -95,6 +95,30 @@ def _two_product(a: float, b: float) -> tuple[float, float]:
 
 
 @njit(cache=True)
+def _add_square(v: float, csum: float, frac1: float, frac2: float) -> tuple[float, float,
+                                                                             float]:
+    """One term of CPython's ``vector_norm``: ``v^2`` added to the running sum without loss
+    (the sum, the products' and the sums' lost parts)."""
+    hi, lo = _two_product(v, v)
+    s = csum + hi
+    frac2 += hi - (s - csum)
+    return s, frac1 + lo, frac2
+
+
+@njit(cache=True)
+def _norm_of_sum(csum: float, frac1: float, frac2: float) -> float:
+    """The end of ``vector_norm``: the root of the sum less one, and its one correction."""
+    h = math.sqrt(csum - 1.0 + (frac1 + frac2))
+    hi, lo = _two_product(-h, h)
+    s = csum + hi
+    frac2 += hi - (s - csum)
+    csum = s
+    frac1 += lo
+    h += (csum - 1.0 + (frac1 + frac2)) / (2.0 * h)
+    return h
+
+
+@njit(cache=True)
 def py_hypot(x: float, y: float) -> float:
     """``math.hypot(x, y)`` as CPython computes it (its ``vector_norm``: the squares summed
     without loss, then one differential correction), which is not the C library's ``hypot``
@@ -109,21 +133,30 @@ def py_hypot(x: float, y: float) -> float:
         return big
     _, e = math.frexp(big)
     scale = math.ldexp(1.0, -e)
-    csum, frac1, frac2 = 1.0, 0.0, 0.0
-    for v in (x * scale, y * scale):
-        hi, lo = _two_product(v, v)
-        s = csum + hi
-        frac2 += hi - (s - csum)
-        csum = s
-        frac1 += lo
-    h = math.sqrt(csum - 1.0 + (frac1 + frac2))
-    hi, lo = _two_product(-h, h)
-    s = csum + hi
-    frac2 += hi - (s - csum)
-    csum = s
-    frac1 += lo
-    h += (csum - 1.0 + (frac1 + frac2)) / (2.0 * h)
-    return h / scale
+    csum, frac1, frac2 = _add_square(x * scale, 1.0, 0.0, 0.0)
+    csum, frac1, frac2 = _add_square(y * scale, csum, frac1, frac2)
+    return _norm_of_sum(csum, frac1, frac2) / scale
+
+
+@njit(cache=True)
+def py_hypot3(x: float, y: float, z: float) -> float:
+    """``math.hypot(x, y, z)`` as CPython computes it (:func:`py_hypot`'s method over three
+    terms). Finite arguments of normal size."""
+    x, y, z = abs(x), abs(y), abs(z)
+    if math.isinf(x) or math.isinf(y) or math.isinf(z):
+        return math.inf
+    if math.isnan(x) or math.isnan(y) or math.isnan(z):
+        return math.nan
+    big = x if x > y else y
+    big = big if big > z else z
+    if big == 0.0:
+        return big
+    _, e = math.frexp(big)
+    scale = math.ldexp(1.0, -e)
+    csum, frac1, frac2 = _add_square(x * scale, 1.0, 0.0, 0.0)
+    csum, frac1, frac2 = _add_square(y * scale, csum, frac1, frac2)
+    csum, frac1, frac2 = _add_square(z * scale, csum, frac1, frac2)
+    return _norm_of_sum(csum, frac1, frac2) / scale
 
 
 @njit(cache=True)

@@ -194,7 +194,8 @@ class FusedStep:
         self.guard[RESYNC_LIMIT] = math.nan if cfg.track_resync is None else cfg.track_resync
         self.close_phases = cfg.track_q is not None
         self.info = np.zeros(CLOSE + 1, dtype=np.int64)
-        self._no_plan = np.zeros((0, 3))
+        self.no_plan = np.zeros((0, 3))
+        """The last plan where the generator has none."""
         self.ref_p = np.zeros((0, 3))
         self.solved = False
 
@@ -213,44 +214,70 @@ class FusedStep:
         """The action; ``guard``: the pipeline's :class:`~baselines.mission.TrackGuard`
         (its flags read and written back); ``switch(close)``: the pipeline's change of
         weights, called where they are to change before the solve."""
-        cs, mpc, g, gen, info = self.compiled, self.mpc, self.guard, self.gen, self.info
-        taus, (half, sixth), ahead = window
-        ref = np.empty((3, taus.shape[0], 3))
-        datum = cs.datum_in()
-        g[CLOSE_PHASE] = self.close_phases and phase in ("track", "land", "climb")
-        g[ARMED], g[TRIPPED], g[CLOSE_WEIGHTS] = guard.armed, guard.tripped, close_weights
-        gen[STARTED], gen[LAST_THRUST] = mpc.started, last_thrust
-        takeoff = phase == "takeoff"
-        has, v_hat, d_hat, a_model = cs.hand_in(yaw)
-        c = cs.controller
-        action = np.empty(4, dtype=np.float32)
-        plan = np.zeros((mpc.cfg.horizon, 3))
+        work = self.enter(guard, last_thrust, close_weights, yaw)
+        self.guard[CLOSE_PHASE] = self.close_phases and phase in ("track", "land", "climb")
         stage = 0
         while True:
-            (j_all, mt, k_mat, phi, c_mat, band, model, guess, n_guess, jt_work, r_work, two_p,
-             s, u_max, plan_prev) = mpc.problem()
-            fused_step(stage, x, est_v, taus, half, sixth, ahead, cs.params,
-                       PHASES.index(phase), holding, offset, start_p, datum, blind, sink,
-                       cs.turn, ref, cs.turn_j, g, p, v, r, gen, self.drag, mpc.state,
-                       mpc.u_prev, s, u_max, two_p, j_all, mt, k_mat, phi, c_mat, band, model,
-                       guess, n_guess, jt_work, r_work,
-                       self._no_plan if plan_prev is None else plan_prev, plan, speed,
-                       speed**2, height, takeoff, has, cs.state, v_hat, d_hat, a_model,
-                       cs.obs_drag,
-                       c.law, float(c.mass), c.min_lift, c.drag_at_command, cs.ref, action,
-                       info)
-            if info[CODE] != SWITCH:
+            self.run(stage, work, x, est_v, window, PHASES.index(phase), holding, offset,
+                     start_p, blind, sink, p, v, r, speed, height)
+            if self.info[CODE] != SWITCH:
                 break
-            switch(bool(info[CLOSE]))
+            switch(bool(self.info[CLOSE]))
             stage = 1
+        self.leave(guard, r, v, work)
+        return work[2]
+
+    def enter(self, guard: Any, last_thrust: float, close_weights: bool, yaw: float) -> tuple:
+        """Before a step: the pipeline's guard flags, weights and thrust into the kernel's
+        arrays, the features' state in (:meth:`~baselines.command.CompiledStep.hand_in`), and
+        the step's own arrays: the reference, the plan, the action, the observer's arrays
+        and the heave datum."""
+        cs, g, gen = self.compiled, self.guard, self.gen
+        g[ARMED], g[TRIPPED], g[CLOSE_WEIGHTS] = guard.armed, guard.tripped, close_weights
+        gen[STARTED], gen[LAST_THRUST] = self.mpc.started, last_thrust
+        t = self.mpc.cfg.horizon
+        return (np.empty((3, t, 3)), np.zeros((t, 3)), np.empty(4, dtype=np.float32),
+                *cs.hand_in(yaw), cs.datum_in())
+
+    def run(self, stage: int, work: tuple, x: np.ndarray, est_v: np.ndarray, window: tuple,
+            phase: int, holding: bool, offset: float, start_p: np.ndarray, blind: bool,
+            sink: float, p: np.ndarray, v: np.ndarray, r: np.ndarray, speed: float,
+            height: float) -> None:
+        """:func:`fused_step` from ``stage`` (``phase``: its index in :data:`PHASES`); what it
+        did is in :attr:`info`."""
+        cs, mpc = self.compiled, self.mpc
+        ref, plan, action, has, v_hat, d_hat, a_model, datum = work
+        taus, (half, sixth), ahead = window
+        (j_all, mt, k_mat, phi, c_mat, band, model, guess, n_guess, jt_work, r_work, two_p,
+         s, u_max, plan_prev) = mpc.problem()
+        c = cs.controller
+        fused_step(stage, x, est_v, taus, half, sixth, ahead, cs.params, phase, holding, offset,
+                   start_p, datum, blind, sink, cs.turn, ref, cs.turn_j, self.guard, p, v, r,
+                   self.gen, self.drag, mpc.state, mpc.u_prev, s, u_max, two_p, j_all, mt,
+                   k_mat, phi, c_mat, band, model, guess, n_guess, jt_work, r_work,
+                   self.no_plan if plan_prev is None else plan_prev, plan, speed, speed**2,
+                   height, phase == PHASES.index("takeoff"), has, cs.state, v_hat, d_hat,
+                   a_model, cs.obs_drag, c.law, float(c.mass), c.min_lift, c.drag_at_command,
+                   cs.ref, action, self.info)
+
+    def leave(self, guard: Any, r: np.ndarray, v: np.ndarray, work: tuple) -> None:
+        """After a step that flew: the guard's flags and the features' state back, and the
+        solve booked (:meth:`~baselines.mpc.MPCGenerator.account`)."""
+        cs, g, info = self.compiled, self.guard, self.info
         guard.armed, guard.tripped = bool(g[ARMED]), bool(g[TRIPPED])
         cs.datum_back()
         cs.hand_back(r, v)
-        mpc.account(int(info[STATUS]), int(info[ITERATIONS]), int(info[ACTIVE]), plan,
-                    bool(info[SYNCED] or info[RESTARTED]), bool(info[SHIFTED]),
-                    bool(info[RESTARTED]))
+        ref, plan = work[0], work[1]
+        self.mpc.account(int(info[STATUS]), int(info[ITERATIONS]), int(info[ACTIVE]), plan,
+                         bool(info[SYNCED] or info[RESTARTED]), bool(info[SHIFTED]),
+                         bool(info[RESTARTED]))
         self.ref_p = ref[0]
         """The reference's positions over the horizon at the last step."""
         self.solved = info[STATUS] == SOLVED or info[STATUS] == RELAXED
         """Whether the last step's solve flew."""
-        return action
+
+    def leave_early(self, work: tuple) -> None:
+        """After a step that returned before the generator (the whole step's): the
+        observer's velocity estimate as it was (:meth:`enter` makes its array)."""
+        if not work[3] and self.compiled.observer is not None:
+            self.compiled.observer.v_hat = None

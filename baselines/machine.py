@@ -5,7 +5,7 @@
 whose entries :mod:`.mission` names) with the settings packed by :func:`params`; the same
 operations in the same order, so the same state to the bit (``tests/test_machine.py``
 steps both on the same inputs). :func:`jolt` is :class:`.mission.JoltMeter`'s step. Python's
-``min``/``max`` of two floats return the first of equals; :func:`_min`/:func:`_max` do the
+``min``/``max`` of two floats return the first of equals; :func:`py_min` and :func:`py_max` do the
 same (which matters for a signed zero only).
 """
 
@@ -62,13 +62,13 @@ def params(cfg: PolicyConfig) -> np.ndarray:
 
 
 @njit(cache=True)
-def _min(a, b):
+def py_min(a, b):
     """Python's ``min(a, b)``: ``a`` unless ``b`` is smaller."""
     return b if b < a else a
 
 
 @njit(cache=True)
-def _max(a, b):
+def py_max(a, b):
     """Python's ``max(a, b)``: ``a`` unless ``b`` is larger."""
     return b if b > a else a
 
@@ -83,10 +83,10 @@ def blind_sink_rate(mp, height, sliding):
     """:func:`.mission.blind_sink_rate`."""
     rate = mp[FINAL_RATE]
     if mp[FLARE_HEIGHT] > 0.0:
-        rate *= _min(1.0, _max(mp[FLARE_FLOOR], height / mp[FLARE_HEIGHT]))
+        rate *= py_min(1.0, py_max(mp[FLARE_FLOOR], height / mp[FLARE_HEIGHT]))
     if mp[HOLD_SPEED] > 0.0:
         floor = -mp[HOLD_CLIMB] if mp[HOLD_CLIMB] > 0.0 else 0.0
-        rate *= _min(1.0, _max(floor, 2.0 - 2.0 * sliding / mp[HOLD_SPEED]))
+        rate *= py_min(1.0, py_max(floor, 2.0 - 2.0 * sliding / mp[HOLD_SPEED]))
     return rate
 
 
@@ -131,7 +131,7 @@ def advance(mp, ms, p, start_p, rel_xy, height, since_fix, rel_speed, est_std):
             ms[TRACKED] = 1.0
             ms[STEADY] = 0.0
     elif phase == TRACK or phase == CLIMB:
-        ms[OFFSET] = _min(mp[SAFE], ms[OFFSET] + mp[DESCENT] * dt)
+        ms[OFFSET] = py_min(mp[SAFE], ms[OFFSET] + mp[DESCENT] * dt)
         if phase == CLIMB and ms[OFFSET] >= mp[SAFE] - 1e-9 and fix_fresh:
             ms[PHASE] = TRACK
         if ms[PHASE] == TRACK:
@@ -144,7 +144,7 @@ def advance(mp, ms, p, start_p, rel_xy, height, since_fix, rel_speed, est_std):
     elif phase == LAND:
         if rel_xy < mp[HOLD_ERROR] or height < mp[BLIND_HEIGHT]:
             rate = mp[DESCENT] if ms[OFFSET] > mp[FINAL_HEIGHT] else mp[FINAL_RATE]
-            ms[OFFSET] = _max(mp[TARGET], ms[OFFSET] - rate * dt)
+            ms[OFFSET] = py_max(mp[TARGET], ms[OFFSET] - rate * dt)
         lost = camera and lost_tag and height > mp[BLIND_HEIGHT]
         if lost or rel_xy > 2.0 * mp[STEADY_ERROR] + 0.3:
             ms[PHASE] = CLIMB

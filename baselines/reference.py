@@ -38,16 +38,38 @@ from aerial_recovery_env.sensors import STATE_LAYOUT
 
 from .command import THRUST, YAW, YAW_RATE, CompiledStep
 from .control import Reference, SE3Controller, make_controller, model_acceleration, tune_se3
-from .fused import FusedStep
+from .fused import CLOSE, CODE, SWITCH, FusedStep
 from .gust import StepContext, features_for
 from .kalman import predict_window, window_powers
 from .lead import commands_in_flight
-from .mission import PHASES, JoltMeter, Mission, TrackGuard, blind_sink_rate, hold_speed
+from .mission import (
+    ABORT,
+    ABORTS,
+    PHASES,
+    JoltMeter,
+    Mission,
+    TrackGuard,
+    blind_sink_rate,
+    hold_speed,
+)
 from .mpc import MPCGenerator, norm2, norm3
 from .presets import GUST_SETTINGS, PRESETS, windy
 from .settings import PolicyConfig
 from .tracker import FIELDS as TRACKER_FIELDS
 from .tracker import PlatformTracker
+from .whole import (
+    BLIND,
+    EST_V,
+    HEIGHT,
+    HOVER,
+    LANDED,
+    SINK,
+    SLIDING,
+    SPEED,
+    WINDOW,
+    WholeSettings,
+    whole_step,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -74,6 +96,8 @@ class ObservationFields:
     body_rate: slice
     last_action: slice
     tracker: NDArray[np.int64]
+    kernel: NDArray[np.int64]
+    """The position's, velocity's, attitude's and body rate's offsets (the whole step's)."""
 
     @classmethod
     def of(cls, layout: ObsLayout) -> ObservationFields | None:
@@ -83,8 +107,10 @@ class ObservationFields:
                                            "last_action")):
             return None
         offsets = np.array([sl[name].start for name in TRACKER_FIELDS], dtype=np.int64)
+        own = np.array([sl[name].start for name in ("position", "velocity", "rotation",
+                                                    "body_rate")], dtype=np.int64)
         return cls(sl["position"], sl["velocity"], sl["rotation"], sl["body_rate"],
-                   sl["last_action"], offsets)
+                   sl["last_action"], offsets, own)
 
 
 @dataclass
@@ -125,6 +151,12 @@ class ReferencePipeline:
         in one call (:mod:`baselines.fused`); None otherwise."""
         self._windows: dict[float, tuple[FloatArray, tuple[FloatArray, FloatArray],
                                          FloatArray]] = {}
+        self.whole = (WholeSettings(cfg, [self._window(cfg.lead_circling),
+                                          self._window(cfg.lead_hover)])
+                      if self.fused is not None and not cfg.follow_executed else None)
+        """With a fused step (and not the labelling mode, whose features hear of the thrust
+        that flew between steps), the settings of the whole step in one call
+        (:mod:`baselines.whole`); None otherwise."""
         self.reset()
 
     def reset(self) -> None:
@@ -189,7 +221,12 @@ class ReferencePipeline:
     def step_vector(self, si: FloatArray, fields: ObservationFields) -> NDArray[np.float32]:
         """:meth:`step` on the observation vector in SI units (:meth:`ObsLayout.si`) whose
         fields ``fields`` locates: the tracker's step compiled
-        (:meth:`~baselines.tracker.PlatformTracker.step_vector`), no dictionary built."""
+        (:meth:`~baselines.tracker.PlatformTracker.step_vector`), no dictionary built; from
+        the second step on, the whole step in one compiled call where there is one
+        (:meth:`_whole_step`)."""
+        if (self.whole is not None and self._start_p is not None
+                and self.compiled is not None and self.compiled.controller is self.controller):
+            return self._whole_step(si, fields)
         p, v = si[fields.position], si[fields.velocity]
         r = si[fields.rotation].reshape(3, 3)
         self._begin(p, r, si[fields.last_action])
@@ -334,6 +371,56 @@ class ReferencePipeline:
         self._last_thrust = float(compiled.state[THRUST])
         self._compiled_log = (mission.phase, est_p, solved, ref_p, compiled)
         self.t += dt
+        return action
+
+    def _whole_step(self, si: FloatArray, fields: ObservationFields) -> NDArray[np.float32]:
+        """:meth:`step_vector` through :func:`~baselines.whole.whole_step`: the same
+        operations in the same order; Python does what the kernel returns for."""
+        fs, cs, mpc, trk, kf, mission = (self.fused, self.compiled, self.mpc, self.tracker,
+                                         self.kf, self.mission)
+        wh = self.whole
+        work = fs.enter(self._guard, self._last_thrust, self._close_weights, self._yaw)
+        ref, plan, action, has, v_hat, d_hat, a_model, datum = work
+        (j_all, mt, k_mat, phi, c_mat, band, model, guess, n_guess, jt_work, r_work, two_p, s,
+         u_max, plan_prev) = mpc.problem()
+        c = cs.controller
+        wh.ws[SLIDING] = self._sliding
+        whole_step(si, fields.tracker, fields.kernel, self.t, *trk.kernel_arrays(), wh.mp,
+                   mission.state, self._jolt.state, wh.pp, self._start_p, wh.windows, wh.ws,
+                   cs.params, datum, cs.turn, ref, cs.turn_j, fs.guard, fs.gen, fs.drag,
+                   mpc.state, mpc.u_prev, s, u_max, two_p, j_all, mt, k_mat, phi, c_mat, band,
+                   model, guess, n_guess, jt_work, r_work,
+                   fs.no_plan if plan_prev is None else plan_prev, plan, has, cs.state, v_hat,
+                   d_hat, a_model, cs.obs_drag, c.law, float(c.mass), c.min_lift,
+                   c.drag_at_command, cs.ref, action, fs.info)
+        kf.initialised, kf.vision_seen = bool(trk.flags[0]), bool(trk.flags[1])
+        ws, code = wh.ws, fs.info[CODE]
+        self._sliding = float(ws[SLIDING])
+        if code == HOVER:
+            fs.leave_early(work)
+            self.t += self.dt
+            return self._hover_action()
+        if mission.state[ABORT]:
+            mission.aborts.append(ABORTS[int(mission.state[ABORT])])
+        if code == LANDED:
+            fs.leave_early(work)
+            return self._idle_action(si[fields.body_rate] if self.cfg.idle_follows_rate
+                                     else np.zeros(3))
+        p, v = si[fields.position], si[fields.velocity]
+        r = si[fields.rotation].reshape(3, 3)
+        if code == SWITCH:
+            self._switch_weights(bool(fs.info[CLOSE]))
+            cfg = self.cfg
+            window = self._window(cfg.lead_circling if ws[WINDOW] == 0 else cfg.lead_hover)
+            fs.run(1, work, kf.x, ws[EST_V:EST_V + 3].copy(), window,
+                   PHASES.index(mission.phase), mission.holding, mission.offset,
+                   self._start_p, bool(ws[BLIND]), float(ws[SINK]), p, v, r, float(ws[SPEED]),
+                   float(ws[HEIGHT]))
+        fs.leave(self._guard, r, v, work)
+        self._yaw = float(cs.state[YAW])
+        self._last_thrust = float(cs.state[THRUST])
+        self._compiled_log = (mission.phase, kf.x[0].copy(), fs.solved, fs.ref_p, cs)
+        self.t += self.dt
         return action
 
     def _blind(self, height: float, est_v: FloatArray, v: FloatArray) -> tuple[bool, FloatArray]:

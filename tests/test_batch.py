@@ -165,6 +165,26 @@ def test_py_hypot_is_cpythons_math_hypot():
     assert np.count_nonzero(libm != want) > 0
 
 
+def test_py_hypot3_is_cpythons_three_argument_math_hypot():
+    rng = np.random.default_rng(6)
+    m = 200_000
+    x, y, z = (rng.standard_normal(m) * 10.0 ** rng.uniform(-6, 4, m) for _ in range(3))
+    x[:100], y[100:200], z[200:300] = 0.0, 0.0, 0.0
+
+    @njit
+    def many(a, b, c, out):
+        for i in range(a.size):
+            out[i] = numerics.py_hypot3(a[i], b[i], c[i])
+
+    got = np.empty(m)
+    many(x, y, z, got)
+    want = np.array([math.hypot(a, b, c) for a, b, c in zip(x.tolist(), y.tolist(),
+                                                            z.tolist())])
+    assert np.array_equal(got, want)
+    naive = np.sqrt((x * x + y * y) + z * z)  # the plain root differs, so the test can tell
+    assert np.count_nonzero(naive != want) > 0
+
+
 def test_py_pow_is_cpythons_float_power_and_a_literal_square_is_not():
     """CPython's ``x ** 2`` is the C library's pow; a kernel's ``x ** 2`` (or pow with a
     literal 2) is LLVM's ``x * x``, which this machine's C library differs from in the last

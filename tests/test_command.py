@@ -1,5 +1,6 @@
-"""The reference pipeline's compiled step (baselines/command.py, the tracker's step_vector)
-against the Python it stands for: whole episodes flown both ways give the same actions and
+"""The reference pipeline's compiled step (baselines/command.py, the tracker's step_vector,
+the whole step in one call: baselines/whole.py and baselines/machine.py) against the Python
+it stands for: whole episodes flown both ways give the same actions and
 logs to the bit (under the tests' pinned BLAS kernels, whose order the kernels follow)."""
 
 from __future__ import annotations

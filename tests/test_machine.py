@@ -90,5 +90,5 @@ def test_the_compiled_jolt_meter_gives_the_python_one():
 
 
 def test_min_and_max_keep_pythons_choice_of_equals():
-    assert math.copysign(1.0, machine._min(0.0, -0.0)) == math.copysign(1.0, min(0.0, -0.0))
-    assert math.copysign(1.0, machine._max(-0.0, 0.0)) == math.copysign(1.0, max(-0.0, 0.0))
+    assert math.copysign(1.0, machine.py_min(0.0, -0.0)) == math.copysign(1.0, min(0.0, -0.0))
+    assert math.copysign(1.0, machine.py_max(-0.0, 0.0)) == math.copysign(1.0, max(-0.0, 0.0))

@@ -1,0 +1,178 @@
+"""The reference pipeline's whole step in one compiled call (the active-set generator).
+
+:func:`whole_step` chains, on the observation vector in SI units, what
+:meth:`~baselines.reference.ReferencePipeline.step_vector` otherwise does in Python between
+its compiled parts: the tracker's step (:func:`~baselines.tracker._track_kernel`), the
+landing state machine (:mod:`baselines.machine`) with the land detector's support and
+jolt, the choice of the prediction's window, the blind descent's platform velocity and
+sink-hold speed, and then :func:`~baselines.fused.fused_step` from the estimate to the
+action. The same operations in the same order, so the same actions to the bit
+(``tests/test_command.py`` flies whole episodes through it and through the Python step).
+It returns to Python (``info``'s code) where Python has more to do: before the filter has
+started (:data:`HOVER`), once landed (:data:`LANDED`) and where the generator's weights are
+to change before the solve (:data:`~baselines.fused.SWITCH`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+from aerial_recovery_env import numerics
+from aerial_recovery_env.config import GRAVITY
+from aerial_recovery_env.kernel_cache import cache_with
+from aerial_recovery_env.numerics import py_hypot, py_hypot3, py_pow
+
+from . import command, control, fused, gust, kalman, machine, mission, qp, tracker
+from .control import _model_acceleration_kernel
+from .fused import CLOSE_PHASE, CODE, LAST_THRUST, fused_step
+from .machine import CLIMB, LAND, TAKEOFF, TRACK
+from .mission import HOLDING, OFFSET, PHASE
+from .tracker import FIX_TIME, HAS_RADIO, RADIO_AGE, RADIO_FRESH, _track_kernel
+
+CACHE = cache_with(__file__, command.__file__, control.__file__, fused.__file__,
+                   gust.__file__, kalman.__file__, machine.__file__, mission.__file__,
+                   qp.__file__, tracker.__file__, numerics.__file__)
+
+HOVER, LANDED = 2, 3
+""":func:`whole_step`'s codes (``info``'s first entry) beside :data:`~baselines.fused.DONE`
+and :data:`~baselines.fused.SWITCH`: the filter has not started (Python holds the hover);
+the land detector counts the child as landed (Python commands the idle)."""
+
+(REST_HEIGHT, LEAD_SPEED, JOLT, RADIO_VELOCITY, HOLD, HEAVE, CLOSE_PHASES, MASS) = range(8)
+"""Entries of the pipeline's settings for the kernel (``pp``): the resting height, the lead
+speed, whether the jolt detector is set, whether the blind descent flies the radio's
+velocity, whether the sink hold is set and counts the heave, whether the tracking weights
+may fly, and the nominal mass."""
+
+(BLIND, SINK, SPEED, HEIGHT, WINDOW, SLIDING, EST_V) = range(7)
+"""Entries of ``ws``, what the kernel leaves for Python: whether the descent is blind, its
+sink rate, the estimated platform's horizontal speed, the height over it, the window
+flown (0: the circling lead, 1: the hover lead), the sink hold's low-passed speed (in and
+out) and the platform velocity flown (3)."""
+
+SLIDING_TIME = 0.1
+"""Time constant (s) of the sink hold's low-pass (the pipeline's)."""
+
+
+@njit(cache=CACHE)
+def _radio_velocity(x, st, radio_v, banked, height, lead2, out):
+    """:meth:`~baselines.tracker.PlatformTracker.radio_platform_velocity` into ``out``;
+    False where there is none."""
+    if st[HAS_RADIO] == 0.0 or st[RADIO_AGE] > RADIO_FRESH:
+        return False
+    age = st[RADIO_AGE]
+    for i in range(3):
+        out[i] = radio_v[i]
+    for i in range(2):
+        out[i] += x[2, i] * age
+    if banked:
+        ax, ay, az = x[2, 0], x[2, 1], x[2, 2] + GRAVITY
+        size = math.sqrt(ax * ax + ay * ay + az * az)
+        h = height / size
+        up0, up1 = h * ax, h * ay
+        vx, vy = x[1, 0], x[1, 1]
+        speed2 = vx * vx + vy * vy
+        w = 0.0 if speed2 <= lead2 else (vx * x[2, 1] - vy * x[2, 0]) / speed2
+        out[0] += -w * up1
+        out[1] += w * up0
+        out[2] += 0.0
+    return True
+
+
+@njit(cache=CACHE)
+def whole_step(si, off, fields, t, dt, tags, banked, plat_height, lead2, numbers, x, cov, f, q,
+               p0, var_rp, var_rv, floor, per_m, flags, st, radio_v, times, positions,
+               rotations, count, mp, ms, js, pp, start_p, windows, ws, params, datum, turn,
+               ref, turn_j, guard, gen, drag, state, u_prev, s, u_max, two_p, j_all, mt, k_mat,
+               phi, c_mat, band, model, guess, n_guess, jt_work, r_work, plan_prev, plan,
+               has_v_hat, cstate, v_hat, d_hat, a_model, obs_drag, law, c_mass, min_lift,
+               at_command, cref, action, info):
+    """The pipeline's step on the SI observation ``si`` (``off``: the tracker's fields'
+    offsets, ``fields``: the position's, velocity's, attitude's and body rate's), the
+    tracker's, machine's (``mp``, ``ms``, the jolt meter's ``js``) and
+    :func:`~baselines.fused.fused_step`'s arrays; ``windows`` (2, 4, T): the two leads'
+    times, halves of their squares, sixths of their cubes and times less the lead."""
+    info[:] = 0
+    _track_kernel(si, off, t, dt, tags, banked, plat_height, lead2, numbers, x, cov, f, q, p0,
+                  var_rp, var_rv, floor, per_m, flags, st, radio_v, times, positions,
+                  rotations, count)
+    if flags[0] == 0.0:
+        info[CODE] = HOVER
+        return
+    o_p, o_v, o_r, o_rate = fields[0], fields[1], fields[2], fields[3]
+    p = si[o_p:o_p + 3]
+    v = si[o_v:o_v + 3]
+    r = si[o_r:o_r + 9].reshape((3, 3))
+    # the state machine (ReferencePipeline._fly)
+    rel_xy = math.hypot(x[0, 0] - p[0], x[0, 1] - p[1])       # (np.hypot's, the C library's)
+    height = p[2] - x[0, 2] - pp[REST_HEIGHT]
+    since_fix = t - st[FIX_TIME]
+    d0, d1, d2 = x[1, 0] - v[0], x[1, 1] - v[1], x[1, 2] - v[2]
+    rel_speed = math.sqrt((d0 * d0 + d2 * d2) + d1 * d1)     # norm3's order
+    est_std = math.sqrt(machine.py_max(cov[0, 0, 0], cov[1, 0, 0]))
+    machine.advance(mp, ms, p, start_p, rel_xy, height, since_fix, rel_speed, est_std)
+    phase = ms[PHASE]
+    support = math.nan
+    if phase == LAND:
+        meas2 = 0.0
+        if gen[LAST_THRUST] > 0.0:
+            meas = np.empty(3)
+            _model_acceleration_kernel(r, v, gen[LAST_THRUST] / pp[MASS], drag, meas)
+            meas2 = meas[2]
+        support = x[2, 2] - meas2
+    if pp[JOLT] != 0.0 and phase == LAND:
+        jolt = machine.jolt(js, si[o_rate:o_rate + 3])
+    else:
+        js[:] = 0.0
+        jolt = 0.0
+    if machine.touchdown(mp, ms, height, x[1, 2] - v[2], support, jolt):
+        info[CODE] = LANDED
+        return
+    phase = ms[PHASE]
+    vx, vy = x[1, 0], x[1, 1]
+    speed = math.sqrt(vx * vx + vy * vy)                      # norm2's
+    w = 0 if speed > pp[LEAD_SPEED] else 1
+    # the blind descent's platform velocity and the sink hold's speed (_blind)
+    est_v = ws[EST_V:EST_V + 3]
+    for i in range(3):
+        est_v[i] = x[1, i]
+    blind = machine.blind(mp, ms, height)
+    if blind and pp[RADIO_VELOCITY] != 0.0:
+        _radio_velocity(x, st, radio_v, banked, plat_height, lead2, est_v)
+    if pp[HOLD] != 0.0:
+        dx, dy = est_v[0] - v[0], est_v[1] - v[1]
+        rel = py_hypot3(dx, dy, est_v[2]) if pp[HEAVE] != 0.0 else py_hypot(dx, dy)
+        sliding = ws[SLIDING]
+        ws[SLIDING] = rel if math.isnan(sliding) else sliding + dt / SLIDING_TIME * (rel - sliding)
+    sink = machine.blind_sink_rate(mp, height, ws[SLIDING]) if blind else 0.0
+    ws[BLIND], ws[SINK], ws[SPEED], ws[HEIGHT], ws[WINDOW] = blind, sink, speed, height, w
+    guard[CLOSE_PHASE] = pp[CLOSE_PHASES] != 0.0 and (phase == TRACK or phase == LAND
+                                                      or phase == CLIMB)
+    fused_step(0, x, est_v, windows[w, 0], windows[w, 1], windows[w, 2], windows[w, 3], params,
+               int(phase), ms[HOLDING] != 0.0, ms[OFFSET], start_p, datum, blind, sink, turn,
+               ref, turn_j, guard, p, v, r, gen, drag, state, u_prev, s, u_max, two_p, j_all, mt,
+               k_mat, phi, c_mat, band, model, guess, n_guess, jt_work, r_work, plan_prev, plan,
+               speed, py_pow(speed, numbers[0]), height, phase == TAKEOFF, has_v_hat, cstate, v_hat,
+               d_hat, a_model, obs_drag, law, c_mass, min_lift, at_command, cref, action, info)
+
+
+class WholeSettings:
+    """What :func:`whole_step` reads of a pipeline's settings, packed once: the machine's
+    (:func:`baselines.machine.params`), the pipeline's own (``pp``) and the two leads'
+    windows stacked, and the array ``ws`` it leaves its values in."""
+
+    def __init__(self, cfg: Any, windows: list[tuple]) -> None:
+        self.mp = machine.params(cfg)
+        pp = np.zeros(MASS + 1)
+        pp[REST_HEIGHT], pp[LEAD_SPEED] = cfg.rest_height, cfg.lead_speed
+        pp[JOLT] = cfg.land_detect_jolt is not None
+        pp[RADIO_VELOCITY], pp[HOLD] = cfg.blind_radio_velocity, cfg.sink_hold_speed > 0.0
+        pp[HEAVE], pp[CLOSE_PHASES] = cfg.sink_hold_heave, cfg.track_q is not None
+        pp[MASS] = cfg.mass
+        self.pp = pp
+        self.windows = np.stack([np.stack([w[0], *w[1], w[2]]) for w in windows])
+        self.ws = np.zeros(EST_V + 3)

@@ -313,6 +313,11 @@ class MPCGenerator:
         pva = x_next.T.copy()   # one copy: its rows are the output's position, velocity, ...
         return MPCOutput(pva[0], pva[1], pva[2], u_next.copy(), ok)
 
+    @property
+    def last_plan(self) -> FloatArray | None:
+        """The last good input plan (T', 3) (what the fallback flies; None without one)."""
+        return self._plan
+
     def problem(self) -> tuple | None:
         """The active-set solver's problem and the generator's state for a compiled step
         (:mod:`baselines.fused`): the condensed matrices, the warm start, ``2 p``, the jerk-rate

@@ -68,7 +68,8 @@ from .whole import (
     SPEED,
     WINDOW,
     WholeSettings,
-    whole_step,
+    pack,
+    packed_step,
 )
 
 FloatArray = NDArray[np.float64]
@@ -179,6 +180,7 @@ class ReferencePipeline:
         self._guard = TrackGuard(self.cfg.track_guard or 0.0)
         self._log: StepLog | None = None
         self._compiled_log: tuple | None = None   # the compiled step's log, built when read
+        self._pack: Any = None      # the whole step's arrays (baselines.whole.Pack)
 
     @property
     def log(self) -> StepLog | None:
@@ -251,6 +253,7 @@ class ReferencePipeline:
              body_rate: FloatArray) -> NDArray[np.float32]:
         """The step after the tracker's."""
         cfg, dt, mission = self.cfg, self.dt, self.mission
+        self._pack = None               # (a step in Python may make arrays anew)
         if not self.kf.initialised:
             self.t += dt
             return self._hover_action()
@@ -374,25 +377,30 @@ class ReferencePipeline:
         return action
 
     def _whole_step(self, si: FloatArray, fields: ObservationFields) -> NDArray[np.float32]:
-        """:meth:`step_vector` through :func:`~baselines.whole.whole_step`: the same
+        """:meth:`step_vector` through :func:`~baselines.whole.packed_step`: the same
         operations in the same order; Python does what the kernel returns for."""
         fs, cs, mpc, trk, kf, mission = (self.fused, self.compiled, self.mpc, self.tracker,
                                          self.kf, self.mission)
         wh = self.whole
         work = fs.enter(self._guard, self._last_thrust, self._close_weights, self._yaw)
         ref, plan, action, has, v_hat, d_hat, a_model, datum = work
-        (j_all, mt, k_mat, phi, c_mat, band, model, guess, n_guess, jt_work, r_work, two_p, s,
-         u_max, plan_prev) = mpc.problem()
+        if self._pack is None:      # (made again after a reset or a change of weights)
+            (j_all, mt, k_mat, phi, c_mat, band, model, guess, n_guess, jt_work, r_work, two_p,
+             s, u_max, _) = mpc.problem()
+            c = cs.controller
+            self._pack = pack(fields.tracker, fields.kernel, *trk.kernel_arrays(), wh.mp,
+                              mission.state, self._jolt.state, wh.pp, self._start_p,
+                              wh.windows, wh.ws, cs.params, datum, cs.turn, cs.turn_j,
+                              fs.guard, fs.gen, fs.drag, mpc.state, mpc.u_prev, s, u_max,
+                              two_p, j_all, mt, k_mat, phi, c_mat, band, model, guess, n_guess,
+                              jt_work, r_work, cs.state, cs.obs_drag, c.law, cs.ref, fs.info)
+        plan_prev = mpc.last_plan
         c = cs.controller
         wh.ws[SLIDING] = self._sliding
-        whole_step(si, fields.tracker, fields.kernel, self.t, *trk.kernel_arrays(), wh.mp,
-                   mission.state, self._jolt.state, wh.pp, self._start_p, wh.windows, wh.ws,
-                   cs.params, datum, cs.turn, ref, cs.turn_j, fs.guard, fs.gen, fs.drag,
-                   mpc.state, mpc.u_prev, s, u_max, two_p, j_all, mt, k_mat, phi, c_mat, band,
-                   model, guess, n_guess, jt_work, r_work,
-                   fs.no_plan if plan_prev is None else plan_prev, plan, has, cs.state, v_hat,
-                   d_hat, a_model, cs.obs_drag, c.law, float(c.mass), c.min_lift,
-                   c.drag_at_command, cs.ref, action, fs.info)
+        trk.flags[0], trk.flags[1] = kf.initialised, kf.vision_seen
+        packed_step(self._pack, si, self.t, ref, fs.no_plan if plan_prev is None else plan_prev,
+                    plan, has, v_hat, d_hat, a_model, float(c.mass), c.min_lift,
+                    c.drag_at_command, action)
         kf.initialised, kf.vision_seen = bool(trk.flags[0]), bool(trk.flags[1])
         ws, code = wh.ws, fs.info[CODE]
         self._sliding = float(ws[SLIDING])
@@ -457,6 +465,7 @@ class ReferencePipeline:
     def _switch_weights(self, close: bool) -> None:
         """Fly the tracking weights (``close``) or Table 2's from this step's solve on."""
         cfg = self.cfg
+        self._pack = None               # (the solver's arrays are made anew)
         self._close_weights = close
         self.mpc.set_weights(*((cfg.track_q, cfg.track_q) if close
                                else (cfg.mpc.q, cfg.mpc.q_final)))

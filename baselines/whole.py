@@ -19,7 +19,8 @@ import math
 from typing import Any
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.experimental import structref
 
 from aerial_recovery_env import numerics
 from aerial_recovery_env.config import GRAVITY
@@ -158,6 +159,65 @@ def whole_step(si, off, fields, t, dt, tags, banked, plat_height, lead2, numbers
                k_mat, phi, c_mat, band, model, guess, n_guess, jt_work, r_work, plan_prev, plan,
                speed, py_pow(speed, numbers[0]), height, phase == TAKEOFF, has_v_hat, cstate, v_hat,
                d_hat, a_model, obs_drag, law, c_mass, min_lift, at_command, cref, action, info)
+
+
+PACKED = ("off", "fields", "dt", "tags", "banked", "plat_height", "lead2", "numbers", "x", "cov",
+          "f", "q", "p0", "var_rp", "var_rv", "floor", "per_m", "flags", "track_state", "radio_v",
+          "times", "positions", "rotations", "count", "mp", "ms", "js", "pp", "start_p",
+          "windows", "ws", "params", "datum", "turn", "turn_j", "guard", "gen", "drag", "state",
+          "u_prev", "s", "u_max", "two_p", "j_all", "mt", "k_mat", "phi", "c_mat", "band",
+          "model", "guess", "n_guess", "jt_work", "r_work", "cstate", "obs_drag", "law", "cref",
+          "info")
+""":func:`whole_step`'s arguments that stay the same array from step to step (until the
+pipeline's reset or a change of the generator's weights), held in one :class:`Pack`: handed
+to a kernel as one argument, the ~60 cost Numba's dispatcher about 0.1 us where one each
+cost it about 2.5 us (``benchmarks/pipeline.py``'s figures)."""
+
+
+@structref.register
+class PackType(types.StructRef):
+    """Numba's type of a :class:`Pack`."""
+
+    def preprocess_fields(self, fields):
+        return tuple((name, types.unliteral(typ)) for name, typ in fields)
+
+
+class Pack(structref.StructRefProxy):
+    """The arrays of :data:`PACKED` as one object for the kernels (made by :func:`pack`)."""
+
+
+structref.define_proxy(Pack, PackType, list(PACKED))
+
+
+@njit(cache=CACHE)
+def pack(off, fields, dt, tags, banked, plat_height, lead2, numbers, x, cov, f, q, p0, var_rp,
+         var_rv, floor, per_m, flags, track_state, radio_v, times, positions, rotations, count,
+         mp, ms, js, pp, start_p, windows, ws, params, datum, turn, turn_j, guard, gen, drag, state,
+         u_prev, s, u_max, two_p, j_all, mt, k_mat, phi, c_mat, band, model, guess, n_guess,
+         jt_work, r_work, cstate, obs_drag, law, cref, info):
+    """A :class:`Pack` of :data:`PACKED` (compiled, so that it is cached: the proxy's own
+    constructor compiles at each start)."""
+    return Pack(off, fields, dt, tags, banked, plat_height, lead2, numbers, x, cov, f, q, p0,
+                var_rp, var_rv, floor, per_m, flags, track_state, radio_v, times, positions,
+                rotations, count, mp, ms, js, pp, start_p, windows, ws, params, datum, turn,
+                turn_j, guard, gen, drag, state, u_prev, s, u_max, two_p, j_all, mt, k_mat, phi,
+                c_mat, band, model, guess, n_guess, jt_work, r_work, cstate, obs_drag, law, cref,
+                info)
+
+
+@njit(cache=CACHE)
+def packed_step(pk, si, t, ref, plan_prev, plan, has_v_hat, v_hat, d_hat, a_model, c_mass,
+                min_lift, at_command, action):
+    """:func:`whole_step` with the arrays of a :class:`Pack` and those of this step."""
+    whole_step(si, pk.off, pk.fields, t, pk.dt, pk.tags, pk.banked, pk.plat_height, pk.lead2,
+               pk.numbers, pk.x, pk.cov, pk.f, pk.q, pk.p0, pk.var_rp, pk.var_rv, pk.floor,
+               pk.per_m, pk.flags, pk.track_state, pk.radio_v, pk.times, pk.positions, pk.rotations,
+               pk.count, pk.mp, pk.ms, pk.js, pk.pp, pk.start_p, pk.windows, pk.ws, pk.params,
+               pk.datum, pk.turn, ref, pk.turn_j, pk.guard, pk.gen, pk.drag, pk.state,
+               pk.u_prev, pk.s, pk.u_max, pk.two_p, pk.j_all, pk.mt, pk.k_mat, pk.phi,
+               pk.c_mat, pk.band, pk.model, pk.guess, pk.n_guess, pk.jt_work, pk.r_work,
+               plan_prev, plan, has_v_hat, pk.cstate, v_hat, d_hat, a_model, pk.obs_drag,
+               pk.law, c_mass, min_lift, at_command, pk.cref, action, pk.info)
 
 
 class WholeSettings:

@@ -169,9 +169,11 @@ PACKED = ("off", "fields", "dt", "tags", "banked", "plat_height", "lead2", "numb
           "model", "guess", "n_guess", "jt_work", "r_work", "cstate", "obs_drag", "law", "cref",
           "info")
 """:func:`whole_step`'s arguments that stay the same array from step to step (until the
-pipeline's reset or a change of the generator's weights), held in one :class:`Pack`: handed
-to a kernel as one argument, the ~60 cost Numba's dispatcher about 0.1 us where one each
-cost it about 2.5 us (``benchmarks/pipeline.py``'s figures)."""
+pipeline's reset, a change of the generator's weights or a step in Python), held in one
+:class:`Pack` and handed to the kernel as one argument: Numba's dispatcher checks and
+unboxes each argument of a call (a kernel of 60 array arguments cost 2.3 us a call to
+dispatch on this machine, one structref argument 0.6 us), and the pipeline's whole step
+came down from 0.037-0.038 to 0.035 ms with it (``benchmarks/pipeline.py``, two runs each)."""
 
 
 @structref.register

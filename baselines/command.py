@@ -285,9 +285,9 @@ class CompiledStep:
         return datum
 
     def datum_back(self) -> None:
-        """After it: the datum its first step set."""
+        """After it: the datum its first step set (none where it did not plan)."""
         heave = self.heave
-        if heave is not None and heave.datum is None:
+        if heave is not None and heave.datum is None and self.datum[0]:
             heave.datum = float(self.datum[1])
 
     def command(self, out: Any, p: np.ndarray, v: np.ndarray, r: np.ndarray,
@@ -309,6 +309,11 @@ class CompiledStep:
         self.hand_back(r, v)
         return action
 
+    def state_back(self) -> None:
+        """The direct touchdown's time from :attr:`state` (the one feature state kept there)."""
+        if self.direct is not None:
+            self.direct.time = float(self.state[DIRECT_TIME])
+
     def hand_in(self, yaw: float) -> tuple[bool, np.ndarray, np.ndarray, np.ndarray]:
         """Before :func:`command_step`: the yaw and the direct touchdown's time into
         :attr:`state`; whether the observer has a velocity estimate and its arrays (a spare
@@ -328,7 +333,6 @@ class CompiledStep:
     def hand_back(self, r: np.ndarray, v: np.ndarray) -> None:
         """After it: the direct touchdown's time, the attitude and velocity the observer's
         command was given at."""
-        if self.direct is not None:
-            self.direct.time = float(self.state[DIRECT_TIME])
+        self.state_back()
         if self.observer is not None:
             self.observer.flown_from = (r, v)

@@ -262,11 +262,21 @@ class FusedStep:
 
     def leave(self, guard: Any, r: np.ndarray, v: np.ndarray, work: tuple) -> None:
         """After a step that flew: the guard's flags and the features' state back, and the
-        solve booked (:meth:`~baselines.mpc.MPCGenerator.account`)."""
-        cs, g, info = self.compiled, self.guard, self.info
-        guard.armed, guard.tripped = bool(g[ARMED]), bool(g[TRIPPED])
+        solve booked (:meth:`book`)."""
+        cs = self.compiled
+        guard.armed, guard.tripped = self.guard_flags()
         cs.datum_back()
         cs.hand_back(r, v)
+        self.book(work)
+
+    def guard_flags(self) -> tuple[bool, bool]:
+        """The tracking guard's armed and tripped flags as the kernel left them."""
+        return bool(self.guard[ARMED]), bool(self.guard[TRIPPED])
+
+    def book(self, work: tuple) -> None:
+        """The step's solve booked (:meth:`~baselines.mpc.MPCGenerator.account`), its
+        reference and outcome kept for the log."""
+        info = self.info
         ref, plan = work[0], work[1]
         self.mpc.account(int(info[STATUS]), int(info[ITERATIONS]), int(info[ACTIVE]), plan,
                          bool(info[SYNCED] or info[RESTARTED]), bool(info[SHIFTED]),

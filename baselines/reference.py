@@ -39,6 +39,8 @@ from aerial_recovery_env.sensors import STATE_LAYOUT
 from .command import THRUST, YAW, YAW_RATE, CompiledStep
 from .control import Reference, SE3Controller, make_controller, model_acceleration, tune_se3
 from .fused import CLOSE, CODE, SWITCH, FusedStep
+from .fused import CLOSE_WEIGHTS as GUARD_CLOSE
+from .fused import LAST_THRUST as GEN_THRUST
 from .gust import StepContext, features_for
 from .kalman import predict_window, window_powers
 from .lead import commands_in_flight
@@ -181,6 +183,8 @@ class ReferencePipeline:
         self._log: StepLog | None = None
         self._compiled_log: tuple | None = None   # the compiled step's log, built when read
         self._pack: Any = None      # the whole step's arrays (baselines.whole.Pack)
+        self._in_kernel = False     # whether the whole step's arrays hold the step's state
+        self._kept: tuple = ()      # the observer's arrays and the datum, while they do
 
     @property
     def log(self) -> StepLog | None:
@@ -214,6 +218,7 @@ class ReferencePipeline:
     # ------------------------------------------------------------------------------------
     def step(self, o: dict[str, FloatArray]) -> NDArray[np.float32]:
         """The action for a decoded ``state`` observation (:meth:`ObsLayout.decode`)."""
+        self._leave_kernel()
         p, v = o["position"], o["velocity"]
         r = o["rotation"].reshape(3, 3)
         self._begin(p, r, o["last_action"])
@@ -229,6 +234,7 @@ class ReferencePipeline:
         if (self.whole is not None and self._start_p is not None
                 and self.compiled is not None and self.compiled.controller is self.controller):
             return self._whole_step(si, fields)
+        self._leave_kernel()
         p, v = si[fields.position], si[fields.velocity]
         r = si[fields.rotation].reshape(3, 3)
         self._begin(p, r, si[fields.last_action])
@@ -378,11 +384,21 @@ class ReferencePipeline:
 
     def _whole_step(self, si: FloatArray, fields: ObservationFields) -> NDArray[np.float32]:
         """:meth:`step_vector` through :func:`~baselines.whole.packed_step`: the same
-        operations in the same order; Python does what the kernel returns for."""
+        operations in the same order; Python does what the kernel returns for. From one
+        whole step to the next, the kernel's arrays hold the step's state (the guard's
+        flags, the yaw, the thrust, the sink hold's speed): the pipeline's own copies of them
+        are brought up to date only where Python steps (:meth:`_leave_kernel`)."""
         fs, cs, mpc, trk, kf, mission = (self.fused, self.compiled, self.mpc, self.tracker,
                                          self.kf, self.mission)
         wh = self.whole
-        work = fs.enter(self._guard, self._last_thrust, self._close_weights, self._yaw)
+        if self._in_kernel:
+            t = self.cfg.mpc.horizon
+            work = (np.empty((3, t, 3)), np.zeros((t, 3)), np.empty(4, dtype=np.float32),
+                    *self._kept)
+        else:
+            work = fs.enter(self._guard, self._last_thrust, self._close_weights, self._yaw)
+            wh.ws[SLIDING] = self._sliding
+            self._kept = (cs.observer is not None, *work[4:])   # (the observer's arrays made)
         ref, plan, action, has, v_hat, d_hat, a_model, datum = work
         if self._pack is None:      # (made again after a reset or a change of weights)
             (j_all, mt, k_mat, phi, c_mat, band, model, guess, n_guess, jt_work, r_work, two_p,
@@ -396,40 +412,57 @@ class ReferencePipeline:
                               jt_work, r_work, cs.state, cs.obs_drag, c.law, cs.ref, fs.info)
         plan_prev = mpc.last_plan
         c = cs.controller
-        wh.ws[SLIDING] = self._sliding
         trk.flags[0], trk.flags[1] = kf.initialised, kf.vision_seen
         packed_step(self._pack, si, self.t, ref, fs.no_plan if plan_prev is None else plan_prev,
                     plan, has, v_hat, d_hat, a_model, float(c.mass), c.min_lift,
                     c.drag_at_command, action)
+        self._in_kernel = True
         kf.initialised, kf.vision_seen = bool(trk.flags[0]), bool(trk.flags[1])
         ws, code = wh.ws, fs.info[CODE]
-        self._sliding = float(ws[SLIDING])
         if code == HOVER:
             fs.leave_early(work)
+            self._leave_kernel()
             self.t += self.dt
             return self._hover_action()
         if mission.state[ABORT]:
             mission.aborts.append(ABORTS[int(mission.state[ABORT])])
         if code == LANDED:
             fs.leave_early(work)
+            self._leave_kernel()
             return self._idle_action(si[fields.body_rate] if self.cfg.idle_follows_rate
                                      else np.zeros(3))
-        p, v = si[fields.position], si[fields.velocity]
-        r = si[fields.rotation].reshape(3, 3)
         if code == SWITCH:
             self._switch_weights(bool(fs.info[CLOSE]))
+            fs.guard[GUARD_CLOSE] = self._close_weights
             cfg = self.cfg
             window = self._window(cfg.lead_circling if ws[WINDOW] == 0 else cfg.lead_hover)
             fs.run(1, work, kf.x, ws[EST_V:EST_V + 3].copy(), window,
                    PHASES.index(mission.phase), mission.holding, mission.offset,
-                   self._start_p, bool(ws[BLIND]), float(ws[SINK]), p, v, r, float(ws[SPEED]),
+                   self._start_p, bool(ws[BLIND]), float(ws[SINK]), si[fields.position],
+                   si[fields.velocity], si[fields.rotation].reshape(3, 3), float(ws[SPEED]),
                    float(ws[HEIGHT]))
-        fs.leave(self._guard, r, v, work)
-        self._yaw = float(cs.state[YAW])
-        self._last_thrust = float(cs.state[THRUST])
+            fs.gen[GEN_THRUST] = cs.state[THRUST]
+        fs.book(work)
+        cs.datum_back()             # (the features' public state kept current: cheap)
+        cs.state_back()
         self._compiled_log = (mission.phase, kf.x[0].copy(), fs.solved, fs.ref_p, cs)
         self.t += self.dt
         return action
+
+    def _leave_kernel(self) -> None:
+        """Bring the pipeline's own copies of the step's state up to date from the whole
+        step's arrays (:meth:`_whole_step`), before a step in Python (the features' are
+        kept current at every step)."""
+        if not self._in_kernel:
+            return
+        fs, cs = self.fused, self.compiled
+        self._in_kernel = False
+        self._guard.armed, self._guard.tripped = fs.guard_flags()
+        cs.datum_back()
+        cs.state_back()
+        self._yaw = float(cs.state[YAW])
+        self._last_thrust = float(cs.state[THRUST])
+        self._sliding = float(self.whole.ws[SLIDING])
 
     def _blind(self, height: float, est_v: FloatArray, v: FloatArray) -> tuple[bool, FloatArray]:
         """Whether the descent is blind, and the platform velocity it flies: the newest

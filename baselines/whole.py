@@ -28,8 +28,9 @@ from aerial_recovery_env.kernel_cache import cache_with
 from aerial_recovery_env.numerics import py_hypot, py_hypot3, py_pow
 
 from . import command, control, fused, gust, kalman, machine, mission, qp, tracker
+from .command import THRUST
 from .control import _model_acceleration_kernel
-from .fused import CLOSE_PHASE, CODE, LAST_THRUST, fused_step
+from .fused import CLOSE_PHASE, CODE, DONE, LAST_THRUST, fused_step
 from .machine import CLIMB, LAND, TAKEOFF, TRACK
 from .mission import HOLDING, OFFSET, PHASE
 from .tracker import FIX_TIME, HAS_RADIO, RADIO_AGE, RADIO_FRESH, _track_kernel
@@ -159,6 +160,8 @@ def whole_step(si, off, fields, t, dt, tags, banked, plat_height, lead2, numbers
                k_mat, phi, c_mat, band, model, guess, n_guess, jt_work, r_work, plan_prev, plan,
                speed, py_pow(speed, numbers[0]), height, phase == TAKEOFF, has_v_hat, cstate, v_hat,
                d_hat, a_model, obs_drag, law, c_mass, min_lift, at_command, cref, action, info)
+    if info[CODE] == DONE:
+        gen[LAST_THRUST] = cstate[THRUST]   # the thrust commanded, for the next step
 
 
 PACKED = ("off", "fields", "dt", "tags", "banked", "plat_height", "lead2", "numbers", "x", "cov",

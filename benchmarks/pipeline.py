@@ -19,6 +19,7 @@ with ``taskset -c 0`` for a one-core figure.
 from __future__ import annotations
 
 import argparse
+import functools
 import time
 
 import numpy as np
@@ -36,9 +37,10 @@ def fly(scenario: str, seconds: float, seed: int, solver: str,
     policy.predict(obs)  # builds the pipeline (and loads the compiled solver)
     policy.reset()
     pipe = policy.pipeline(0)
-    timings: dict[str, list[float]] = {"filter": [], "mpc": [], "controller": []}
+    timings: dict[str, list[float]] = {"filter": [], "mpc": [], "controller": [], "call": []}
 
     def timed(name, fn):
+        @functools.wraps(fn)
         def wrapper(*a, **k):
             t0 = time.perf_counter()
             out = fn(*a, **k)
@@ -47,6 +49,12 @@ def fly(scenario: str, seconds: float, seed: int, solver: str,
         return wrapper
 
     kf = pipe.kf
+    if getattr(pipe, "whole", None) is not None:
+        # the whole step in one compiled call (baselines/whole.py) from the second step on:
+        # the tracker, the state machine, the generator and the controller all within it
+        import baselines.reference as reference_module
+
+        reference_module.packed_step = timed("call", reference_module.packed_step)
     compiled = getattr(pipe, "compiled", None)   # (None before the compiled step)
     if compiled is not None:   # the tracker's whole step is one compiled call
         pipe.tracker.step_vector = timed("filter", pipe.tracker.step_vector)
@@ -83,7 +91,10 @@ def fly(scenario: str, seconds: float, seed: int, solver: str,
             break
     env.close()
     # (the filter's calls are predict plus any updates in a step; each is timed alone)
-    return {"mpc step": np.array(timings["mpc"]), "controller": np.array(timings["controller"]),
+    if getattr(pipe, "whole", None) is not None:
+        reference_module.packed_step = reference_module.packed_step.__wrapped__
+    return {"compiled call": np.array(timings["call"]), "mpc step": np.array(timings["mpc"]),
+            "controller": np.array(timings["controller"]),
             "filter call": np.array(timings["filter"]), "whole step": np.array(whole),
             "recovery env step": np.array(flown), "outcome": outcome}
 
@@ -129,27 +140,34 @@ def main() -> None:
 
         print(json.dumps({"env_step_ms": 1e3 * float(np.median(own)), **{
             f"{s} {name}_ms": 1e3 * float(np.median(r[name])) if len(r[name]) else None
-            for s, r in runs.items() for name in ("mpc step", "controller", "whole step")},
+            for s, r in runs.items()
+            for name in ("compiled call", "mpc step", "controller", "whole step")},
             f"{solvers[0]} camera-off whole step_ms": 1e3 * float(np.median(dark["whole step"]))}))
         return
     print(f"{args.scenario}, seed {args.seed}: "
           + ", ".join(f"{s} {len(r['whole step'])} steps ({r['outcome']})"
                       for s, r in runs.items()))
-    print("milliseconds per 100 Hz step: median / mean / p99 (where the step is compiled, "
-          "the mpc step is one call from the platform's estimate to the action, the controller "
-          "within it, and the filter call the tracker's whole step)")
-    print(f"{'part':12s} " + " ".join(f"{s:>24s}" for s in runs))
-    for name in ("mpc step", "controller", "filter call", "whole step"):
+    print("milliseconds per 100 Hz step: median / mean / p99 (the compiled call: the whole "
+          "step in one call, baselines/whole.py, from the second step on, with the tracker, "
+          "the state machine, the generator and the controller in it; otherwise, where the "
+          "step is compiled, the mpc step is one call from the platform's estimate to the "
+          "action, the controller within it, and the filter call the tracker's whole step)")
+    print(f"{'part':13s} " + " ".join(f"{s:>24s}" for s in runs))
+    for name in ("compiled call", "mpc step", "controller", "filter call", "whole step"):
         cells = [f"{1e3 * np.median(r[name]):6.3f} {1e3 * np.mean(r[name]):6.3f} "
                  f"{1e3 * np.percentile(r[name], 99):6.3f}" if len(r[name]) else "-"
                  for r in runs.values()]
-        print(f"{name:12s} " + " ".join(f"{c:>24s}" for c in cells))
+        print(f"{name:13s} " + " ".join(f"{c:>24s}" for c in cells))
     med = np.median(own)
     print(f"environment step, camera off: {1e3 * med:.3f} ms median "
           f"({1e3 * np.mean(own):.3f} mean)")
     for s, r in runs.items():
         print(f"whole pipeline step / environment step ({s}): "
               f"{np.median(r['whole step']) / med:.2f} (medians)")
+        if len(r["compiled call"]):
+            print(f"  of the whole step ({s}), the Python around the compiled call: "
+                  f"{1e3 * (np.median(r['whole step']) - np.median(r['compiled call'])):.3f} "
+                  f"ms (difference of the medians)")
     print(f"the same recovery with the camera off ({solvers[0]}): whole pipeline step "
           f"{1e3 * np.median(dark['whole step']):.3f} ms median, "
           f"{np.median(dark['whole step']) / med:.2f} of the environment step")

@@ -32,13 +32,16 @@ def test_env_throughput_prints_its_figures():
 
 def test_pipeline_prints_every_part_and_the_recovery_share():
     text = _run("benchmarks/pipeline.py", "--seconds", "0.3", "--solvers", "active-set,osqp")
-    for part in ("mpc step", "controller", "filter call", "whole step",
-                 "environment step, camera off", "in the recovery itself (osqp"):
+    for part in ("compiled call", "mpc step", "controller", "filter call", "whole step",
+                 "environment step, camera off", "in the recovery itself (osqp",
+                 "the Python around the compiled call"):
         assert part in text, text
     got = json.loads(_run("benchmarks/pipeline.py", "--seconds", "0.3", "--solvers",
                           "active-set", "--json").strip().splitlines()[-1])
-    assert all(got[k] > 0 for k in ("env_step_ms", "active-set mpc step_ms",
+    # (the whole step in one compiled call: the generator's step is inside it)
+    assert all(got[k] > 0 for k in ("env_step_ms", "active-set compiled call_ms",
                                     "active-set whole step_ms"))
+    assert got["active-set mpc step_ms"] is None
 
 
 def test_vector_and_vision_print_their_tables():

@@ -119,44 +119,40 @@ def _norm_of_sum(csum: float, frac1: float, frac2: float) -> float:
 
 
 @njit(cache=True)
-def py_hypot(x: float, y: float) -> float:
-    """``math.hypot(x, y)`` as CPython computes it (its ``vector_norm``: the squares summed
-    without loss, then one differential correction), which is not the C library's ``hypot``
-    in the last bit of about 0.5 % of arguments. Finite arguments of normal size."""
-    x, y = abs(x), abs(y)
-    if math.isinf(x) or math.isinf(y):
+def _vector_norm(x: float, y: float, z: float, three: bool) -> float:
+    """CPython's ``vector_norm`` of ``(x, y)``, or of ``(x, y, z)`` where ``three``."""
+    x, y, z = abs(x), abs(y), abs(z)
+    if math.isinf(x) or math.isinf(y) or (three and math.isinf(z)):
         return math.inf
-    if math.isnan(x) or math.isnan(y):
+    if math.isnan(x) or math.isnan(y) or (three and math.isnan(z)):
         return math.nan
     big = x if x > y else y
+    if three and z > big:
+        big = z
     if big == 0.0:
         return big
     _, e = math.frexp(big)
     scale = math.ldexp(1.0, -e)
     csum, frac1, frac2 = _add_square(x * scale, 1.0, 0.0, 0.0)
     csum, frac1, frac2 = _add_square(y * scale, csum, frac1, frac2)
+    if three:
+        csum, frac1, frac2 = _add_square(z * scale, csum, frac1, frac2)
     return _norm_of_sum(csum, frac1, frac2) / scale
+
+
+@njit(cache=True)
+def py_hypot(x: float, y: float) -> float:
+    """``math.hypot(x, y)`` as CPython computes it (its ``vector_norm``: the squares summed
+    without loss, then one differential correction), which is not the C library's ``hypot``
+    in the last bit of about 0.5 % of arguments. Finite arguments of normal size."""
+    return _vector_norm(x, y, 0.0, False)
 
 
 @njit(cache=True)
 def py_hypot3(x: float, y: float, z: float) -> float:
     """``math.hypot(x, y, z)`` as CPython computes it (:func:`py_hypot`'s method over three
     terms). Finite arguments of normal size."""
-    x, y, z = abs(x), abs(y), abs(z)
-    if math.isinf(x) or math.isinf(y) or math.isinf(z):
-        return math.inf
-    if math.isnan(x) or math.isnan(y) or math.isnan(z):
-        return math.nan
-    big = x if x > y else y
-    big = big if big > z else z
-    if big == 0.0:
-        return big
-    _, e = math.frexp(big)
-    scale = math.ldexp(1.0, -e)
-    csum, frac1, frac2 = _add_square(x * scale, 1.0, 0.0, 0.0)
-    csum, frac1, frac2 = _add_square(y * scale, csum, frac1, frac2)
-    csum, frac1, frac2 = _add_square(z * scale, csum, frac1, frac2)
-    return _norm_of_sum(csum, frac1, frac2) / scale
+    return _vector_norm(x, y, z, True)
 
 
 @njit(cache=True)

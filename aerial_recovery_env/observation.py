@@ -57,6 +57,16 @@ class ObsLayout:
         self._high64 = self.high.astype(np.float64)
         self._sizes = [(f.name, f.size) for f in self.fields]
 
+    def si_scale(self) -> NDArray[np.float64]:
+        """What :meth:`si` multiplies the observation vector by, as a float64 copy."""
+        return self._scale.copy()
+
+    def check_size(self, obs: NDArray) -> None:
+        """Raise where the vector's last axis is not this layout's size."""
+        if obs.shape[-1] != self.size:
+            raise ValueError(f"observation has {obs.shape[-1]} entries, this layout has "
+                             f"{self.size}")
+
     def scaled_bounds(self) -> tuple[NDArray[np.float64], NDArray[np.float64],
                                      NDArray[np.float64]]:
         """What :meth:`encode` multiplies by and clips to, as float64 copies: ``1 / scale``,
@@ -96,9 +106,7 @@ class ObsLayout:
         """The observation vector (or a batch, last axis) in SI units, float64: what
         :meth:`decode` slices."""
         x = np.asarray(obs, dtype=np.float64)
-        if x.shape[-1] != self.size:
-            raise ValueError(f"observation has {x.shape[-1]} entries, this layout has "
-                             f"{self.size}")
+        self.check_size(x)
         return x * self._scale
 
     def table(self) -> str:

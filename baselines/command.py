@@ -247,6 +247,11 @@ class CompiledStep:
         params[FLAGS] = flags
         self.params = params
         self.state = np.zeros(THRUST + 1)
+        # the features' state where the kernels keep it: the Python reads the same numbers
+        if self.direct is not None:
+            self.direct.bind(self.state[DIRECT_TIME:DIRECT_TIME + 1])
+        if self.heave is not None:
+            self.heave.bind(self.datum)
         self.ref = np.empty((4, 3))
         """The reference the last step tracked: position, velocity, acceleration, jerk."""
         self.spare = np.zeros(3)

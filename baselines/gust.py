@@ -81,10 +81,29 @@ class HeaveFeedforward(Feature):
     see :attr:`PolicyConfig.heave_feedforward` for why."""
 
     def __init__(self, cfg: PolicyConfig) -> None:
+        self.store = np.zeros(2)
+        """Whether the datum is set, and its value (m): where the compiled step
+        (:class:`baselines.command.CompiledStep`, :meth:`bind`) keeps it too."""
         self.reset()
 
+    def bind(self, store: FloatArray) -> None:
+        """Keep the datum in ``store`` (2,) from now on (its value carried over)."""
+        store[:] = self.store
+        self.store = store
+
+    @property
+    def datum(self) -> float | None:
+        """The height (m) the generator plans over: her first estimated height (None
+        before the first step)."""
+        return float(self.store[1]) if self.store[0] else None
+
+    @datum.setter
+    def datum(self, value: float | None) -> None:
+        self.store[0] = value is not None
+        self.store[1] = 0.0 if value is None else value
+
     def reset(self) -> None:
-        self.datum: float | None = None
+        self.datum = None
 
     def plan(self, ctx, ref_p, ref_v, ref_a):
         if self.datum is None:
@@ -110,7 +129,24 @@ class DirectTouchdown(Feature):
         self.cfg = cfg
         self.blend = cfg.direct_blend
         self.dt = 1.0 / cfg.control_hz
+        self.store = np.zeros(1)
+        """The time (s) below the blind height: where the compiled step keeps it too
+        (:meth:`bind`)."""
         self.reset()
+
+    def bind(self, store: FloatArray) -> None:
+        """Keep the time in ``store`` (1,) from now on (its value carried over)."""
+        store[:] = self.store
+        self.store = store
+
+    @property
+    def time(self) -> float:
+        """Seconds flown below the blind height in this landing."""
+        return float(self.store[0])
+
+    @time.setter
+    def time(self, value: float) -> None:
+        self.store[0] = value
 
     def reset(self) -> None:
         self.time = 0.0

@@ -102,11 +102,30 @@ class PlatformKalmanFilter:
         self.config = config or KalmanConfig()
         self.x = np.zeros((N, 3))
         self.p = np.zeros((3, N, N))
-        self.initialised = False
-        self.vision_seen = False
+        self.flags = np.zeros(2)
+        """:attr:`initialised` and :attr:`vision_seen` (1.0: true), where the compiled
+        tracker (:func:`baselines.tracker._track_kernel`) reads and sets them."""
         self._dt = -1.0
         self._f = np.eye(N)
         self._q = np.zeros((3, N, N))
+
+    @property
+    def initialised(self) -> bool:
+        """Whether the first radio message has started the filter."""
+        return bool(self.flags[0])
+
+    @initialised.setter
+    def initialised(self, value: bool) -> None:
+        self.flags[0] = value
+
+    @property
+    def vision_seen(self) -> bool:
+        """Whether a tag fix has updated the filter."""
+        return bool(self.flags[1])
+
+    @vision_seen.setter
+    def vision_seen(self, value: bool) -> None:
+        self.flags[1] = value
 
     def reset(self) -> None:
         self.__init__(self.config)

@@ -61,6 +61,7 @@ from .tracker import FIELDS as TRACKER_FIELDS
 from .tracker import PlatformTracker
 from .whole import (
     BLIND,
+    EST_P,
     EST_V,
     HEIGHT,
     HOVER,
@@ -68,6 +69,7 @@ from .whole import (
     SINK,
     SLIDING,
     SPEED,
+    WHOLE_LOG,
     WINDOW,
     WholeSettings,
     pack,
@@ -184,11 +186,16 @@ class ReferencePipeline:
         self._compiled_log: tuple | None = None   # the compiled step's log, built when read
         self._pack: Any = None      # the whole step's arrays (baselines.whole.Pack)
         self._in_kernel = False     # whether the whole step's arrays hold the step's state
+        self._scale_of: Any = None  # the layout whose SI scale is self._scale
+        self._scale = self._ones = np.ones(0)
         self._kept: tuple = ()      # the observer's arrays and the datum, while they do
 
     @property
     def log(self) -> StepLog | None:
         """What the last step through the generator did (None before one)."""
+        if self._compiled_log is WHOLE_LOG:     # the whole step's: read from its arrays
+            self._compiled_log = (self.mission.phase, self.whole.ws[EST_P:EST_P + 3].copy(),
+                                  self.fused.solved, self.fused.ref_p, self.compiled)
         if self._compiled_log is not None:
             phase, est_p, solved, ref_p, compiled = self._compiled_log
             ref = compiled.ref.copy()
@@ -225,6 +232,19 @@ class ReferencePipeline:
         self.tracker.step(o, self.t)
         return self._fly(p, v, r, o["body_rate"])
 
+    def step_observation(self, obs: FloatArray, layout: ObsLayout,
+                         fields: ObservationFields) -> NDArray[np.float32]:
+        """:meth:`step_vector` on the observation vector as the environment scales it
+        (float64): in SI units inside the whole step's call where it flies, by
+        :meth:`ObsLayout.si` otherwise."""
+        if (self.whole is not None and self._start_p is not None
+                and self.compiled is not None and self.compiled.controller is self.controller):
+            layout.check_size(obs)
+            if self._scale_of is not layout:
+                self._scale_of, self._scale = layout, layout.si_scale()
+            return self._whole_step(obs, fields, self._scale)
+        return self.step_vector(layout.si(obs), fields)
+
     def step_vector(self, si: FloatArray, fields: ObservationFields) -> NDArray[np.float32]:
         """:meth:`step` on the observation vector in SI units (:meth:`ObsLayout.si`) whose
         fields ``fields`` locates: the tracker's step compiled
@@ -233,7 +253,9 @@ class ReferencePipeline:
         (:meth:`_whole_step`)."""
         if (self.whole is not None and self._start_p is not None
                 and self.compiled is not None and self.compiled.controller is self.controller):
-            return self._whole_step(si, fields)
+            if self._ones.shape[0] != si.shape[0]:
+                self._ones = np.ones(si.shape[0])
+            return self._whole_step(si, fields, self._ones)
         self._leave_kernel()
         p, v = si[fields.position], si[fields.velocity]
         r = si[fields.rotation].reshape(3, 3)
@@ -382,9 +404,11 @@ class ReferencePipeline:
         self.t += dt
         return action
 
-    def _whole_step(self, si: FloatArray, fields: ObservationFields) -> NDArray[np.float32]:
-        """:meth:`step_vector` through :func:`~baselines.whole.packed_step`: the same
-        operations in the same order; Python does what the kernel returns for. From one
+    def _whole_step(self, vec: FloatArray, fields: ObservationFields,
+                    scale: FloatArray) -> NDArray[np.float32]:
+        """:meth:`step_vector` through :func:`~baselines.whole.packed_step` on the
+        observation vector ``vec`` times ``scale`` (its SI units): the same operations in the
+        same order; Python does what the kernel returns for. From one
         whole step to the next, the kernel's arrays hold the step's state (the guard's
         flags, the yaw, the thrust, the sink hold's speed): the pipeline's own copies of them
         are brought up to date only where Python steps (:meth:`_leave_kernel`)."""
@@ -404,7 +428,9 @@ class ReferencePipeline:
             (j_all, mt, k_mat, phi, c_mat, band, model, guess, n_guess, jt_work, r_work, two_p,
              s, u_max, _) = mpc.problem()
             c = cs.controller
-            self._pack = pack(fields.tracker, fields.kernel, *trk.kernel_arrays(), wh.mp,
+            self._si = np.empty(vec.shape[0])
+            self._pack = pack(self._si, fields.tracker, fields.kernel,
+                              *trk.kernel_arrays(), wh.mp,
                               mission.state, self._jolt.state, wh.pp, self._start_p,
                               wh.windows, wh.ws, cs.params, datum, cs.turn, cs.turn_j,
                               fs.guard, fs.gen, fs.drag, mpc.state, mpc.u_prev, s, u_max,
@@ -412,12 +438,12 @@ class ReferencePipeline:
                               jt_work, r_work, cs.state, cs.obs_drag, c.law, cs.ref, fs.info)
         plan_prev = mpc.last_plan
         c = cs.controller
-        trk.flags[0], trk.flags[1] = kf.initialised, kf.vision_seen
-        packed_step(self._pack, si, self.t, ref, fs.no_plan if plan_prev is None else plan_prev,
-                    plan, has, v_hat, d_hat, a_model, float(c.mass), c.min_lift,
-                    c.drag_at_command, action)
+        pk = self._pack
+        packed_step(pk, vec, scale, self.t, ref,
+                    fs.no_plan if plan_prev is None else plan_prev, plan, has, v_hat, d_hat,
+                    a_model, float(c.mass), c.min_lift, c.drag_at_command, action)
+        si = self._si               # (this step's observation in SI units, the kernel's)
         self._in_kernel = True
-        kf.initialised, kf.vision_seen = bool(trk.flags[0]), bool(trk.flags[1])
         ws, code = wh.ws, fs.info[CODE]
         if code == HOVER:
             fs.leave_early(work)
@@ -443,23 +469,19 @@ class ReferencePipeline:
                    float(ws[HEIGHT]))
             fs.gen[GEN_THRUST] = cs.state[THRUST]
         fs.book(work)
-        cs.datum_back()             # (the features' public state kept current: cheap)
-        cs.state_back()
-        self._compiled_log = (mission.phase, kf.x[0].copy(), fs.solved, fs.ref_p, cs)
+        self._compiled_log = WHOLE_LOG
         self.t += self.dt
         return action
 
     def _leave_kernel(self) -> None:
         """Bring the pipeline's own copies of the step's state up to date from the whole
-        step's arrays (:meth:`_whole_step`), before a step in Python (the features' are
-        kept current at every step)."""
+        step's arrays (:meth:`_whole_step`), before a step in Python (the features keep
+        theirs in the compiled step's arrays: :meth:`~baselines.gust.HeaveFeedforward.bind`)."""
         if not self._in_kernel:
             return
         fs, cs = self.fused, self.compiled
         self._in_kernel = False
         self._guard.armed, self._guard.tripped = fs.guard_flags()
-        cs.datum_back()
-        cs.state_back()
         self._yaw = float(cs.state[YAW])
         self._last_thrust = float(cs.state[THRUST])
         self._sliding = float(self.whole.ws[SLIDING])
@@ -610,7 +632,7 @@ class ReferencePolicy:
     def _act(self, pipe: ReferencePipeline, obs: FloatArray) -> NDArray[np.float32]:
         """One pipeline's action: on the vector where the step is compiled, else decoded."""
         if pipe.compiled is not None and self._fields is not None:
-            return pipe.step_vector(self.layout.si(obs), self._fields)
+            return pipe.step_observation(obs, self.layout, self._fields)
         return pipe.step(self.layout.decode(obs))
 
 

@@ -99,7 +99,6 @@ class PlatformTracker:
         self._state = np.array([math.inf, math.inf, -math.inf, 0.0])
         self._radio_v = np.zeros(3)
         self._poses = PoseHistory()
-        self._flags = np.zeros(2)      # the filter's initialised and vision_seen, for the kernel
 
     @property
     def radio_velocity(self) -> FloatArray | None:
@@ -152,16 +151,13 @@ class PlatformTracker:
         the order of :data:`FIELDS`), compiled (:func:`_track_kernel`): the same operations
         in the same order, NumPy's small products and norms in the order the pinned BLAS
         kernels sum them (``R t`` left to right, ``|R t|`` in two lanes)."""
-        fresh = _track_kernel(si, offsets, t, *self.kernel_arrays())
-        self.kf.initialised, self.kf.vision_seen = bool(self._flags[0]), bool(self._flags[1])
-        return fresh
+        return _track_kernel(si, offsets, t, *self.kernel_arrays())
 
     def kernel_arrays(self) -> tuple:
         """:func:`_track_kernel`'s arguments after the observation, its offsets and the time:
-        the settings, the filter's model and state, the flags (the filter's initialised and
-        vision_seen, set from the filter here: copy them back after the kernel), the
-        tracker's state and its pose ring."""
-        kf, flags, poses = self.kf, self._flags, self._poses
+        the settings, the filter's model, state and flags (:attr:`~baselines.kalman.
+        PlatformKalmanFilter.flags`), the tracker's state and its pose ring."""
+        kf, poses = self.kf, self._poses
         if self._constants is None:
             c, f, q = kf.config, *kf.model(self.dt)
             self._constants = (self.use_tags, self.cfg.banked_platform, self.cfg.platform_height,
@@ -169,15 +165,9 @@ class PlatformTracker:
                                c.radio_position_std**2, c.radio_velocity_std**2,
                                c.vision_std_floor, c.vision_std_per_m)
         tags, banked, height, lead2, f, q, p0, var_rp, var_rv, floor, per_m = self._constants
-        flags[0], flags[1] = kf.initialised, kf.vision_seen
         return (self.dt, tags, banked, height, lead2, _NUMBERS, kf.x, kf.p, f, q, p0, var_rp,
-                var_rv, floor, per_m, flags, self._state, self._radio_v, poses.times,
+                var_rv, floor, per_m, kf.flags, self._state, self._radio_v, poses.times,
                 poses.positions, poses.rotations, poses.count)
-
-    @property
-    def flags(self) -> FloatArray:
-        """The kernel's copy of the filter's initialised and vision_seen flags."""
-        return self._flags
 
     def platform_offset(self) -> tuple[FloatArray, FloatArray]:
         """The platform's offset from the mother's CoG (m, W) and its rate (m/s) for a

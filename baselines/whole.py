@@ -50,11 +50,15 @@ speed, whether the jolt detector is set, whether the blind descent flies the rad
 velocity, whether the sink hold is set and counts the heave, whether the tracking weights
 may fly, and the nominal mass."""
 
-(BLIND, SINK, SPEED, HEIGHT, WINDOW, SLIDING, EST_V) = range(7)
+(BLIND, SINK, SPEED, HEIGHT, WINDOW, SLIDING, EST_V, EST_P) = (0, 1, 2, 3, 4, 5, 6, 9)
 """Entries of ``ws``, what the kernel leaves for Python: whether the descent is blind, its
 sink rate, the estimated platform's horizontal speed, the height over it, the window
 flown (0: the circling lead, 1: the hover lead), the sink hold's low-passed speed (in and
-out) and the platform velocity flown (3)."""
+out), the platform velocity flown (3) and her estimated position (3, for the step's log)."""
+
+WHOLE_LOG = object()
+"""What a pipeline keeps as its step's log after a whole step: the log is read from the
+step's arrays when asked for (``ReferencePipeline.log``)."""
 
 SLIDING_TIME = 0.1
 """Time constant (s) of the sink hold's low-pass (the pipeline's)."""
@@ -105,6 +109,8 @@ def whole_step(si, off, fields, t, dt, tags, banked, plat_height, lead2, numbers
     if flags[0] == 0.0:
         info[CODE] = HOVER
         return
+    for i in range(3):
+        ws[EST_P + i] = x[0, i]
     o_p, o_v, o_r, o_rate = fields[0], fields[1], fields[2], fields[3]
     p = si[o_p:o_p + 3]
     v = si[o_v:o_v + 3]
@@ -164,13 +170,12 @@ def whole_step(si, off, fields, t, dt, tags, banked, plat_height, lead2, numbers
         gen[LAST_THRUST] = cstate[THRUST]   # the thrust commanded, for the next step
 
 
-PACKED = ("off", "fields", "dt", "tags", "banked", "plat_height", "lead2", "numbers", "x", "cov",
-          "f", "q", "p0", "var_rp", "var_rv", "floor", "per_m", "flags", "track_state", "radio_v",
-          "times", "positions", "rotations", "count", "mp", "ms", "js", "pp", "start_p",
+PACKED = ("si", "off", "fields", "dt", "tags", "banked", "plat_height", "lead2", "numbers", "x",
+          "cov", "f", "q", "p0", "var_rp", "var_rv", "floor", "per_m", "flags", "track_state",
+          "radio_v", "times", "positions", "rotations", "count", "mp", "ms", "js", "pp", "start_p",
           "windows", "ws", "params", "datum", "turn", "turn_j", "guard", "gen", "drag", "state",
-          "u_prev", "s", "u_max", "two_p", "j_all", "mt", "k_mat", "phi", "c_mat", "band",
-          "model", "guess", "n_guess", "jt_work", "r_work", "cstate", "obs_drag", "law", "cref",
-          "info")
+          "u_prev", "s", "u_max", "two_p", "j_all", "mt", "k_mat", "phi", "c_mat", "band", "model",
+          "guess", "n_guess", "jt_work", "r_work", "cstate", "obs_drag", "law", "cref", "info")
 """:func:`whole_step`'s arguments that stay the same array from step to step (until the
 pipeline's reset, a change of the generator's weights or a step in Python), held in one
 :class:`Pack` and handed to the kernel as one argument: Numba's dispatcher checks and
@@ -195,14 +200,14 @@ structref.define_proxy(Pack, PackType, list(PACKED))
 
 
 @njit(cache=CACHE)
-def pack(off, fields, dt, tags, banked, plat_height, lead2, numbers, x, cov, f, q, p0, var_rp,
+def pack(si, off, fields, dt, tags, banked, plat_height, lead2, numbers, x, cov, f, q, p0, var_rp,
          var_rv, floor, per_m, flags, track_state, radio_v, times, positions, rotations, count,
          mp, ms, js, pp, start_p, windows, ws, params, datum, turn, turn_j, guard, gen, drag, state,
          u_prev, s, u_max, two_p, j_all, mt, k_mat, phi, c_mat, band, model, guess, n_guess,
          jt_work, r_work, cstate, obs_drag, law, cref, info):
     """A :class:`Pack` of :data:`PACKED` (compiled, so that it is cached: the proxy's own
     constructor compiles at each start)."""
-    return Pack(off, fields, dt, tags, banked, plat_height, lead2, numbers, x, cov, f, q, p0,
+    return Pack(si, off, fields, dt, tags, banked, plat_height, lead2, numbers, x, cov, f, q, p0,
                 var_rp, var_rv, floor, per_m, flags, track_state, radio_v, times, positions,
                 rotations, count, mp, ms, js, pp, start_p, windows, ws, params, datum, turn,
                 turn_j, guard, gen, drag, state, u_prev, s, u_max, two_p, j_all, mt, k_mat, phi,
@@ -211,9 +216,14 @@ def pack(off, fields, dt, tags, banked, plat_height, lead2, numbers, x, cov, f, 
 
 
 @njit(cache=CACHE)
-def packed_step(pk, si, t, ref, plan_prev, plan, has_v_hat, v_hat, d_hat, a_model, c_mass,
-                min_lift, at_command, action):
-    """:func:`whole_step` with the arrays of a :class:`Pack` and those of this step."""
+def packed_step(pk, obs, scale, t, ref, plan_prev, plan, has_v_hat, v_hat, d_hat, a_model,
+                c_mass, min_lift, at_command, action):
+    """:func:`whole_step` on the observation vector ``obs`` (float64) times ``scale`` (in SI
+    units, into the pack's ``si``: ``ObsLayout.si``'s product, or ones for a vector in SI
+    units already) with the arrays of a :class:`Pack` and those of this step."""
+    si = pk.si
+    for i in range(si.shape[0]):
+        si[i] = obs[i] * scale[i]
     whole_step(si, pk.off, pk.fields, t, pk.dt, pk.tags, pk.banked, pk.plat_height, pk.lead2,
                pk.numbers, pk.x, pk.cov, pk.f, pk.q, pk.p0, pk.var_rp, pk.var_rv, pk.floor,
                pk.per_m, pk.flags, pk.track_state, pk.radio_v, pk.times, pk.positions, pk.rotations,
@@ -240,4 +250,4 @@ class WholeSettings:
         pp[MASS] = cfg.mass
         self.pp = pp
         self.windows = np.stack([np.stack([w[0], *w[1], w[2]]) for w in windows])
-        self.ws = np.zeros(EST_V + 3)
+        self.ws = np.zeros(EST_P + 3)

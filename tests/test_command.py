@@ -12,7 +12,7 @@ from aerial_recovery_env import AerialRecoveryEnv
 from baselines.command import CompiledStep
 from baselines.lead import commands_in_flight
 from baselines.mpc import MPCConfig
-from baselines.reference import ReferencePolicy, labeller
+from baselines.reference import ObservationFields, ReferencePolicy, labeller
 from baselines.settings import PolicyConfig
 from baselines.tracker import POSE_HISTORY, PoseHistory, _pose_slot
 
@@ -149,3 +149,28 @@ def test_a_replaced_controller_takes_the_python_step():
         obs, *_ = env.step(policy.predict(obs)[0])
     assert len(calls) >= 40   # every step after the filter's first radio message
     env.close()
+
+
+def test_the_whole_step_on_a_vector_in_si_units_flies_as_on_the_observation():
+    """``step_vector`` (a vector already in SI units) and the policy's ``predict`` (the
+    environment's vector, scaled inside the compiled call) give the same actions."""
+    flown = []
+    for direct in (False, True):
+        env = AerialRecoveryEnv(scenario="circling-terminal", camera=False)
+        policy = ReferencePolicy.from_env(env)
+        obs, _ = env.reset(seed=6)
+        actions = []
+        for k in range(300):
+            if direct and k > 0:            # (the first step makes the pipeline)
+                a = policy.pipeline(0).step_vector(env.unwrapped.layout.si(obs),
+                                                   ObservationFields.of(env.unwrapped.layout))
+            else:
+                a, _ = policy.predict(obs)
+            actions.append(a)
+            obs, _, term, trunc, _ = env.step(a)
+            if term or trunc:
+                break
+        flown.append(np.array(actions))
+        assert policy.pipeline(0).whole is not None
+        env.close()
+    np.testing.assert_array_equal(flown[0], flown[1])

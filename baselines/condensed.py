@@ -72,9 +72,9 @@ class CondensedQP:
         self.s = np.asarray(s, dtype=float)
         self.v_max, self.a_max = float(v_max), float(a_max)
         self.tol, self.max_iter = float(tol), int(max_iter)
-        self.iterations = 0
-        self.active = 0
-        self.status = "unsolved"
+        self.last = np.array([-1, 0, 0], dtype=np.int64)
+        """The last solve's status code (-1: none yet), iterations and active bounds (the
+        compiled pipeline books into it too)."""
         self._weights: tuple | None = None
 
     def reset(self, q: tuple[float, ...], q_final: tuple[float, ...]) -> None:
@@ -151,6 +151,21 @@ class CondensedQP:
 
     def record(self, out: tuple[int, int, int]) -> int:
         """Keep a solve's ``(status, iterations, active count)``; its status code."""
-        status, self.iterations, self.active = out
-        self.status = STATUS[status]
-        return status
+        self.last[:] = out
+        return out[0]
+
+    @property
+    def status(self) -> str:
+        """The last solve's status (``unsolved`` before one)."""
+        code = int(self.last[0])
+        return "unsolved" if code < 0 else STATUS[code]
+
+    @property
+    def iterations(self) -> int:
+        """The last solve's iterations."""
+        return int(self.last[1])
+
+    @property
+    def active(self) -> int:
+        """The last solve's active bounds, over the three axes."""
+        return int(self.last[2])

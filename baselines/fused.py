@@ -283,11 +283,9 @@ class FusedStep:
                          bool(info[RESTARTED]))
         self.ref_p = ref[0]
         """The reference's positions over the horizon at the last step."""
-        self.solved = info[STATUS] == SOLVED or info[STATUS] == RELAXED
+        self.solved = self.flew()
         """Whether the last step's solve flew."""
 
-    def leave_early(self, work: tuple) -> None:
-        """After a step that returned before the generator (the whole step's): the
-        observer's velocity estimate as it was (:meth:`enter` makes its array)."""
-        if not work[3] and self.compiled.observer is not None:
-            self.compiled.observer.v_hat = None
+    def flew(self) -> bool:
+        """Whether the last step's solve flew (its plan, not the fallback)."""
+        return bool(self.info[STATUS] == SOLVED or self.info[STATUS] == RELAXED)

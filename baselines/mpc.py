@@ -41,6 +41,7 @@ from numpy.typing import NDArray
 from .condensed import CondensedQP
 from .qp import RELAXED, SOLVED, _advance_kernel, _relative_kernel
 from .sparse import SparseQP
+from .tally import Tally
 
 FloatArray = NDArray[np.float64]
 SOLVERS = ("active-set", "osqp")
@@ -128,9 +129,10 @@ class MPCOutput:
     solved: bool
 
 
-class MPCGenerator:
+class MPCGenerator(Tally):
     """The MPC over three axes with its own model state; the QP is solved by the backend
-    :attr:`MPCConfig.solver` names."""
+    :attr:`MPCConfig.solver` names. Its counters and last good plan are kept in arrays
+    (:class:`~baselines.tally.Tally`), which the compiled pipeline books into too."""
 
     def __init__(self, config: MPCConfig | None = None) -> None:
         self.cfg = c = config or MPCConfig()
@@ -143,6 +145,7 @@ class MPCGenerator:
         self._s = np.asarray(c.s, dtype=float)
         self._u_max = np.asarray(c.u_max, dtype=float)
         self._config_weights = (tuple(c.q), tuple(c.q_final))
+        Tally.__init__(self, c.horizon)
         self.reset()
 
     def set_weights(self, q: tuple[float, float, float],
@@ -165,19 +168,11 @@ class MPCGenerator:
         state, so an episode never depends on the ones before it."""
         self._weights = self._config_weights
         self._qp.reset(*self._config_weights)
-        self.last_iterations = 0
-        self.failures = 0
-        self.relaxed = 0
-        """Solves whose speed and acceleration bounds could not all hold, planned without
-        them (the active-set solver; OSQP's fail instead)."""
-        self.solves = 0
-        self.restarts = 0
-        """Horizontal restarts on the reference (:meth:`restart_if_off`)."""
+        self.tally[:] = 0
         self.last_status = "unsolved"
         self.state = np.zeros((3, 3))   # model state per axis [p, v, a]
         self.u_prev = np.zeros(3)
-        self.started = False
-        self._plan: FloatArray | None = None  # last good input plan (T, 3)
+        self._plan = None
 
     def sync(self, position: FloatArray, velocity: FloatArray, acceleration: FloatArray,
              jerk: FloatArray | None = None) -> None:
@@ -313,10 +308,11 @@ class MPCGenerator:
         pva = x_next.T.copy()   # one copy: its rows are the output's position, velocity, ...
         return MPCOutput(pva[0], pva[1], pva[2], u_next.copy(), ok)
 
-    @property
-    def last_plan(self) -> FloatArray | None:
-        """The last good input plan (T', 3) (what the fallback flies; None without one)."""
-        return self._plan
+    def solver_last(self) -> np.ndarray:
+        """The active-set solver's last outcome (status code, iterations, active bounds;
+        :attr:`~baselines.condensed.CondensedQP.last`), for a compiled step to book into."""
+        assert isinstance(self._qp, CondensedQP)
+        return self._qp.last
 
     def problem(self) -> tuple | None:
         """The active-set solver's problem and the generator's state for a compiled step

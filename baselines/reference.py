@@ -38,7 +38,7 @@ from aerial_recovery_env.sensors import STATE_LAYOUT
 
 from .command import THRUST, YAW, YAW_RATE, CompiledStep
 from .control import Reference, SE3Controller, make_controller, model_acceleration, tune_se3
-from .fused import CLOSE, CODE, SWITCH, FusedStep
+from .fused import CLOSE, CODE, DONE, FusedStep
 from .fused import CLOSE_WEIGHTS as GUARD_CLOSE
 from .fused import LAST_THRUST as GEN_THRUST
 from .gust import StepContext, features_for
@@ -186,6 +186,8 @@ class ReferencePipeline:
         self._compiled_log: tuple | None = None   # the compiled step's log, built when read
         self._pack: Any = None      # the whole step's arrays (baselines.whole.Pack)
         self._in_kernel = False     # whether the whole step's arrays hold the step's state
+        self._has_v_hat = False     # (then) whether the observer has its velocity estimate
+        self._si = self._ref = np.zeros(0)   # the whole step's SI vector and reference
         self._scale_of: Any = None  # the layout whose SI scale is self._scale
         self._scale = self._ones = np.ones(0)
         self._kept: tuple = ()      # the observer's arrays and the datum, while they do
@@ -195,7 +197,7 @@ class ReferencePipeline:
         """What the last step through the generator did (None before one)."""
         if self._compiled_log is WHOLE_LOG:     # the whole step's: read from its arrays
             self._compiled_log = (self.mission.phase, self.whole.ws[EST_P:EST_P + 3].copy(),
-                                  self.fused.solved, self.fused.ref_p, self.compiled)
+                                  self.fused.flew(), self._ref[0], self.compiled)
         if self._compiled_log is not None:
             phase, est_p, solved, ref_p, compiled = self._compiled_log
             ref = compiled.ref.copy()
@@ -412,62 +414,84 @@ class ReferencePipeline:
         whole step to the next, the kernel's arrays hold the step's state (the guard's
         flags, the yaw, the thrust, the sink hold's speed): the pipeline's own copies of them
         are brought up to date only where Python steps (:meth:`_leave_kernel`)."""
-        fs, cs, mpc, trk, kf, mission = (self.fused, self.compiled, self.mpc, self.tracker,
-                                         self.kf, self.mission)
-        wh = self.whole
+        fs, cs, mission = self.fused, self.compiled, self.mission
+        action = np.empty(4, dtype=np.float32)
         if self._in_kernel:
-            t = self.cfg.mpc.horizon
-            work = (np.empty((3, t, 3)), np.zeros((t, 3)), np.empty(4, dtype=np.float32),
-                    *self._kept)
+            has = self._has_v_hat
         else:
+            # Python's copies of the step's state into the kernel's arrays; the observer's
+            # arrays made (hand_in), whose first use the kernel learns of from has
             work = fs.enter(self._guard, self._last_thrust, self._close_weights, self._yaw)
-            wh.ws[SLIDING] = self._sliding
-            self._kept = (cs.observer is not None, *work[4:])   # (the observer's arrays made)
-        ref, plan, action, has, v_hat, d_hat, a_model, datum = work
+            self.whole.ws[SLIDING] = self._sliding
+            has = work[3]
+            self._has_v_hat = cs.observer is not None
+            if self._pack is not None and cs.observer is not None and not has:
+                self._pack = None       # (a new velocity estimate's array)
         if self._pack is None:      # (made again after a reset or a change of weights)
-            (j_all, mt, k_mat, phi, c_mat, band, model, guess, n_guess, jt_work, r_work, two_p,
-             s, u_max, _) = mpc.problem()
-            c = cs.controller
-            self._si = np.empty(vec.shape[0])
-            self._pack = pack(self._si, fields.tracker, fields.kernel,
-                              *trk.kernel_arrays(), wh.mp,
-                              mission.state, self._jolt.state, wh.pp, self._start_p,
-                              wh.windows, wh.ws, cs.params, datum, cs.turn, cs.turn_j,
-                              fs.guard, fs.gen, fs.drag, mpc.state, mpc.u_prev, s, u_max,
-                              two_p, j_all, mt, k_mat, phi, c_mat, band, model, guess, n_guess,
-                              jt_work, r_work, cs.state, cs.obs_drag, c.law, cs.ref, fs.info)
-        plan_prev = mpc.last_plan
+            self._pack = self._make_pack(vec.shape[0], fields)
         c = cs.controller
-        pk = self._pack
-        packed_step(pk, vec, scale, self.t, ref,
-                    fs.no_plan if plan_prev is None else plan_prev, plan, has, v_hat, d_hat,
-                    a_model, float(c.mass), c.min_lift, c.drag_at_command, action)
-        si = self._si               # (this step's observation in SI units, the kernel's)
+        packed_step(self._pack, vec, scale, self.t, has, float(c.mass), c.min_lift,
+                    c.drag_at_command, action)
         self._in_kernel = True
-        ws, code = wh.ws, fs.info[CODE]
-        if code == HOVER:
-            fs.leave_early(work)
+        code = fs.info[CODE]
+        if code != DONE:
+            return self._after_kernel(code, fields, action, has)
+        if mission.state[ABORT]:
+            mission.aborts.append(ABORTS[int(mission.state[ABORT])])
+        self._compiled_log = WHOLE_LOG
+        self.t += self.dt
+        return action
+
+    def _make_pack(self, size: int, fields: ObservationFields) -> Any:
+        """The whole step's :class:`~baselines.whole.Pack` of the pipeline's arrays as they
+        are now (with the step's own: its SI vector, reference and plan)."""
+        fs, cs, mpc, wh = self.fused, self.compiled, self.mpc, self.whole
+        (j_all, mt, k_mat, phi, c_mat, band, model, guess, n_guess, jt_work, r_work, two_p, s,
+         u_max, _) = mpc.problem()
+        _, v_hat, d_hat, a_model = cs.hand_in(float(cs.state[YAW]))   # (they exist by now)
+        t = self.cfg.mpc.horizon
+        self._si, self._ref, plan = np.empty(size), np.empty((3, t, 3)), np.zeros((t, 3))
+        return pack(self._si, fields.tracker, fields.kernel, *self.tracker.kernel_arrays(),
+                    wh.mp, self.mission.state, self._jolt.state, wh.pp, self._start_p,
+                    wh.windows, wh.ws, cs.params, cs.datum, cs.turn, cs.turn_j, fs.guard,
+                    fs.gen, fs.drag, mpc.state, mpc.u_prev, s, u_max, two_p, j_all, mt, k_mat,
+                    phi, c_mat, band, model, guess, n_guess, jt_work, r_work, cs.state,
+                    cs.obs_drag, cs.controller.law, cs.ref, fs.info, self._ref, mpc.tally,
+                    mpc.solver_last(), mpc.plan_rows, plan, v_hat, d_hat, a_model)
+
+    def _after_kernel(self, code: int, fields: ObservationFields, action: NDArray[np.float32],
+                      has: bool) -> NDArray[np.float32]:
+        """What Python does where the whole step returned before its end: the hover before
+        the filter starts, the idle once landed, or the change of weights and the solve
+        after it (``has``: whether the observer had its velocity estimate at the step's
+        start)."""
+        fs, cs, mission, si, ws = self.fused, self.compiled, self.mission, self._si, self.whole.ws
+        if code == HOVER or code == LANDED:
+            if not has and cs.observer is not None:   # (as before the step: none yet)
+                cs.observer.v_hat = None
+                self._pack = None
             self._leave_kernel()
+        if code == HOVER:
             self.t += self.dt
             return self._hover_action()
         if mission.state[ABORT]:
             mission.aborts.append(ABORTS[int(mission.state[ABORT])])
         if code == LANDED:
-            fs.leave_early(work)
-            self._leave_kernel()
             return self._idle_action(si[fields.body_rate] if self.cfg.idle_follows_rate
                                      else np.zeros(3))
-        if code == SWITCH:
-            self._switch_weights(bool(fs.info[CLOSE]))
-            fs.guard[GUARD_CLOSE] = self._close_weights
-            cfg = self.cfg
-            window = self._window(cfg.lead_circling if ws[WINDOW] == 0 else cfg.lead_hover)
-            fs.run(1, work, kf.x, ws[EST_V:EST_V + 3].copy(), window,
-                   PHASES.index(mission.phase), mission.holding, mission.offset,
-                   self._start_p, bool(ws[BLIND]), float(ws[SINK]), si[fields.position],
-                   si[fields.velocity], si[fields.rotation].reshape(3, 3), float(ws[SPEED]),
-                   float(ws[HEIGHT]))
-            fs.gen[GEN_THRUST] = cs.state[THRUST]
+        # SWITCH: the weights change before the solve; the rest of the step from the solve
+        self._switch_weights(bool(fs.info[CLOSE]))
+        fs.guard[GUARD_CLOSE] = self._close_weights
+        cfg = self.cfg
+        window = self._window(cfg.lead_circling if ws[WINDOW] == 0 else cfg.lead_hover)
+        _, v_hat, d_hat, a_model = cs.hand_in(float(cs.state[YAW]))   # (made by now)
+        work = (self._ref, np.zeros((cfg.mpc.horizon, 3)), action, has, v_hat, d_hat,
+                a_model, cs.datum)
+        fs.run(1, work, self.kf.x, ws[EST_V:EST_V + 3].copy(), window,
+               PHASES.index(mission.phase), mission.holding, mission.offset, self._start_p,
+               bool(ws[BLIND]), float(ws[SINK]), si[fields.position], si[fields.velocity],
+               si[fields.rotation].reshape(3, 3), float(ws[SPEED]), float(ws[HEIGHT]))
+        fs.gen[GEN_THRUST] = cs.state[THRUST]
         fs.book(work)
         self._compiled_log = WHOLE_LOG
         self.t += self.dt

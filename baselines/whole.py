@@ -30,9 +30,32 @@ from aerial_recovery_env.numerics import py_hypot, py_hypot3, py_pow
 from . import command, control, fused, gust, kalman, machine, mission, qp, tracker
 from .command import THRUST
 from .control import _model_acceleration_kernel
-from .fused import CLOSE_PHASE, CODE, DONE, LAST_THRUST, fused_step
+from .fused import (
+    ACTIVE,
+    CLOSE_PHASE,
+    CODE,
+    DONE,
+    ITERATIONS,
+    LAST_THRUST,
+    RESTARTED,
+    SHIFTED,
+    STATUS,
+    SYNCED,
+    fused_step,
+)
 from .machine import CLIMB, LAND, TAKEOFF, TRACK
 from .mission import HOLDING, OFFSET, PHASE
+from .qp import RELAXED, SOLVED
+from .tally import (
+    FAILURES,
+    LAST_CODE,
+    LAST_ITERATIONS,
+    PLAN_ROWS,
+    RELAXED_COUNT,
+    RESTARTS,
+    SOLVES,
+    STARTED,
+)
 from .tracker import FIX_TIME, HAS_RADIO, RADIO_AGE, RADIO_FRESH, _track_kernel
 
 CACHE = cache_with(__file__, command.__file__, control.__file__, fused.__file__,
@@ -94,9 +117,9 @@ def whole_step(si, off, fields, t, dt, tags, banked, plat_height, lead2, numbers
                p0, var_rp, var_rv, floor, per_m, flags, st, radio_v, times, positions,
                rotations, count, mp, ms, js, pp, start_p, windows, ws, params, datum, turn,
                ref, turn_j, guard, gen, drag, state, u_prev, s, u_max, two_p, j_all, mt, k_mat,
-               phi, c_mat, band, model, guess, n_guess, jt_work, r_work, plan_prev, plan,
-               has_v_hat, cstate, v_hat, d_hat, a_model, obs_drag, law, c_mass, min_lift,
-               at_command, cref, action, info):
+               phi, c_mat, band, model, guess, n_guess, jt_work, r_work, tally, last,
+               plan_rows, plan, has_v_hat, cstate, v_hat, d_hat, a_model, obs_drag, law,
+               c_mass, min_lift, at_command, cref, action, info):
     """The pipeline's step on the SI observation ``si`` (``off``: the tracker's fields'
     offsets, ``fields``: the position's, velocity's, attitude's and body rate's), the
     tracker's, machine's (``mp``, ``ms``, the jolt meter's ``js``) and
@@ -163,11 +186,45 @@ def whole_step(si, off, fields, t, dt, tags, banked, plat_height, lead2, numbers
     fused_step(0, x, est_v, windows[w, 0], windows[w, 1], windows[w, 2], windows[w, 3], params,
                int(phase), ms[HOLDING] != 0.0, ms[OFFSET], start_p, datum, blind, sink, turn,
                ref, turn_j, guard, p, v, r, gen, drag, state, u_prev, s, u_max, two_p, j_all, mt,
-               k_mat, phi, c_mat, band, model, guess, n_guess, jt_work, r_work, plan_prev, plan,
+               k_mat, phi, c_mat, band, model, guess, n_guess, jt_work, r_work,
+               plan_rows[:tally[PLAN_ROWS]], plan,
                speed, py_pow(speed, numbers[0]), height, phase == TAKEOFF, has_v_hat, cstate, v_hat,
                d_hat, a_model, obs_drag, law, c_mass, min_lift, at_command, cref, action, info)
     if info[CODE] == DONE:
         gen[LAST_THRUST] = cstate[THRUST]   # the thrust commanded, for the next step
+        book(info, tally, last, plan, plan_rows)
+
+
+@njit(cache=CACHE)
+def book(info, tally, last, plan, plan_rows):
+    """:meth:`~baselines.mpc.MPCGenerator.account` on the generator's arrays
+    (:attr:`~baselines.mpc.MPCGenerator.tally`, its plan's rows and the solver's
+    :attr:`~baselines.condensed.CondensedQP.last`): the solve's outcome counted, the new
+    plan kept where it solved, the last one forgotten where the model was restarted or
+    resynchronised, or shifted where the fallback flew its next input."""
+    status = info[STATUS]
+    if info[RESTARTED] != 0:
+        tally[RESTARTS] += 1
+    if info[SYNCED] != 0 or info[RESTARTED] != 0:
+        tally[PLAN_ROWS] = 0
+    tally[STARTED] = 1
+    last[0], last[1], last[2] = status, info[ITERATIONS], info[ACTIVE]
+    tally[SOLVES] += 1
+    tally[LAST_CODE], tally[LAST_ITERATIONS] = status, info[ITERATIONS]
+    ok = True
+    if status == RELAXED:
+        tally[RELAXED_COUNT] += 1
+    elif status != SOLVED:
+        tally[FAILURES] += 1
+        ok = False
+    if ok:
+        plan_rows[:, :] = plan
+        tally[PLAN_ROWS] = plan.shape[0]
+    elif info[SHIFTED] != 0:
+        rows = tally[PLAN_ROWS]
+        for k in range(rows - 1):
+            plan_rows[k, :] = plan_rows[k + 1]
+        tally[PLAN_ROWS] = rows - 1
 
 
 PACKED = ("si", "off", "fields", "dt", "tags", "banked", "plat_height", "lead2", "numbers", "x",
@@ -175,7 +232,8 @@ PACKED = ("si", "off", "fields", "dt", "tags", "banked", "plat_height", "lead2",
           "radio_v", "times", "positions", "rotations", "count", "mp", "ms", "js", "pp", "start_p",
           "windows", "ws", "params", "datum", "turn", "turn_j", "guard", "gen", "drag", "state",
           "u_prev", "s", "u_max", "two_p", "j_all", "mt", "k_mat", "phi", "c_mat", "band", "model",
-          "guess", "n_guess", "jt_work", "r_work", "cstate", "obs_drag", "law", "cref", "info")
+          "guess", "n_guess", "jt_work", "r_work", "cstate", "obs_drag", "law", "cref", "info",
+          "ref", "tally", "last", "plan_rows", "plan", "v_hat", "d_hat", "a_model")
 """:func:`whole_step`'s arguments that stay the same array from step to step (until the
 pipeline's reset, a change of the generator's weights or a step in Python), held in one
 :class:`Pack` and handed to the kernel as one argument: Numba's dispatcher checks and
@@ -204,7 +262,8 @@ def pack(si, off, fields, dt, tags, banked, plat_height, lead2, numbers, x, cov,
          var_rv, floor, per_m, flags, track_state, radio_v, times, positions, rotations, count,
          mp, ms, js, pp, start_p, windows, ws, params, datum, turn, turn_j, guard, gen, drag, state,
          u_prev, s, u_max, two_p, j_all, mt, k_mat, phi, c_mat, band, model, guess, n_guess,
-         jt_work, r_work, cstate, obs_drag, law, cref, info):
+         jt_work, r_work, cstate, obs_drag, law, cref, info, ref, tally, last, plan_rows, plan,
+         v_hat, d_hat, a_model):
     """A :class:`Pack` of :data:`PACKED` (compiled, so that it is cached: the proxy's own
     constructor compiles at each start)."""
     return Pack(si, off, fields, dt, tags, banked, plat_height, lead2, numbers, x, cov, f, q, p0,
@@ -212,27 +271,27 @@ def pack(si, off, fields, dt, tags, banked, plat_height, lead2, numbers, x, cov,
                 rotations, count, mp, ms, js, pp, start_p, windows, ws, params, datum, turn,
                 turn_j, guard, gen, drag, state, u_prev, s, u_max, two_p, j_all, mt, k_mat, phi,
                 c_mat, band, model, guess, n_guess, jt_work, r_work, cstate, obs_drag, law, cref,
-                info)
+                info, ref, tally, last, plan_rows, plan, v_hat, d_hat, a_model)
 
 
 @njit(cache=CACHE)
-def packed_step(pk, obs, scale, t, ref, plan_prev, plan, has_v_hat, v_hat, d_hat, a_model,
-                c_mass, min_lift, at_command, action):
+def packed_step(pk, obs, scale, t, has_v_hat, c_mass, min_lift, at_command, action):
     """:func:`whole_step` on the observation vector ``obs`` (float64) times ``scale`` (in SI
     units, into the pack's ``si``: ``ObsLayout.si``'s product, or ones for a vector in SI
-    units already) with the arrays of a :class:`Pack` and those of this step."""
+    units already) with the arrays of a :class:`Pack`; the action into ``action``."""
     si = pk.si
     for i in range(si.shape[0]):
         si[i] = obs[i] * scale[i]
     whole_step(si, pk.off, pk.fields, t, pk.dt, pk.tags, pk.banked, pk.plat_height, pk.lead2,
                pk.numbers, pk.x, pk.cov, pk.f, pk.q, pk.p0, pk.var_rp, pk.var_rv, pk.floor,
-               pk.per_m, pk.flags, pk.track_state, pk.radio_v, pk.times, pk.positions, pk.rotations,
-               pk.count, pk.mp, pk.ms, pk.js, pk.pp, pk.start_p, pk.windows, pk.ws, pk.params,
-               pk.datum, pk.turn, ref, pk.turn_j, pk.guard, pk.gen, pk.drag, pk.state,
-               pk.u_prev, pk.s, pk.u_max, pk.two_p, pk.j_all, pk.mt, pk.k_mat, pk.phi,
-               pk.c_mat, pk.band, pk.model, pk.guess, pk.n_guess, pk.jt_work, pk.r_work,
-               plan_prev, plan, has_v_hat, pk.cstate, v_hat, d_hat, a_model, pk.obs_drag,
-               pk.law, c_mass, min_lift, at_command, pk.cref, action, pk.info)
+               pk.per_m, pk.flags, pk.track_state, pk.radio_v, pk.times, pk.positions,
+               pk.rotations, pk.count, pk.mp, pk.ms, pk.js, pk.pp, pk.start_p, pk.windows,
+               pk.ws, pk.params, pk.datum, pk.turn, pk.ref, pk.turn_j, pk.guard, pk.gen,
+               pk.drag, pk.state, pk.u_prev, pk.s, pk.u_max, pk.two_p, pk.j_all, pk.mt,
+               pk.k_mat, pk.phi, pk.c_mat, pk.band, pk.model, pk.guess, pk.n_guess,
+               pk.jt_work, pk.r_work, pk.tally, pk.last, pk.plan_rows, pk.plan, has_v_hat,
+               pk.cstate, pk.v_hat, pk.d_hat, pk.a_model, pk.obs_drag, pk.law, c_mass,
+               min_lift, at_command, pk.cref, action, pk.info)
 
 
 class WholeSettings:

@@ -60,6 +60,7 @@ from .settings import PolicyConfig
 from .tracker import FIELDS as TRACKER_FIELDS
 from .tracker import PlatformTracker
 from .whole import (
+    ABORTED,
     BLIND,
     EST_P,
     EST_V,
@@ -239,7 +240,8 @@ class ReferencePipeline:
         """:meth:`step_vector` on the observation vector as the environment scales it
         (float64): in SI units inside the whole step's call where it flies, by
         :meth:`ObsLayout.si` otherwise."""
-        if (self.whole is not None and self._start_p is not None
+        if (self._in_kernel and self.compiled.controller is self.controller) or (
+                self.whole is not None and self._start_p is not None
                 and self.compiled is not None and self.compiled.controller is self.controller):
             layout.check_size(obs)
             if self._scale_of is not layout:
@@ -414,7 +416,7 @@ class ReferencePipeline:
         whole step to the next, the kernel's arrays hold the step's state (the guard's
         flags, the yaw, the thrust, the sink hold's speed): the pipeline's own copies of them
         are brought up to date only where Python steps (:meth:`_leave_kernel`)."""
-        fs, cs, mission = self.fused, self.compiled, self.mission
+        fs, cs = self.fused, self.compiled
         action = np.empty(4, dtype=np.float32)
         if self._in_kernel:
             has = self._has_v_hat
@@ -436,8 +438,6 @@ class ReferencePipeline:
         code = fs.info[CODE]
         if code != DONE:
             return self._after_kernel(code, fields, action, has)
-        if mission.state[ABORT]:
-            mission.aborts.append(ABORTS[int(mission.state[ABORT])])
         self._compiled_log = WHOLE_LOG
         self.t += self.dt
         return action
@@ -466,6 +466,11 @@ class ReferencePipeline:
         after it (``has``: whether the observer had its velocity estimate at the step's
         start)."""
         fs, cs, mission, si, ws = self.fused, self.compiled, self.mission, self._si, self.whole.ws
+        if code == ABORTED:         # the step flew; the state machine broke a landing off
+            mission.aborts.append(ABORTS[int(mission.state[ABORT])])
+            self._compiled_log = WHOLE_LOG
+            self.t += self.dt
+            return action
         if code == HOVER or code == LANDED:
             if not has and cs.observer is not None:   # (as before the step: none yet)
                 cs.observer.v_hat = None
@@ -641,6 +646,8 @@ class ReferencePolicy:
                 deterministic: bool = True) -> tuple[NDArray[np.float32], None]:
         obs = observation["state"] if isinstance(observation, dict) else observation
         obs = np.asarray(obs, dtype=np.float64)
+        if obs.ndim == 1 and episode_start is None and self._pipes:   # (one observation)
+            return self._act(self._pipes[0], obs), None
         single = obs.ndim == 1
         batch = obs[None] if single else obs
         while len(self._pipes) < len(batch):

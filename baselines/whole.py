@@ -44,7 +44,7 @@ from .fused import (
     fused_step,
 )
 from .machine import CLIMB, LAND, TAKEOFF, TRACK
-from .mission import HOLDING, OFFSET, PHASE
+from .mission import ABORT, HOLDING, OFFSET, PHASE
 from .qp import RELAXED, SOLVED
 from .tally import (
     FAILURES,
@@ -62,10 +62,11 @@ CACHE = cache_with(__file__, command.__file__, control.__file__, fused.__file__,
                    gust.__file__, kalman.__file__, machine.__file__, mission.__file__,
                    qp.__file__, tracker.__file__, numerics.__file__)
 
-HOVER, LANDED = 2, 3
+HOVER, LANDED, ABORTED = 2, 3, 4
 """:func:`whole_step`'s codes (``info``'s first entry) beside :data:`~baselines.fused.DONE`
 and :data:`~baselines.fused.SWITCH`: the filter has not started (Python holds the hover);
-the land detector counts the child as landed (Python commands the idle)."""
+the land detector counts the child as landed (Python commands the idle); the step flew
+and the state machine broke a landing off (Python keeps why)."""
 
 (REST_HEIGHT, LEAD_SPEED, JOLT, RADIO_VELOCITY, HOLD, HEAVE, CLOSE_PHASES, MASS) = range(8)
 """Entries of the pipeline's settings for the kernel (``pp``): the resting height, the lead
@@ -193,6 +194,8 @@ def whole_step(si, off, fields, t, dt, tags, banked, plat_height, lead2, numbers
     if info[CODE] == DONE:
         gen[LAST_THRUST] = cstate[THRUST]   # the thrust commanded, for the next step
         book(info, tally, last, plan, plan_rows)
+        if ms[ABORT] != 0.0:
+            info[CODE] = ABORTED
 
 
 @njit(cache=CACHE)

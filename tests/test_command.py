@@ -59,6 +59,9 @@ CASES = {
                  {"mpc": MPCConfig(jerk_reference=True, max_iter=3)}),
     # the labelling mode under a student's actions: anchors, the thrust that flew, restarts
     "labeller": ("hover-terminal", 7, 1500, "labeller", False, 0.15, {}),
+    # a noisy child drifts off in the landing: the machine breaks it off (the whole step's
+    # abort) and climbs back
+    "abort": ("hover-terminal", 1, 2500, None, False, 0.3, {}),
 }
 
 
@@ -88,6 +91,9 @@ def test_compiled_step_flies_the_python_step_bit_for_bit(case):
         assert pipe.mpc.failures > 100
     if case == "labeller":
         assert pipe.mpc.restarts > 10
+    if case == "abort":
+        assert pipe.mission.aborts == pipe_p.mission.aborts == ["drifted"]
+        assert "climb" in phases
 
 
 def test_the_pose_ring_finds_the_nearest_pose_as_the_deque_did():

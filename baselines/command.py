@@ -276,24 +276,9 @@ class CompiledStep:
         taus, (half, sixth), ahead = window
         ref = np.empty((3, taus.shape[0], 3))
         z_plan = plan_step(x, est_v, taus, half, sixth, ahead, self.params, PHASES.index(phase),
-                           holding, offset, start_p, self.datum_in(), blind, sink, gen_z,
+                           holding, offset, start_p, self.datum, blind, sink, gen_z,
                            self.turn, ref, self.turn_j)
-        self.datum_back()
         return ref, z_plan, self.turn_j.copy() if self.turn else None
-
-    def datum_in(self) -> np.ndarray:
-        """Before :func:`plan_step`: the heave feedforward's datum (whether set, its value)."""
-        heave, datum = self.heave, self.datum
-        if heave is not None:
-            datum[0] = heave.datum is not None
-            datum[1] = heave.datum or 0.0
-        return datum
-
-    def datum_back(self) -> None:
-        """After it: the datum its first step set (none where it did not plan)."""
-        heave = self.heave
-        if heave is not None and heave.datum is None and self.datum[0]:
-            heave.datum = float(self.datum[1])
 
     def command(self, out: Any, p: np.ndarray, v: np.ndarray, r: np.ndarray,
                 est_p: np.ndarray, est_v: np.ndarray, a: np.ndarray, speed: float,
@@ -314,19 +299,11 @@ class CompiledStep:
         self.hand_back(r, v)
         return action
 
-    def state_back(self) -> None:
-        """The direct touchdown's time from :attr:`state` (the one feature state kept there)."""
-        if self.direct is not None:
-            self.direct.time = float(self.state[DIRECT_TIME])
-
     def hand_in(self, yaw: float) -> tuple[bool, np.ndarray, np.ndarray, np.ndarray]:
-        """Before :func:`command_step`: the yaw and the direct touchdown's time into
-        :attr:`state`; whether the observer has a velocity estimate and its arrays (a spare
-        where there is none)."""
-        st = self.state
-        st[YAW] = yaw
-        if self.direct is not None:
-            st[DIRECT_TIME] = self.direct.time
+        """Before :func:`command_step`: the yaw into :attr:`state`; whether the observer has
+        a velocity estimate and its arrays (a spare where there is none). (The heave datum
+        and the direct touchdown's time are kept in the kernels' arrays: ``bind``.)"""
+        self.state[YAW] = yaw
         ob = self.observer
         if ob is None:
             return False, self.spare, self.spare, self.spare
@@ -336,8 +313,6 @@ class CompiledStep:
         return has, ob.v_hat, ob.d_hat, ob.a_model
 
     def hand_back(self, r: np.ndarray, v: np.ndarray) -> None:
-        """After it: the direct touchdown's time, the attitude and velocity the observer's
-        command was given at."""
-        self.state_back()
+        """After it: the attitude and velocity the observer's command was given at."""
         if self.observer is not None:
             self.observer.flown_from = (r, v)

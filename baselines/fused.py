@@ -237,7 +237,7 @@ class FusedStep:
         gen[STARTED], gen[LAST_THRUST] = self.mpc.started, last_thrust
         t = self.mpc.cfg.horizon
         return (np.empty((3, t, 3)), np.zeros((t, 3)), np.empty(4, dtype=np.float32),
-                *cs.hand_in(yaw), cs.datum_in())
+                *cs.hand_in(yaw), cs.datum)
 
     def run(self, stage: int, work: tuple, x: np.ndarray, est_v: np.ndarray, window: tuple,
             phase: int, holding: bool, offset: float, start_p: np.ndarray, blind: bool,
@@ -261,11 +261,10 @@ class FusedStep:
                    cs.ref, action, self.info)
 
     def leave(self, guard: Any, r: np.ndarray, v: np.ndarray, work: tuple) -> None:
-        """After a step that flew: the guard's flags and the features' state back, and the
-        solve booked (:meth:`book`)."""
+        """After a step that flew: the guard's flags and the observer's attitude and
+        velocity back, and the solve booked (:meth:`book`)."""
         cs = self.compiled
         guard.armed, guard.tripped = self.guard_flags()
-        cs.datum_back()
         cs.hand_back(r, v)
         self.book(work)
 

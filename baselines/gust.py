@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 from .control import Command, Reference, model_acceleration
 from .mission import blind_sink_rate
 from .settings import PolicyConfig
+from .stored import stored
 
 FloatArray = NDArray[np.float64]
 
@@ -125,6 +126,8 @@ class DirectTouchdown(Feature):
     """Below the blind height in the landing, fly the platform estimate instead of the
     generator (:attr:`PolicyConfig.direct_touchdown`)."""
 
+    time = stored("store", 0, float, "Seconds flown below the blind height in this landing.")
+
     def __init__(self, cfg: PolicyConfig) -> None:
         self.cfg = cfg
         self.blend = cfg.direct_blend
@@ -138,15 +141,6 @@ class DirectTouchdown(Feature):
         """Keep the time in ``store`` (1,) from now on (its value carried over)."""
         store[:] = self.store
         self.store = store
-
-    @property
-    def time(self) -> float:
-        """Seconds flown below the blind height in this landing."""
-        return float(self.store[0])
-
-    @time.setter
-    def time(self, value: float) -> None:
-        self.store[0] = value
 
     def reset(self) -> None:
         self.time = 0.0

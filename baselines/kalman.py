@@ -29,6 +29,8 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from .stored import stored
+
 FloatArray = NDArray[np.float64]
 N = 5  # p, v, a, j, b
 
@@ -98,6 +100,10 @@ def delayed_row(tau: float, derivative: int) -> FloatArray:
 class PlatformKalmanFilter:
     """Constant-jerk Kalman filter of the platform centre, fusing radio and vision."""
 
+    initialised = stored("flags", 0, bool, "Whether the first radio message has started the "
+                         "filter.")
+    vision_seen = stored("flags", 1, bool, "Whether a tag fix has updated the filter.")
+
     def __init__(self, config: KalmanConfig | None = None) -> None:
         self.config = config or KalmanConfig()
         self.x = np.zeros((N, 3))
@@ -108,24 +114,6 @@ class PlatformKalmanFilter:
         self._dt = -1.0
         self._f = np.eye(N)
         self._q = np.zeros((3, N, N))
-
-    @property
-    def initialised(self) -> bool:
-        """Whether the first radio message has started the filter."""
-        return bool(self.flags[0])
-
-    @initialised.setter
-    def initialised(self, value: bool) -> None:
-        self.flags[0] = value
-
-    @property
-    def vision_seen(self) -> bool:
-        """Whether a tag fix has updated the filter."""
-        return bool(self.flags[1])
-
-    @vision_seen.setter
-    def vision_seen(self, value: bool) -> None:
-        self.flags[1] = value
 
     def reset(self) -> None:
         self.__init__(self.config)

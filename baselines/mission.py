@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .settings import PolicyConfig
+from .stored import stored
 
 FloatArray = NDArray[np.float64]
 SUPPORT_BASE_TIME = 1.0
@@ -99,15 +100,6 @@ support timer and base line, and the last step's abort (0: none, 1: ``tag_lost``
 ABORTS = ("", "tag_lost", "drifted")
 
 
-def _field(index: int, kind: type, doc: str) -> property:
-    """A :class:`Mission` attribute kept in its state array."""
-    if kind is str:
-        return property(lambda m: PHASES[int(m.state[index])],
-                        lambda m, v: m.state.__setitem__(index, PHASES.index(v)), doc=doc)
-    return property(lambda m: kind(m.state[index]),
-                    lambda m, v: m.state.__setitem__(index, v), doc=doc)
-
-
 class JoltMeter:
     """The land detector's jolt (rad/s): how much the measured body rate's change over one
     control step differs from the step before's. An impact is an angular impulse, a kink
@@ -142,19 +134,21 @@ class Mission:
     array :attr:`state` (the attributes below read and write it), so that the compiled
     pipeline's machine (:mod:`baselines.machine`) steps the same state."""
 
-    phase = _field(PHASE, str, "The phase, one of :data:`PHASES`.")
-    attempts = _field(ATTEMPTS, int, "Landings commanded this episode.")
-    offset = _field(OFFSET, float, "Height (m) of the reference over the platform's "
-                    "resting height.")
-    holding = _field(HOLDING, bool, "Whether the descent holds its height (the horizontal "
-                     "error is large).")
-    tracked = _field(TRACKED, bool, "Whether the tag was acquired (``track`` reached) this "
-                     "episode.")
-    tracked_for = _field(TRACKED_FOR, float, "Seconds spent in ``track`` this episode (the "
-                         "landing command's patience).")
-    _steady = _field(STEADY, float, "The steady timer (s).")
-    _supported = _field(SUPPORTED, float, "The land detector's support timer (s).")
-    _support_base = _field(SUPPORT_BASE, float, "The land detector's base line (m/s^2).")
+    phase = stored("state", PHASE, PHASES, "The phase, one of :data:`PHASES`.")
+    attempts = stored("state", ATTEMPTS, int, "Landings commanded this episode.")
+    offset = stored("state", OFFSET, float,
+                    "Height (m) of the reference over the platform's resting height.")
+    holding = stored("state", HOLDING, bool,
+                     "Whether the descent holds its height (the horizontal error is large).")
+    tracked = stored("state", TRACKED, bool,
+                     "Whether the tag was acquired (``track`` reached) this episode.")
+    tracked_for = stored("state", TRACKED_FOR, float,
+                         "Seconds spent in ``track`` this episode (the landing command's "
+                         "patience).")
+    _steady = stored("state", STEADY, float, "The steady timer (s).")
+    _supported = stored("state", SUPPORTED, float, "The land detector's support timer (s).")
+    _support_base = stored("state", SUPPORT_BASE, float,
+                           "The land detector's base line (m/s^2).")
 
     def __init__(self, cfg: PolicyConfig) -> None:
         self.cfg = cfg

@@ -191,7 +191,6 @@ class ReferencePipeline:
         self._si = self._ref = np.zeros(0)   # the whole step's SI vector and reference
         self._scale_of: Any = None  # the layout whose SI scale is self._scale
         self._scale = self._ones = np.ones(0)
-        self._kept: tuple = ()      # the observer's arrays and the datum, while they do
 
     @property
     def log(self) -> StepLog | None:
@@ -240,14 +239,20 @@ class ReferencePipeline:
         """:meth:`step_vector` on the observation vector as the environment scales it
         (float64): in SI units inside the whole step's call where it flies, by
         :meth:`ObsLayout.si` otherwise."""
-        if (self._in_kernel and self.compiled.controller is self.controller) or (
-                self.whole is not None and self._start_p is not None
-                and self.compiled is not None and self.compiled.controller is self.controller):
+        if self._whole_flies():
             layout.check_size(obs)
             if self._scale_of is not layout:
                 self._scale_of, self._scale = layout, layout.si_scale()
             return self._whole_step(obs, fields, self._scale)
         return self.step_vector(layout.si(obs), fields)
+
+    def _whole_flies(self) -> bool:
+        """Whether this step is the whole step's (:meth:`_whole_step`): there is one, the
+        episode's first step is done and the controller is the one it was built with."""
+        if self._in_kernel:             # (the rest held at the last step)
+            return self.compiled.controller is self.controller
+        return (self.whole is not None and self._start_p is not None
+                and self.compiled is not None and self.compiled.controller is self.controller)
 
     def step_vector(self, si: FloatArray, fields: ObservationFields) -> NDArray[np.float32]:
         """:meth:`step` on the observation vector in SI units (:meth:`ObsLayout.si`) whose
@@ -255,8 +260,7 @@ class ReferencePipeline:
         (:meth:`~baselines.tracker.PlatformTracker.step_vector`), no dictionary built; from
         the second step on, the whole step in one compiled call where there is one
         (:meth:`_whole_step`)."""
-        if (self.whole is not None and self._start_p is not None
-                and self.compiled is not None and self.compiled.controller is self.controller):
+        if self._whole_flies():
             if self._ones.shape[0] != si.shape[0]:
                 self._ones = np.ones(si.shape[0])
             return self._whole_step(si, fields, self._ones)

@@ -7,6 +7,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .qp import STATUS
+from .stored import stored
 
 FloatArray = NDArray[np.float64]
 
@@ -18,25 +19,19 @@ the solver's own, :attr:`Tally.last_status`), whether the model has started, and
 rows of the last good plan kept (0: none)."""
 
 
-def _counter(index: int, kind: type, doc: str) -> property:
-    """A :class:`Tally` attribute kept in its :attr:`~Tally.tally`."""
-    return property(lambda g: kind(g.tally[index]),
-                    lambda g, v: g.tally.__setitem__(index, v), doc=doc)
-
-
 class Tally:
     """Counters of the generator's solves (attributes over :attr:`tally`) and its last good
     input plan (:attr:`_plan`, rows of :attr:`plan_rows`)."""
 
-    solves = _counter(SOLVES, int, "Solves this episode.")
-    failures = _counter(FAILURES, int, "Solves that failed (their plan not flown).")
-    relaxed = _counter(RELAXED_COUNT, int, "Solves whose speed and acceleration bounds could "
-                       "not all hold, planned without them (the active-set solver; OSQP's "
-                       "fail instead).")
-    restarts = _counter(RESTARTS, int, "Horizontal restarts on the reference "
-                        "(``MPCGenerator.restart_if_off``).")
-    last_iterations = _counter(LAST_ITERATIONS, int, "The last solve's iterations.")
-    started = _counter(STARTED, bool, "Whether the model has started on the vehicle.")
+    solves = stored("tally", SOLVES, int, "Solves this episode.")
+    failures = stored("tally", FAILURES, int, "Solves that failed (their plan not flown).")
+    relaxed = stored("tally", RELAXED_COUNT, int,
+                     "Solves whose speed and acceleration bounds could not all hold, planned "
+                     "without them (the active-set solver; OSQP's fail instead).")
+    restarts = stored("tally", RESTARTS, int,
+                      "Horizontal restarts on the reference (``MPCGenerator.restart_if_off``).")
+    last_iterations = stored("tally", LAST_ITERATIONS, int, "The last solve's iterations.")
+    started = stored("tally", STARTED, bool, "Whether the model has started on the vehicle.")
 
     def __init__(self, horizon: int) -> None:
         self.tally = np.zeros(PLAN_ROWS + 1, dtype=np.int64)

@@ -10,14 +10,15 @@ reference's jerk, zero in the paper's cost) is ``1/2 u' H u + g' u`` (up to a co
 
 and its bounds are ``C u >= b``: the jerk bound, the jerk-rate bound from the input applied
 last, and the speed and acceleration bounds at steps 1..T. ``H`` and ``C`` are fixed for a set
-of weights; each solve only forms ``g`` and ``b``.
+of weights; each solve only forms ``b`` and, by the model's Riccati recursion (:mod:`.qp`),
+the unconstrained minimum ``-H^-1 g`` without forming ``g``.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .qp import STATUS, generator_step, inverse_factor, solve_axes
+from .qp import STATUS, generator_step, inverse_factor, lq_gains, solve_axes
 
 
 def responses(a_mat: np.ndarray, b_vec: np.ndarray, horizon: int) -> tuple[np.ndarray,
@@ -87,7 +88,9 @@ class CondensedQP:
         """No active-set guess (and so no factorisation of one) for the next solve."""
         t = self.t
         self.guess = np.zeros((3, t), dtype=np.int64)
-        self.n_guess = np.zeros(3, dtype=np.int64)
+        self.n_guess = np.full(3, -1, dtype=np.int64)
+        """Each axis's guessed active count; -1: no factorisation in the work arrays (with 0,
+        ``jt_work`` holds one with none active: any rotation of ``H``'s inverse factor)."""
         self.jt_work = np.zeros((3, t, t))
         self.r_work = np.zeros((3, t, t))
 
@@ -99,13 +102,18 @@ class CondensedQP:
         t = self.t
         w = np.tile(np.asarray(q, dtype=float), (t, 1))   # (T, 3 components)
         w[-1] = q_final
-        self.m = np.ascontiguousarray(
-            np.stack([2.0 * self.gam[s].T * w[:, s] for s in range(3)]))   # (3, T, T)
-        self.mt = np.ascontiguousarray(self.m.transpose(0, 2, 1))  # the kernel's (columns)
-        self.k = np.ascontiguousarray(sum(self.m[s] @ self.phi[s] for s in range(3)))
-        h_core = sum(self.m[s] @ self.gam[s] for s in range(3))
+        self.wts = np.ascontiguousarray(w)
+        """The state weights ``W`` a step and component (T, 3), which the kernels' Riccati
+        recursion reads."""
+        m = [2.0 * self.gam[s].T * w[:, s] for s in range(3)]      # M_s = 2 Gamma_s' W_s
+        h_core = sum(m[s] @ self.gam[s] for s in range(3))
         self.j = np.ascontiguousarray(np.stack(
             [inverse_factor(h_core + 2.0 * self.p[i] * np.eye(t)) for i in range(3)]))
+        self.lq = np.empty((3, t, 7))
+        """Each axis's Riccati gains (3, T, 7) for its unconstrained minimum
+        (:func:`.qp.lq_gains`)."""
+        for i in range(3):
+            lq_gains(self.model, self.wts, float(self.p[i]), self.lq[i])
 
     def solve(self, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndarray,
               origin: np.ndarray | None = None,
@@ -120,7 +128,7 @@ class CondensedQP:
         :data:`.qp.SOLVED`, :data:`.qp.RELAXED` (an axis solved without its speed and acceleration
         bounds, which could not all hold) or the first failing axis's code."""
         plan = np.zeros((self.t, 3))
-        out = solve_axes(self.j, self.mt, self.k, self.phi, self.c_mat, self.band, self.model,
+        out = solve_axes(self.j, self.wts, self.lq, self.phi, self.c_mat, self.band, self.model,
                           np.ascontiguousarray(x0),
                           np.ascontiguousarray(ref), np.ascontiguousarray(u_prev), self.u_max,
                           self.s, self.v_max, self.a_max, self.tol, self.max_iter, plan,
@@ -138,7 +146,7 @@ class CondensedQP:
         ``u_max`` and the jerk-rate bound around ``u_prev``), in one compiled call
         (:func:`.qp.generator_step`). Returns ``(status, plan (T, 3))``."""
         plan = np.zeros((self.t, 3))
-        out = generator_step(self.j, self.mt, self.k, self.phi, self.c_mat, self.band,
+        out = generator_step(self.j, self.wts, self.lq, self.phi, self.c_mat, self.band,
                              self.model, state, ref_p, ref_v, ref_a, u_prev, u_max,
                              self.s, self.v_max, self.a_max, self.tol, self.max_iter, plan,
                              self.guess, self.n_guess, self.jt_work, self.r_work,

@@ -69,7 +69,7 @@ def _clip(x, bound):
 @njit(cache=CACHE)
 def fused_step(stage, x, est_v, taus, half, sixth, ahead, params, phase, holding, offset,
                start_p, datum, blind, sink, turn, ref, turn_j, guard, p, v, r, gen, drag,
-               state, u_prev, s, u_max, two_p, j_all, mt, k_mat, phi, c_mat, band, model,
+               state, u_prev, s, u_max, two_p, j_all, wts, lq, phi, c_mat, band, model,
                guess, n_guess, jt_work, r_work, plan_prev, plan, speed, speed2, height,
                takeoff, has_v_hat, cstate, v_hat, d_hat, a_model, obs_drag, law, c_mass,
                min_lift, at_command, cref, action, info):
@@ -127,7 +127,7 @@ def fused_step(stage, x, est_v, taus, half, sixth, ahead, params, phase, holding
     x_next = np.empty((3, 3))
     u_next = np.empty(3)
     status, iterations, active = generator_step(
-        j_all, mt, k_mat, phi, c_mat, band, model, state, ref[0], ref[1], ref[2], u_prev,
+        j_all, wts, lq, phi, c_mat, band, model, state, ref[0], ref[1], ref[2], u_prev,
         u_max, s, gen[V_MAX], gen[A_MAX], gen[TOL], int(gen[MAX_ITER]), plan, guess, n_guess,
         jt_work, r_work, jerk_term, x_next, u_next)
     info[STATUS], info[ITERATIONS], info[ACTIVE] = status, iterations, active
@@ -248,13 +248,13 @@ class FusedStep:
         cs, mpc = self.compiled, self.mpc
         ref, plan, action, has, v_hat, d_hat, a_model, datum = work
         taus, (half, sixth), ahead = window
-        (j_all, mt, k_mat, phi, c_mat, band, model, guess, n_guess, jt_work, r_work, two_p,
+        (j_all, wts, lq, phi, c_mat, band, model, guess, n_guess, jt_work, r_work, two_p,
          s, u_max, plan_prev) = mpc.problem()
         c = cs.controller
         fused_step(stage, x, est_v, taus, half, sixth, ahead, cs.params, phase, holding, offset,
                    start_p, datum, blind, sink, cs.turn, ref, cs.turn_j, self.guard, p, v, r,
-                   self.gen, self.drag, mpc.state, mpc.u_prev, s, u_max, two_p, j_all, mt,
-                   k_mat, phi, c_mat, band, model, guess, n_guess, jt_work, r_work,
+                   self.gen, self.drag, mpc.state, mpc.u_prev, s, u_max, two_p, j_all, wts,
+                   lq, phi, c_mat, band, model, guess, n_guess, jt_work, r_work,
                    self.no_plan if plan_prev is None else plan_prev, plan, speed, speed**2,
                    height, phase == PHASES.index("takeoff"), has, cs.state, v_hat, d_hat,
                    a_model, cs.obs_drag, c.law, float(c.mass), c.min_lift, c.drag_at_command,

@@ -321,7 +321,7 @@ class MPCGenerator(Tally):
         qp = self._qp
         if not isinstance(qp, CondensedQP):
             return None
-        return (qp.j, qp.mt, qp.k, qp.phi, qp.c_mat, qp.band, qp.model, qp.guess, qp.n_guess,
+        return (qp.j, qp.wts, qp.lq, qp.phi, qp.c_mat, qp.band, qp.model, qp.guess, qp.n_guess,
                 qp.jt_work, qp.r_work, qp.two_p, self._s, self._u_max, self._plan)
 
     def account(self, status: int, iterations: int, active: int, plan: FloatArray,

@@ -450,7 +450,7 @@ class ReferencePipeline:
         """The whole step's :class:`~baselines.whole.Pack` of the pipeline's arrays as they
         are now (with the step's own: its SI vector, reference and plan)."""
         fs, cs, mpc, wh = self.fused, self.compiled, self.mpc, self.whole
-        (j_all, mt, k_mat, phi, c_mat, band, model, guess, n_guess, jt_work, r_work, two_p, s,
+        (j_all, wts, lq, phi, c_mat, band, model, guess, n_guess, jt_work, r_work, two_p, s,
          u_max, _) = mpc.problem()
         _, v_hat, d_hat, a_model = cs.hand_in(float(cs.state[YAW]))   # (they exist by now)
         t = self.cfg.mpc.horizon
@@ -458,7 +458,7 @@ class ReferencePipeline:
         return pack(self._si, fields.tracker, fields.kernel, *self.tracker.kernel_arrays(),
                     wh.mp, self.mission.state, self._jolt.state, wh.pp, self._start_p,
                     wh.windows, wh.ws, cs.params, cs.datum, cs.turn, cs.turn_j, fs.guard,
-                    fs.gen, fs.drag, mpc.state, mpc.u_prev, s, u_max, two_p, j_all, mt, k_mat,
+                    fs.gen, fs.drag, mpc.state, mpc.u_prev, s, u_max, two_p, j_all, wts, lq,
                     phi, c_mat, band, model, guess, n_guess, jt_work, r_work, cs.state,
                     cs.obs_drag, cs.controller.law, cs.ref, fs.info, self._ref, mpc.tally,
                     mpc.solver_last(), mpc.plan_rows, plan, v_hat, d_hat, a_model)

@@ -117,7 +117,7 @@ def _radio_velocity(x, st, radio_v, banked, height, lead2, out):
 def whole_step(si, off, fields, t, dt, tags, banked, plat_height, lead2, numbers, x, cov, f, q,
                p0, var_rp, var_rv, floor, per_m, flags, st, radio_v, times, positions,
                rotations, count, mp, ms, js, pp, start_p, windows, ws, params, datum, turn,
-               ref, turn_j, guard, gen, drag, state, u_prev, s, u_max, two_p, j_all, mt, k_mat,
+               ref, turn_j, guard, gen, drag, state, u_prev, s, u_max, two_p, j_all, wts, lq,
                phi, c_mat, band, model, guess, n_guess, jt_work, r_work, tally, last,
                plan_rows, plan, has_v_hat, cstate, v_hat, d_hat, a_model, obs_drag, law,
                c_mass, min_lift, at_command, cref, action, info):
@@ -186,8 +186,8 @@ def whole_step(si, off, fields, t, dt, tags, banked, plat_height, lead2, numbers
                                                       or phase == CLIMB)
     fused_step(0, x, est_v, windows[w, 0], windows[w, 1], windows[w, 2], windows[w, 3], params,
                int(phase), ms[HOLDING] != 0.0, ms[OFFSET], start_p, datum, blind, sink, turn,
-               ref, turn_j, guard, p, v, r, gen, drag, state, u_prev, s, u_max, two_p, j_all, mt,
-               k_mat, phi, c_mat, band, model, guess, n_guess, jt_work, r_work,
+               ref, turn_j, guard, p, v, r, gen, drag, state, u_prev, s, u_max, two_p, j_all, wts,
+               lq, phi, c_mat, band, model, guess, n_guess, jt_work, r_work,
                plan_rows[:tally[PLAN_ROWS]], plan,
                speed, py_pow(speed, numbers[0]), height, phase == TAKEOFF, has_v_hat, cstate, v_hat,
                d_hat, a_model, obs_drag, law, c_mass, min_lift, at_command, cref, action, info)
@@ -234,7 +234,7 @@ PACKED = ("si", "off", "fields", "dt", "tags", "banked", "plat_height", "lead2",
           "cov", "f", "q", "p0", "var_rp", "var_rv", "floor", "per_m", "flags", "track_state",
           "radio_v", "times", "positions", "rotations", "count", "mp", "ms", "js", "pp", "start_p",
           "windows", "ws", "params", "datum", "turn", "turn_j", "guard", "gen", "drag", "state",
-          "u_prev", "s", "u_max", "two_p", "j_all", "mt", "k_mat", "phi", "c_mat", "band", "model",
+          "u_prev", "s", "u_max", "two_p", "j_all", "wts", "lq", "phi", "c_mat", "band", "model",
           "guess", "n_guess", "jt_work", "r_work", "cstate", "obs_drag", "law", "cref", "info",
           "ref", "tally", "last", "plan_rows", "plan", "v_hat", "d_hat", "a_model")
 """:func:`whole_step`'s arguments that stay the same array from step to step (until the
@@ -264,7 +264,7 @@ structref.define_proxy(Pack, PackType, list(PACKED))
 def pack(si, off, fields, dt, tags, banked, plat_height, lead2, numbers, x, cov, f, q, p0, var_rp,
          var_rv, floor, per_m, flags, track_state, radio_v, times, positions, rotations, count,
          mp, ms, js, pp, start_p, windows, ws, params, datum, turn, turn_j, guard, gen, drag, state,
-         u_prev, s, u_max, two_p, j_all, mt, k_mat, phi, c_mat, band, model, guess, n_guess,
+         u_prev, s, u_max, two_p, j_all, wts, lq, phi, c_mat, band, model, guess, n_guess,
          jt_work, r_work, cstate, obs_drag, law, cref, info, ref, tally, last, plan_rows, plan,
          v_hat, d_hat, a_model):
     """A :class:`Pack` of :data:`PACKED` (compiled, so that it is cached: the proxy's own
@@ -272,7 +272,7 @@ def pack(si, off, fields, dt, tags, banked, plat_height, lead2, numbers, x, cov,
     return Pack(si, off, fields, dt, tags, banked, plat_height, lead2, numbers, x, cov, f, q, p0,
                 var_rp, var_rv, floor, per_m, flags, track_state, radio_v, times, positions,
                 rotations, count, mp, ms, js, pp, start_p, windows, ws, params, datum, turn,
-                turn_j, guard, gen, drag, state, u_prev, s, u_max, two_p, j_all, mt, k_mat, phi,
+                turn_j, guard, gen, drag, state, u_prev, s, u_max, two_p, j_all, wts, lq, phi,
                 c_mat, band, model, guess, n_guess, jt_work, r_work, cstate, obs_drag, law, cref,
                 info, ref, tally, last, plan_rows, plan, v_hat, d_hat, a_model)
 
@@ -290,8 +290,8 @@ def packed_step(pk, obs, scale, t, has_v_hat, c_mass, min_lift, at_command, acti
                pk.per_m, pk.flags, pk.track_state, pk.radio_v, pk.times, pk.positions,
                pk.rotations, pk.count, pk.mp, pk.ms, pk.js, pk.pp, pk.start_p, pk.windows,
                pk.ws, pk.params, pk.datum, pk.turn, pk.ref, pk.turn_j, pk.guard, pk.gen,
-               pk.drag, pk.state, pk.u_prev, pk.s, pk.u_max, pk.two_p, pk.j_all, pk.mt,
-               pk.k_mat, pk.phi, pk.c_mat, pk.band, pk.model, pk.guess, pk.n_guess,
+               pk.drag, pk.state, pk.u_prev, pk.s, pk.u_max, pk.two_p, pk.j_all, pk.wts,
+               pk.lq, pk.phi, pk.c_mat, pk.band, pk.model, pk.guess, pk.n_guess,
                pk.jt_work, pk.r_work, pk.tally, pk.last, pk.plan_rows, pk.plan, has_v_hat,
                pk.cstate, pk.v_hat, pk.d_hat, pk.a_model, pk.obs_drag, pk.law, c_mass,
                min_lift, at_command, pk.cref, action, pk.info)

@@ -10,10 +10,12 @@ advance). Then replays those calls, each from a fresh copy of its recorded argum
 this checkout's ``baselines/qp.py`` and, given ``BASE``, through that commit's (``git show
 BASE:baselines/qp.py`` loaded as a module of its own: the solver's module imports nothing of
 the project), alternating the two round by round so that machine-load drift falls on both.
-Checks that both give every recorded call's status, plan and advanced model state bit for
-bit (the two commits' ``generator_step`` must take the same arguments), and prints each
-side's mean microseconds a call per round, their medians, and the
-per-round ratios (HEAD over BASE). Without the pipeline's Python around it and without the
+Compares every recorded call's status, plan and advanced model state between the two (the
+two commits' ``generator_step`` must take the same arguments: those from the commit that
+replaced ``g``'s matrices by the Riccati gains on), saying whether they are the same bit
+for bit or else the largest difference of a plan (a change of the solver's numerics), and
+prints each side's mean microseconds a call per round, their medians, and the per-round
+ratios (HEAD over BASE). Without the pipeline's Python around it and without the
 environment between calls, this isolates the solver's own time; ``benchmarks/pipeline.py``
 times the whole step. Pin it with ``taskset -c 0`` for a one-core figure.
 """
@@ -90,6 +92,13 @@ def same(a: list, b: list) -> bool:
                for x, y in zip(a, b))
 
 
+def largest_difference(a: list, b: list) -> tuple[int, float]:
+    """Calls whose status differs, and the largest difference of a plan between the two."""
+    statuses = sum(x[0][0] != y[0][0] for x, y in zip(a, b))
+    plans = max(float(np.max(np.abs(x[1] - y[1]))) for x, y in zip(a, b))
+    return statuses, plans
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("base", nargs="?", help="a commit whose baselines/qp.py to replay beside")
@@ -127,11 +136,15 @@ def main() -> None:
         print(f"{name:5s} " + " ".join(f"{t:6.1f}" for t in ts)
               + f"   median {statistics.median(ts):.1f}")
     if args.base:
-        if not same(results["BASE"], results["HEAD"]):
-            sys.exit("HEAD and BASE differ on the recorded calls")
         ratios = [h / b for h, b in zip(times["HEAD"], times["BASE"])]
         print(f"HEAD / BASE per round: median {statistics.median(ratios):.3f}, "
-              f"{min(ratios):.3f}-{max(ratios):.3f}; every status, plan and model state the same")
+              f"{min(ratios):.3f}-{max(ratios):.3f}")
+        if same(results["BASE"], results["HEAD"]):
+            print("every status, plan and model state the same bit for bit")
+        else:
+            statuses, plans = largest_difference(results["BASE"], results["HEAD"])
+            print(f"not the same bits: {statuses} statuses differ; plans differ by up to "
+                  f"{plans:.3g}")
 
 
 if __name__ == "__main__":

@@ -9,6 +9,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from baselines.mpc import MPCConfig, MPCGenerator
+from tests.approach import START, relative_problem
 
 # OSQP stops when every constraint row holds to eps_abs + eps_rel * max(|Ax|, |z|); the
 # largest row values here are the 20 m/s speed bounds, so the plan's bound is eps * (1 + 20)
@@ -289,19 +290,10 @@ def test_warm_started_solves_equal_cold_ones_along_a_recovery():
     c = gen.cfg
     cold = CondensedQP(gen.a_mat, gen.b_vec, c.horizon, c.p, c.u_max, c.s, c.v_max, c.a_max,
                        c.active_set_tol, c.max_iter)
-    w, radius = 11.5 / 78.0, 78.0
-    taus = c.dt * np.arange(1, c.horizon + 1)
-    gen.sync(np.array([radius + 30.0, 0.0, 10.0]), np.zeros(3), np.zeros(3))
+    gen.sync(START, np.zeros(3), np.zeros(3))
     free = 0
     for step in range(600):
-        th = w * (step * c.dt + taus)
-        ref_p = np.column_stack([radius * np.cos(th), radius * np.sin(th), np.full_like(th, 8)])
-        ref_v = np.column_stack([-radius * w * np.sin(th), radius * w * np.cos(th), 0 * th])
-        ref_a = np.column_stack([-w * w * ref_p[:, 0], -w * w * ref_p[:, 1], 0 * th])
-        x0 = gen.state.copy()
-        origin = x0[:, 0].copy()
-        x0[:, 0] = 0.0
-        ref = np.stack([ref_p - origin, ref_v, ref_a], axis=-1)
+        (ref_p, ref_v, ref_a), x0, ref = relative_problem(gen, step)
         cold.reset(c.q, c.q_final)
         status, plan_cold = cold.solve(x0, ref, gen.u_prev)
         ok, plan = gen.solve(ref_p, ref_v, ref_a)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from baselines.mpc import MPCConfig, MPCGenerator
+from tests.approach import START, circling_reference, relative_problem
 
 
 def _check_most_violated(cqp, b: np.ndarray, x: np.ndarray, tol: float) -> None:
@@ -23,7 +24,7 @@ def _check_most_violated(cqp, b: np.ndarray, x: np.ndarray, tol: float) -> None:
             want[con] = acc
         low = int(np.argmin(want))
         p, worst = qp.most_violated(cqp.c_mat[:n_rows], cqp.band[:n_rows], cqp.model,
-                                    b[:n_rows], x, tol)
+                                    b[:n_rows], x, tol, np.empty((2, len(x))))
         if want[low] < -tol:
             assert (p, worst) == (low, want[low])
         else:
@@ -91,16 +92,11 @@ def test_the_one_call_step_is_the_solve_then_the_advance_to_the_bit():
 
     fused, parts = (MPCGenerator(MPCConfig(solver="active-set")) for _ in range(2))
     c = fused.cfg
-    w, radius = 11.5 / 78.0, 78.0
-    taus = c.dt * np.arange(1, c.horizon + 1)
     for g in (fused, parts):
-        g.sync(np.array([radius + 30.0, 0.0, 10.0]), np.zeros(3), np.zeros(3))
+        g.sync(START, np.zeros(3), np.zeros(3))
     s, u_max = np.asarray(c.s, dtype=float), np.asarray(c.u_max, dtype=float)
     for step in range(500):
-        th = w * (step * c.dt + taus)
-        ref_p = np.column_stack([radius * np.cos(th), radius * np.sin(th), np.full_like(th, 8)])
-        ref_v = np.column_stack([-radius * w * np.sin(th), radius * w * np.cos(th), 0 * th])
-        ref_a = np.column_stack([-w * w * ref_p[:, 0], -w * w * ref_p[:, 1], 0 * th])
+        ref_p, ref_v, ref_a = circling_reference(c, step)
         out = fused.step(ref_p, ref_v, ref_a, *fused.state.T)
         ok, plan = parts.solve(ref_p, ref_v, ref_a)
         assert ok and out.solved
@@ -111,3 +107,86 @@ def test_the_one_call_step_is_the_solve_then_the_advance_to_the_bit():
         assert np.array_equal(fused.state, parts.state)
         assert np.array_equal(out.jerk, u_next) and np.array_equal(out.position, x_next[:, 0])
         assert fused.last_iterations == parts.last_iterations
+
+
+def _axis_problem(cqp, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndarray, axis: int,
+                  pj: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Axis ``axis``'s condensed problem as :mod:`baselines.condensed` defines it, formed
+    densely: ``H``, ``g`` and ``b`` for ``1/2 u' H u + g' u`` subject to ``C u >= b``."""
+    t = cqp.t
+    w = cqp.wts
+    h = 2.0 * (sum(cqp.gam[s].T @ (w[:, s, None] * cqp.gam[s]) for s in range(3))
+               + cqp.p[axis] * np.eye(t))
+    g = sum(2.0 * cqp.gam[s].T @ (w[:, s] * (cqp.phi[s] @ x0[axis] - ref[:, axis, s]))
+            for s in range(3)) - 2.0 * pj
+    fv, fa = cqp.phi[1] @ x0[axis], cqp.phi[2] @ x0[axis]
+    um, sa, vm, am = cqp.u_max[axis], cqp.s[axis], cqp.v_max, cqp.a_max
+    b = np.concatenate([np.full(2 * t, -um), np.full(2 * t, -sa), -vm - fv, -vm + fv,
+                        -am - fa, -am + fa])
+    b[2 * t] += u_prev[axis]
+    b[3 * t] -= u_prev[axis]
+    return h, g, b
+
+
+def _condensed():
+    from baselines.condensed import CondensedQP
+
+    gen = MPCGenerator(MPCConfig(solver="active-set"))
+    c = gen.cfg
+    cqp = CondensedQP(gen.a_mat, gen.b_vec, c.horizon, c.p, c.u_max, c.s, c.v_max, c.a_max,
+                      c.active_set_tol, c.max_iter)
+    cqp.reset(c.q, c.q_final)
+    return gen, cqp
+
+
+def test_the_riccati_recursion_gives_the_dense_unconstrained_minimum():
+    """Each axis's unconstrained minimum by the Riccati recursion (:func:`qp.unconstrained`,
+    ``O(T)``) is ``-H^-1 g`` of the dense condensed problem, to rounding, with and without a
+    reference jerk and for the tracking weights too."""
+    from baselines import qp
+
+    gen, cqp = _condensed()
+    rng = np.random.default_rng(3)
+    t = cqp.t
+    for trial in range(60):
+        if trial == 30:
+            cqp.set_weights((400.0, 40.0, 4.0), (4000.0, 400.0, 40.0))   # other weights
+        x0 = rng.normal(size=(3, 3)) * np.array([0.0, 4.0, 2.0])
+        ref = rng.normal(size=(t, 3, 3)) * np.array([20.0, 5.0, 2.0])
+        pj = rng.normal(size=3) * 20.0 if trial % 2 else np.zeros(3)
+        xu = np.empty((3, t))
+        qp.unconstrained(cqp.lq, cqp.wts, cqp.model, x0, ref, pj, np.empty((3, 3)), xu)
+        for axis in range(3):
+            h, g, _ = _axis_problem(cqp, x0, ref, np.zeros(3), axis, pj[axis])
+            want = np.linalg.solve(h, -g)
+            assert np.max(np.abs(xu[axis] - want)) <= 1e-10 * (1.0 + np.max(np.abs(want)))
+
+
+def test_every_plan_meets_the_optimality_conditions_on_its_active_set():
+    """Along an approach to a circling platform from 30 m (the jerk on its rate bound for
+    seconds, many bounds active, each solve warm-started from the last), every axis's plan
+    is the optimum of its dense problem by the KKT conditions: every bound holds to the
+    solver's tolerance, the active ones with equality, and the gradient ``H u + g`` is a
+    non-negative combination of the active rows."""
+    gen, cqp = _condensed()
+    gen.sync(START, np.zeros(3), np.zeros(3))
+    most = 0
+    for step in range(400):
+        (ref_p, ref_v, ref_a), x0, ref = relative_problem(gen, step)
+        status, plan = cqp.solve(x0, ref, gen.u_prev)
+        assert status == 0
+        for axis in range(3):
+            h, g, b = _axis_problem(cqp, x0, ref, gen.u_prev, axis)
+            u = plan[:, axis]
+            slack = cqp.c_mat @ u - b
+            assert slack.min() >= -1e-9
+            active = cqp.guess[axis][:cqp.n_guess[axis]]
+            most = max(most, len(active))
+            assert np.max(np.abs(slack[active]), initial=0.0) <= 1e-9
+            grad = h @ u + g
+            n_a = cqp.c_mat[active].T
+            lam = np.linalg.lstsq(n_a, grad, rcond=None)[0] if len(active) else np.zeros(0)
+            assert np.max(np.abs(n_a @ lam - grad)) <= 1e-7 * (1.0 + np.max(np.abs(grad)))
+            assert lam.min(initial=0.0) >= -1e-7 * (1.0 + np.max(np.abs(lam), initial=0.0))
+        gen.step(ref_p, ref_v, ref_a, gen.state[:, 0], gen.state[:, 1], gen.state[:, 2])
+    assert most >= 20

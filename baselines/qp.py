@@ -263,11 +263,23 @@ def _on_active_set(r_mat: np.ndarray, xu: np.ndarray, c_mat: np.ndarray, band: n
     ``xu + J_1 c`` and the multipliers ``R^-1 c``: the active rows' short bands and two
     ``q x q`` triangular solves, not the products with the whole factor that ``J [R^-T b_A;
     -(J' g)_2]`` takes (``inv``: scratch for ``R``'s diagonal's reciprocals)."""
-    for k in range(q):          # b_A - N' xu, :func:`_row_slack` written out (a call a row
-        con = active[k]         # cost three times its sums)
-        acc = -b[con]
-        for i in range(band[con, 0], band[con, 1]):
-            acc += c_mat[con, i] * xu[i]
+    n = xu.shape[0]
+    for k in range(q):          # b_A - N' xu: :func:`_row_slack` written out (a call a row
+        con = active[k]         # cost three times its sums), the +-1 rows' sums as
+        if con < n:             # :func:`most_violated` writes them (the same bits, and no
+            acc = -b[con] + xu[con]         # row of C or its band read from memory)
+        elif con < 2 * n:
+            acc = -b[con] - xu[con - n]
+        elif con < 3 * n:
+            j = con - 2 * n
+            acc = -b[con] + xu[0] if j == 0 else (-b[con] - xu[j - 1]) + xu[j]
+        elif con < 4 * n:
+            j = con - 3 * n
+            acc = -b[con] - xu[0] if j == 0 else (-b[con] + xu[j - 1]) - xu[j]
+        else:
+            acc = -b[con]
+            for i in range(band[con, 0], band[con, 1]):
+                acc += c_mat[con, i] * xu[i]
         c[k] = -acc
     for k in range(q):          # R's diagonal's reciprocals, so that no division waits
         inv[k] = 1.0 / r_mat[k, k]      # in the substitutions' chains

@@ -237,14 +237,15 @@ class ReferencePipeline:
     def step_observation(self, obs: FloatArray, layout: ObsLayout,
                          fields: ObservationFields) -> NDArray[np.float32]:
         """:meth:`step_vector` on the observation vector as the environment scales it
-        (float64): in SI units inside the whole step's call where it flies, by
-        :meth:`ObsLayout.si` otherwise."""
+        (float32 as it comes, or float64): in SI units inside the whole step's call where it
+        flies (each float32 entry widened exactly there, as NumPy widens it), by
+        :meth:`ObsLayout.si` on it widened to float64 otherwise."""
         if self._whole_flies():
             layout.check_size(obs)
             if self._scale_of is not layout:
                 self._scale_of, self._scale = layout, layout.si_scale()
             return self._whole_step(obs, fields, self._scale)
-        return self.step_vector(layout.si(obs), fields)
+        return self.step_vector(layout.si(np.asarray(obs, dtype=np.float64)), fields)
 
     def _whole_flies(self) -> bool:
         """Whether this step is the whole step's (:meth:`_whole_step`): there is one, the
@@ -649,7 +650,8 @@ class ReferencePolicy:
     def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[NDArray[np.float32], None]:
         obs = observation["state"] if isinstance(observation, dict) else observation
-        obs = np.asarray(obs, dtype=np.float64)
+        if type(obs) is not np.ndarray or obs.dtype != np.float32:   # (float32 as it comes:
+            obs = np.asarray(obs, dtype=np.float64)                   # :meth:`_act` widens it)
         if obs.ndim == 1 and episode_start is None and self._pipes:   # (one observation)
             return self._act(self._pipes[0], obs), None
         single = obs.ndim == 1
@@ -668,7 +670,7 @@ class ReferencePolicy:
         """One pipeline's action: on the vector where the step is compiled, else decoded."""
         if pipe.compiled is not None and self._fields is not None:
             return pipe.step_observation(obs, self.layout, self._fields)
-        return pipe.step(self.layout.decode(obs))
+        return pipe.step(self.layout.decode(np.asarray(obs, dtype=np.float64)))
 
 
 LABEL_ANCHOR = 0.2

@@ -279,7 +279,8 @@ def pack(si, off, fields, dt, tags, banked, plat_height, lead2, numbers, x, cov,
 
 @njit(cache=CACHE)
 def packed_step(pk, obs, scale, t, has_v_hat, c_mass, min_lift, at_command, action):
-    """:func:`whole_step` on the observation vector ``obs`` (float64) times ``scale`` (in SI
+    """:func:`whole_step` on the observation vector ``obs`` (float32, each entry widened
+    exactly as NumPy widens it, or float64) times ``scale`` (in SI
     units, into the pack's ``si``: ``ObsLayout.si``'s product, or ones for a vector in SI
     units already) with the arrays of a :class:`Pack`; the action into ``action``."""
     si = pk.si

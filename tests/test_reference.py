@@ -36,6 +36,23 @@ def test_batched_predict_matches_single(make_env):
         obs, *_ = env.step(a1)
 
 
+def test_a_float32_observation_flies_as_its_float64_widening(make_env):
+    """The environment's float32 observation goes to the compiled step as it is (each entry
+    widened there); the actions are those of the same observation widened to float64 first,
+    bit for bit, through a circling approach and the descent."""
+    env = make_env(scenario="circling")
+    obs, _ = env.reset(seed=1)
+    assert obs.dtype == np.float32
+    as32, as64 = ReferencePolicy.from_env(env), ReferencePolicy.from_env(env)
+    for _ in range(600):
+        a32, _ = as32.predict(obs)
+        a64, _ = as64.predict(obs.astype(np.float64))
+        np.testing.assert_array_equal(a32, a64)
+        obs, _, term, trunc, _ = env.step(a32)
+        if term or trunc:
+            break
+
+
 @pytest.mark.parametrize("scenario", ["hover-terminal"])
 def test_reference_lands_from_the_terminal_start(scenario):
     res = evaluate(PolicySpec("reference"), scenario, episodes=1, seed=7)[0]

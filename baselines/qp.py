@@ -142,7 +142,7 @@ def most_violated(c_mat: np.ndarray, band: np.ndarray, model: np.ndarray, b: np.
     (``-1`` if none), for :func:`.condensed.constraint_matrix`'s ``C``: ``4T`` rows of
     ``+-u`` and ``+-(u_k - u_{k-1})``, then (when ``b`` has ``8T`` rows) ``+-v_k`` and
     ``+-a_k``, the model's forced speed and acceleration at steps 1..T. ``model`` (4, 3):
-    the model's ``A`` over its ``B``.
+    the model's ``A`` over its ``B``; ``forced`` (2, T): scratch for that response.
 
     Each returned slack is the row's band summed in order (:func:`_row_slack`), the same
     bits as a dense ``C x - b``. The jerk and jerk-rate rows' coefficients are +-1, so their

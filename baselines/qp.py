@@ -124,10 +124,12 @@ def _drop(jt: np.ndarray, r_mat: np.ndarray, active: np.ndarray, mult: np.ndarra
             hi[k] = -ss * a + cc * b
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _row_slack(c_mat: np.ndarray, band: np.ndarray, b: np.ndarray, x: np.ndarray,
                con: int) -> float:
-    """``C_con x - b_con``, summed over the row's band in order from ``-b_con``."""
+    """``C_con x - b_con``, summed over the row's band in order from ``-b_con``. Inlined
+    where it is called: a kernel call a row cost three times its sums (595 ns against 209
+    for 36 rows)."""
     acc = -b[con]
     n_p = c_mat[con]
     for i in range(band[con, 0], band[con, 1]):
@@ -227,9 +229,7 @@ def most_violated(c_mat: np.ndarray, band: np.ndarray, model: np.ndarray, b: np.
         for k in range(t):
             con = (4 + block) * t + k
             if sign * forced[comp, k] - b[con] < worst + 1e-10 * (abs(b[con]) + size):
-                s = -b[con]             # _row_slack written out (its call costs more)
-                for i in range(band[con, 0], band[con, 1]):
-                    s += c_mat[con, i] * x[i]
+                s = _row_slack(c_mat, band, b, x, con)
                 if s < worst:
                     worst = s
                     p = con
@@ -264,10 +264,10 @@ def _on_active_set(r_mat: np.ndarray, xu: np.ndarray, c_mat: np.ndarray, band: n
     ``q x q`` triangular solves, not the products with the whole factor that ``J [R^-T b_A;
     -(J' g)_2]`` takes (``inv``: scratch for ``R``'s diagonal's reciprocals)."""
     n = xu.shape[0]
-    for k in range(q):          # b_A - N' xu: :func:`_row_slack` written out (a call a row
-        con = active[k]         # cost three times its sums), the +-1 rows' sums as
-        if con < n:             # :func:`most_violated` writes them (the same bits, and no
-            acc = -b[con] + xu[con]         # row of C or its band read from memory)
+    for k in range(q):          # b_A - N' xu; the +-1 rows' sums as :func:`most_violated`
+        con = active[k]         # writes them (the same bits as :func:`_row_slack`'s, and
+        if con < n:             # no row of C or its band read from memory)
+            acc = -b[con] + xu[con]
         elif con < 2 * n:
             acc = -b[con] - xu[con - n]
         elif con < 3 * n:
@@ -277,9 +277,7 @@ def _on_active_set(r_mat: np.ndarray, xu: np.ndarray, c_mat: np.ndarray, band: n
             j = con - 3 * n
             acc = -b[con] - xu[0] if j == 0 else (-b[con] + xu[j - 1]) - xu[j]
         else:
-            acc = -b[con]
-            for i in range(band[con, 0], band[con, 1]):
-                acc += c_mat[con, i] * xu[i]
+            acc = _row_slack(c_mat, band, b, xu, con)
         c[k] = -acc
     for k in range(q):          # R's diagonal's reciprocals, so that no division waits
         inv[k] = 1.0 / r_mat[k, k]      # in the substitutions' chains
